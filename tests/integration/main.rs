@@ -1,0 +1,3 @@
+//! One integration-test binary (each binary relinks rustdds): one module per area.
+
+mod support;

@@ -1,0 +1,82 @@
+//! Shared test plumbing: the Python peers, the network-namespace guard, bounded child processes.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The venv Python with the pinned peers (`tests/python/requirements.txt`), set up by
+/// `tests/run_all.sh`.
+pub fn python() -> PathBuf {
+    std::env::var_os("OTM_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target/pyenv/bin/python"))
+}
+
+/// The release `otm_sim` binary built by `tests/run_all.sh`.
+pub fn otm_sim_bin() -> PathBuf {
+    // Integration tests are built in the same profile as the binary.
+    PathBuf::from(env!("CARGO_BIN_EXE_otm_sim"))
+}
+
+/// Panics unless this process runs in a network namespace that holds only loopback.
+/// Every test that opens DDS calls this first: discovery multicasts, and it must never reach a
+/// real interface.
+pub fn require_isolated_netns() {
+    let ifaces: Vec<String> = std::fs::read_dir("/sys/class/net")
+        .expect("read /sys/class/net")
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    assert!(
+        ifaces.iter().all(|i| i == "lo"),
+        "DDS test outside a loopback-only network namespace (interfaces: {ifaces:?}); \
+         run it through tests/run_all.sh"
+    );
+}
+
+/// A child process that is killed (by its own PID) when dropped.
+pub struct Guarded(pub Child);
+
+impl Drop for Guarded {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs a command to completion with a time bound; panics with its output on timeout.
+pub fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn {cmd:?}: {e}"));
+    let start = Instant::now();
+    loop {
+        match child.try_wait().expect("try_wait") {
+            Some(_) => return child.wait_with_output().expect("wait_with_output"),
+            None if start.elapsed() > limit => {
+                let _ = child.kill();
+                let out = child.wait_with_output().expect("wait_with_output");
+                panic!(
+                    "{cmd:?} did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
+                    String::from_utf8_lossy(&out.stdout),
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            None => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+}
+
+/// Runs a Python peer script from `tests/python/` with the venv interpreter, bounded in time.
+pub fn run_python(script: &str, args: &[&str], limit: Duration) -> Output {
+    let mut cmd = Command::new(python());
+    cmd.arg(root().join("tests/python").join(script)).args(args);
+    run_bounded(&mut cmd, limit)
+}

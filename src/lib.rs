@@ -8,6 +8,7 @@
 //! - [`recorder`]: rosbag2-compatible MCAP bags (the only user of `mcap`).
 //! - [`ros`]: the ROS 2 node (the only user of `ros2-client` / `rustdds`).
 
+pub mod app;
 pub mod config;
 pub mod mesh;
 pub mod msgs;

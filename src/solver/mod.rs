@@ -2,12 +2,37 @@
 //! (seed paper, Sec. 2.2-2.3, Algorithm 1). Knows nothing of ROS, files or YAML.
 //!
 //! Dimension-generic: `D = 2` or `D = 3` (scenes declare their dimension; 2-D scenes are solved
-//! in 2-D).
+//! in 2-D). A [`Solver`] is built from a [`Setup`], [`Solver::step`]ped or
+//! [`Solver::advance`]d, and read through its accessors and its [`StepReport`].
+//!
+//! State layout (one array per field, index = identity of the node or MP):
+//!
+//! ```text
+//!   nodes:   [x_0, x_1, ..., x_{N-1}]        positions [m]
+//!   points:  [x_0, x_1, ..., x_{M-1}]        MP positions [m]
+//!   masses:  [m_0, ..., m_{M-1}]             constant (eq. 27)
+//!   volumes: [v_0, ..., v_{M-1}]             v_p *= det F_p every step; density = m_p / v_p
+//!   mu:      [mu_0, ..., mu_{M-1}]           LME multipliers (scaled), the Newton warm start
+//!   stretch: [F_0, ..., F_{M-1}]             deformation since the last neighbour rebuild
+//! ```
 
 pub mod advection;
 pub mod container;
+pub mod max_ent;
+pub mod neighbors;
+pub mod any;
+mod report;
+mod settings;
+mod stepper;
 
 use nalgebra::{SMatrix, SVector};
+
+pub use any::{AnySolver, Snapshot};
+pub use report::{StageTimes, StepReport, TickReport};
+pub use settings::{PRESETS, Scheme, Settings};
+
+use advection::Advection;
+use container::Container;
 
 /// A point or vector in `D` dimensions [m].
 pub type Vector<const D: usize> = SVector<f64, D>;
@@ -26,4 +51,392 @@ pub struct Discretisation<const D: usize> {
     pub points: Vec<Vector<D>>,
     /// Material-point volumes [m^D] (all > 0).
     pub volumes: Vec<f64>,
+}
+
+/// Everything a solver is built from.
+#[derive(Clone, Debug)]
+pub struct Setup<const D: usize> {
+    /// Nodes and MPs.
+    pub discretisation: Discretisation<D>,
+    /// Initial uniform density `rho0` [kg/m^D]: `m_p = rho0 v_p`.
+    pub density: f64,
+    /// Diffusivity [m^2/s], >= 0.
+    pub kappa: f64,
+    /// The domain.
+    pub container: Container<D>,
+    /// The advection field ([`Advection::None`] when the scene has none).
+    pub advection: Advection<D>,
+    /// Accuracy settings.
+    pub settings: Settings,
+}
+
+/// Errors of the solver. Each carries the numbers needed to understand it.
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    /// A setting out of range.
+    #[error("invalid setting {name} = {value}: {limit}")]
+    InvalidSetting {
+        /// Setting name.
+        name: &'static str,
+        /// Offending value.
+        value: f64,
+        /// The limit it violates.
+        limit: &'static str,
+    },
+    /// The discretisation cannot be used.
+    #[error("invalid discretisation: {0}")]
+    InvalidDiscretisation(String),
+    /// The container is invalid.
+    #[error(transparent)]
+    Container(#[from] container::ContainerError),
+    /// The advection field is invalid.
+    #[error(transparent)]
+    Advection(#[from] advection::AdvectionError),
+    /// A step could not be made valid by reducing dt.
+    #[error(
+        "step {step} at t = {time:e} s failed after {attempts} attempts down to dt = {dt:e} s: {reason}"
+    )]
+    StepFailed {
+        /// Step index.
+        step: u64,
+        /// Simulation time [s].
+        time: f64,
+        /// Attempts made.
+        attempts: u32,
+        /// Last dt tried [s].
+        dt: f64,
+        /// What went wrong on the last attempt.
+        reason: String,
+    },
+    /// The rayon pool could not be built.
+    #[error("could not start the solver's thread pool: {0}")]
+    ThreadPool(String),
+}
+
+/// The OTM solver for one scene.
+pub struct Solver<const D: usize> {
+    // --- state (see the module doc) ---
+    nodes: Vec<Vector<D>>,
+    points: Vec<Vector<D>>,
+    masses: Vec<f64>,
+    volumes: Vec<f64>,
+    mu: Vec<Vector<D>>,
+    stretch: Vec<Matrix<D>>,
+    time: f64,
+    // --- physics and settings ---
+    kappa: f64,
+    container: Container<D>,
+    advection: Advection<D>,
+    settings: Settings,
+    // --- derived, rebuilt as needed ---
+    work: stepper::Work<D>,
+    initial: Discretisation<D>,
+    density0: f64,
+    initial_mass: f64,
+    report: StepReport,
+    pool: std::sync::Arc<rayon::ThreadPool>,
+}
+
+impl<const D: usize> Solver<D> {
+    /// Validates the setup and builds the solver. Nothing runs on invalid input.
+    pub fn new(setup: Setup<D>) -> Result<Self, SolverError> {
+        assert!(D == 2 || D == 3, "the solver is 2-D or 3-D");
+        setup.settings.validate()?;
+        check_kappa(setup.kappa)?;
+        if !(setup.density.is_finite() && setup.density > 0.0) {
+            return Err(SolverError::InvalidSetting {
+                name: "density",
+                value: setup.density,
+                limit: "must be finite and > 0",
+            });
+        }
+        setup.container.validate()?;
+        setup.advection.validate()?;
+        let d = &setup.discretisation;
+        if d.points.is_empty() {
+            return Err(SolverError::InvalidDiscretisation(
+                "no material points (empty region)".into(),
+            ));
+        }
+        if d.points.len() != d.volumes.len() {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "{} points but {} volumes",
+                d.points.len(),
+                d.volumes.len()
+            )));
+        }
+        if setup.kappa > 0.0 && d.nodes.len() < D + 1 {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "{} nodes: diffusion needs at least {} to enclose a point",
+                d.nodes.len(),
+                D + 1
+            )));
+        }
+        if let Some(i) = d.nodes.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "node {i} has a non-finite coordinate"
+            )));
+        }
+        if let Some(i) = d.points.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "material point {i} has a non-finite coordinate"
+            )));
+        }
+        if let Some(i) = d.volumes.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "material point {i} has volume {} (must be finite and > 0)",
+                d.volumes[i]
+            )));
+        }
+        if let Some(i) = d.nodes.iter().position(|x| !setup.container.contains(x)) {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "node {i} at {:?} lies outside the container",
+                d.nodes[i].as_slice()
+            )));
+        }
+        let pool = build_pool(setup.settings.threads)?;
+        let masses: Vec<f64> = d.volumes.iter().map(|v| setup.density * v).collect();
+        let initial_mass = masses.iter().sum();
+        let m = d.points.len();
+        let mut s = Self {
+            nodes: d.nodes.clone(),
+            points: d.points.clone(),
+            masses,
+            volumes: d.volumes.clone(),
+            mu: vec![Vector::<D>::zeros(); m],
+            stretch: vec![Matrix::<D>::identity(); m],
+            time: 0.0,
+            kappa: setup.kappa,
+            container: setup.container,
+            advection: setup.advection,
+            settings: setup.settings,
+            work: stepper::Work::default(),
+            initial: setup.discretisation,
+            density0: setup.density,
+            initial_mass,
+            report: StepReport::default(),
+            pool,
+        };
+        s.refresh_report();
+        Ok(s)
+    }
+
+    /// Simulation time [s].
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Node positions [m].
+    pub fn nodes(&self) -> &[Vector<D>] {
+        &self.nodes
+    }
+    /// MP positions [m].
+    pub fn points(&self) -> &[Vector<D>] {
+        &self.points
+    }
+    /// MP masses [kg] (constant).
+    pub fn masses(&self) -> &[f64] {
+        &self.masses
+    }
+    /// MP volumes [m^D].
+    pub fn volumes(&self) -> &[f64] {
+        &self.volumes
+    }
+    /// MP densities `m_p / v_p` [kg/m^D].
+    pub fn densities(&self) -> Vec<f64> {
+        self.masses
+            .iter()
+            .zip(&self.volumes)
+            .map(|(m, v)| m / v)
+            .collect()
+    }
+    /// Diffusivity [m^2/s].
+    pub fn kappa(&self) -> f64 {
+        self.kappa
+    }
+    /// The container.
+    pub fn container(&self) -> &Container<D> {
+        &self.container
+    }
+    /// The advection field.
+    pub fn advection(&self) -> &Advection<D> {
+        &self.advection
+    }
+    /// The settings.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+    /// The report of the last step (of the initial state before the first).
+    pub fn report(&self) -> &StepReport {
+        &self.report
+    }
+    /// Shape functions at the MPs from the last diffusive step: per MP `p`, the node indices
+    /// and the values and gradients of `N_a(x_p)` (for tests and studies).
+    pub fn shape_functions(&self, p: usize) -> (&[u32], &[f64], &[Vector<D>]) {
+        self.work.shape_functions(p)
+    }
+    /// Lumped nodal masses and nodal fluxes from the last diffusive step.
+    pub fn nodal_mass_and_flux(&self) -> (&[f64], &[Vector<D>]) {
+        (&self.work.nodal_mass, &self.work.flux)
+    }
+
+    /// Sets the diffusivity [m^2/s] (>= 0, finite); applies at the next step.
+    pub fn set_kappa(&mut self, kappa: f64) -> Result<(), SolverError> {
+        check_kappa(kappa)?;
+        if kappa > 0.0 && self.nodes.len() < D + 1 {
+            return Err(SolverError::InvalidDiscretisation(format!(
+                "{} nodes: diffusion needs at least {}",
+                self.nodes.len(),
+                D + 1
+            )));
+        }
+        self.kappa = kappa;
+        self.report.kappa = kappa;
+        Ok(())
+    }
+    /// Sets the advection field; applies at the next step.
+    pub fn set_advection(&mut self, advection: Advection<D>) -> Result<(), SolverError> {
+        advection.validate()?;
+        self.advection = advection;
+        Ok(())
+    }
+    /// Replaces the settings; applies at the next step.
+    pub fn set_settings(&mut self, settings: Settings) -> Result<(), SolverError> {
+        settings.validate()?;
+        if settings.threads != self.settings.threads {
+            self.pool = build_pool(settings.threads)?;
+        }
+        // Shape-function caches depend on gamma and the tolerances: rebuild at the next step.
+        self.work.invalidate();
+        self.settings = settings;
+        Ok(())
+    }
+    /// Back to the initial state (same physics and settings).
+    pub fn reset(&mut self) {
+        let d = &self.initial;
+        self.nodes = d.nodes.clone();
+        self.points = d.points.clone();
+        self.volumes = d.volumes.clone();
+        self.masses = d.volumes.iter().map(|v| self.density0 * v).collect();
+        self.mu = vec![Vector::<D>::zeros(); self.points.len()];
+        self.stretch = vec![Matrix::<D>::identity(); self.points.len()];
+        self.time = 0.0;
+        self.work = stepper::Work::default();
+        self.report = StepReport::default();
+        self.refresh_report();
+    }
+
+    /// Advances the simulation time by exactly `duration` [s] with as many steps as stability
+    /// needs.
+    pub fn advance(&mut self, duration: f64) -> Result<TickReport, SolverError> {
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(SolverError::InvalidSetting {
+                name: "duration",
+                value: duration,
+                limit: "must be finite and >= 0",
+            });
+        }
+        let start = std::time::Instant::now();
+        let target = self.time + duration;
+        let mut substeps = 0;
+        while self.time < target {
+            self.step_until(target)?;
+            substeps += 1;
+        }
+        Ok(TickReport {
+            substeps,
+            wall_seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// One step of the largest stable size.
+    pub fn step(&mut self) -> Result<&StepReport, SolverError> {
+        self.step_until(f64::INFINITY)?;
+        Ok(&self.report)
+    }
+
+    /// One step, not past `t_max`.
+    pub fn step_until(&mut self, t_max: f64) -> Result<&StepReport, SolverError> {
+        let pool = std::sync::Arc::clone(&self.pool);
+        pool.install(|| stepper::step(self, t_max))?;
+        self.refresh_report();
+        Ok(&self.report)
+    }
+
+    /// Recomputes the state-derived report fields.
+    fn refresh_report(&mut self) {
+        let c = self.container.center();
+        let r = &mut self.report;
+        r.time = self.time;
+        r.kappa = self.kappa;
+        r.node_count = self.nodes.len();
+        r.point_count = self.points.len();
+        // Sequential sums in index order: bitwise reproducible.
+        r.total_mass = self.masses.iter().sum();
+        r.mass_drift = (r.total_mass - self.initial_mass) / self.initial_mass;
+        r.occupied_volume = self.volumes.iter().sum();
+        r.mean_density = r.total_mass / r.occupied_volume;
+        r.max_node_radius = self
+            .nodes
+            .iter()
+            .map(|x| (x - c).norm())
+            .fold(0.0, f64::max);
+        r.max_point_radius = self
+            .points
+            .iter()
+            .map(|x| (x - c).norm())
+            .fold(0.0, f64::max);
+        r.second_moment = self
+            .points
+            .iter()
+            .zip(&self.masses)
+            .map(|(x, m)| m * (x - c).norm_squared())
+            .sum();
+        r.points_outside = self
+            .points
+            .iter()
+            .filter(|x| !self.container.contains(x))
+            .count();
+        if r.step == 0 {
+            r.min_det_f = 1.0;
+            r.dt_limit_diffusive = f64::INFINITY;
+            r.dt_limit_advective = f64::INFINITY;
+            r.dt_limit_displacement = f64::INFINITY;
+        }
+    }
+}
+
+fn check_kappa(kappa: f64) -> Result<(), SolverError> {
+    if kappa.is_finite() && kappa >= 0.0 {
+        Ok(())
+    } else {
+        Err(SolverError::InvalidSetting {
+            name: "kappa",
+            value: kappa,
+            limit: "must be finite and >= 0 [m^2/s]",
+        })
+    }
+}
+
+fn build_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, SolverError> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("otm-solver-{i}"))
+        .build()
+        .map(std::sync::Arc::new)
+        .map_err(|e| SolverError::ThreadPool(e.to_string()))
+}
+
+/// Determinant of a 1x1, 2x2 or 3x3 matrix (explicit formulas; nalgebra's generic determinant
+/// needs dimension bounds that a `const D` does not carry).
+pub fn det<const D: usize>(m: &Matrix<D>) -> f64 {
+    match D {
+        1 => m[(0, 0)],
+        2 => m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)],
+        3 => {
+            m[(0, 0)] * (m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)])
+                - m[(0, 1)] * (m[(1, 0)] * m[(2, 2)] - m[(1, 2)] * m[(2, 0)])
+                + m[(0, 2)] * (m[(1, 0)] * m[(2, 1)] - m[(1, 1)] * m[(2, 0)])
+        }
+        _ => unreachable!("the solver is 2-D or 3-D"),
+    }
 }

@@ -1,0 +1,163 @@
+//! The headless runner: a scene to an end time with no network, printing the step report as it
+//! goes and writing the diagnostics time series and the final MP state as CSV.
+
+use std::io::Write;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::cli::HeadlessArgs;
+use crate::config::scene::Scene;
+use crate::solver::{AnySolver, StepReport};
+
+/// Column names of the diagnostics CSV, in order (units in brackets).
+pub const DIAGNOSTICS_COLUMNS: [&str; 24] = [
+    "time [s]",
+    "step",
+    "dt [s]",
+    "dt_limit_diffusive [s]",
+    "dt_limit_displacement [s]",
+    "dt_limit_advective [s]",
+    "h_min [m]",
+    "kappa [m^2/s]",
+    "total_mass [kg]",
+    "mass_drift",
+    "mean_density [kg/m^D]",
+    "occupied_volume [m^D]",
+    "max_node_radius [m]",
+    "max_point_radius [m]",
+    "second_moment [kg m^2]",
+    "min_det_f",
+    "newton_iterations_max",
+    "newton_iterations_mean",
+    "newton_fallbacks",
+    "neighborhood_growths",
+    "rebuilds",
+    "rejected_steps",
+    "points_outside",
+    "wall_time [s]",
+];
+
+fn diagnostics_row(r: &StepReport, wall: f64) -> Vec<String> {
+    vec![
+        format!("{:e}", r.time),
+        r.step.to_string(),
+        format!("{:e}", r.dt),
+        format!("{:e}", r.dt_limit_diffusive),
+        format!("{:e}", r.dt_limit_displacement),
+        format!("{:e}", r.dt_limit_advective),
+        format!("{:e}", r.h_min),
+        format!("{:e}", r.kappa),
+        format!("{:e}", r.total_mass),
+        format!("{:e}", r.mass_drift),
+        format!("{:e}", r.mean_density),
+        format!("{:e}", r.occupied_volume),
+        format!("{:e}", r.max_node_radius),
+        format!("{:e}", r.max_point_radius),
+        format!("{:e}", r.second_moment),
+        format!("{:e}", r.min_det_f),
+        r.newton_iterations_max.to_string(),
+        format!("{:.3}", r.newton_iterations_mean),
+        r.newton_fallbacks.to_string(),
+        r.neighborhood_growths.to_string(),
+        r.rebuilds.to_string(),
+        r.rejected_steps.to_string(),
+        r.points_outside.to_string(),
+        format!("{wall:.6}"),
+    ]
+}
+
+/// One line of the step report for a terminal.
+pub fn report_line(r: &StepReport) -> String {
+    format!(
+        "t={:.5e} step={} dt={:.3e} M={:.12e} rho_mean={:.4e} V={:.4e} r_nodes={:.4} \
+         I2={:.4e} detF_min={:.4} newton={}/{:.2} fallbacks={} rebuilds={} rejected={}",
+        r.time,
+        r.step,
+        r.dt,
+        r.total_mass,
+        r.mean_density,
+        r.occupied_volume,
+        r.max_node_radius,
+        r.second_moment,
+        r.min_det_f,
+        r.newton_iterations_max,
+        r.newton_iterations_mean,
+        r.newton_fallbacks,
+        r.rebuilds,
+        r.rejected_steps
+    )
+}
+
+/// Writes the MP state as CSV.
+pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()> {
+    let snap = solver.snapshot();
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
+    w.write_record(["x [m]", "y [m]", "z [m]", "density [kg/m^D]", "volume [m^D]", "mass [kg]"])?;
+    for i in 0..snap.points.len() {
+        let p = snap.points[i];
+        w.write_record([
+            format!("{:e}", p[0]),
+            format!("{:e}", p[1]),
+            format!("{:e}", p[2]),
+            format!("{:e}", snap.densities[i]),
+            format!("{:e}", snap.volumes[i]),
+            format!("{:e}", snap.masses[i]),
+        ])?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Runs `otm_sim headless`.
+pub fn run(args: &HeadlessArgs) -> Result<()> {
+    let scene = Scene::load(&args.scene)?;
+    let until = match args.until.or(scene.file.end_time) {
+        Some(t) if t.is_finite() && t >= 0.0 => t,
+        Some(t) => bail!("--until must be finite and >= 0 [s], got {t}"),
+        None => bail!("{}: no end time: give --until T or the scene's end_time", args.scene.display()),
+    };
+    let mut solver = scene.build()?;
+    let mut csv = match &args.diagnostics_csv {
+        Some(p) => {
+            let mut w = csv::Writer::from_path(p).with_context(|| format!("cannot create {}", p.display()))?;
+            w.write_record(DIAGNOSTICS_COLUMNS)?;
+            w.write_record(diagnostics_row(solver.report(), 0.0))?;
+            Some(w)
+        }
+        None => None,
+    };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(1000);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {percent:>3}% t={msg} [{elapsed_precise} < {eta}]")
+                .expect("valid template"),
+        );
+        b
+    };
+    let start = std::time::Instant::now();
+    let mut out = std::io::stdout().lock();
+    while solver.time() < until {
+        let r = solver.step_until(until)?.clone();
+        let wall = start.elapsed().as_secs_f64();
+        if let Some(w) = csv.as_mut() {
+            w.write_record(diagnostics_row(&r, wall))?;
+        }
+        if args.report_every > 0 && r.step % args.report_every == 0 {
+            bar.suspend(|| writeln!(out, "{}", report_line(&r)))?;
+        }
+        bar.set_position(((r.time / until.max(f64::MIN_POSITIVE)) * 1000.0) as u64);
+        bar.set_message(format!("{:.4e}", r.time));
+    }
+    bar.finish_and_clear();
+    writeln!(out, "{}", report_line(solver.report()))?;
+    if let Some(mut w) = csv {
+        w.flush()?;
+    }
+    if let Some(p) = &args.final_csv {
+        write_state_csv(p, &solver)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! The applications behind the `otm_sim` binary: the command line, the headless runner (and, in
+//! [`crate::ros`], the node).
+
+pub mod cli;
+pub mod headless;

@@ -1,0 +1,500 @@
+//! Scene files (`config/scenes/*.yaml`): what is simulated. Validated with errors that name the
+//! file, the key and the problem; an impossible scene is refused before anything runs.
+//!
+//! ```yaml
+//! name: expanding_sphere_medium
+//! dimension: 3                  # 2 or 3
+//! container: {type: sphere, center: [0, 0, 0], radius: 7.0}
+//! initial:                      # uniform density in a ball (disc in 2-D)
+//!   center: [0, 0, 0]
+//!   radius: 1.0
+//!   density: 1.0                # [kg/m^D]
+//!   mesh: medium                # coarse | medium | fine (the paper's Table I) | {spacing: 0.1}
+//!   seed: 1
+//! kappa: 1.0                    # [m^2/s]
+//! advection: {type: none}       # none | rigid | swirl
+//! accuracy: balanced            # draft | balanced | precise
+//! solver: {gamma: 1.8}          # optional overrides of the preset, same names as the node's
+//!                               # `solver.*` parameters
+//! end_time: 0.5                 # [s], the headless runner's default --until
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::mesh;
+use crate::solver::advection::Advection;
+use crate::solver::container::Container;
+use crate::solver::{AnySolver, Scheme, Settings, Setup, Solver, SolverError, Vector};
+
+/// A scene file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// YAML syntax, an unknown key or a wrong type.
+    #[error("{path}: {message}")]
+    Parse {
+        /// File.
+        path: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A value out of its range.
+    #[error("{path}: {key}: {problem}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// What is wrong, with the limit.
+        problem: String,
+    },
+    /// The solver refused the scene.
+    #[error("{path}: {source}")]
+    Solver {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        source: SolverError,
+    },
+    /// The mesh could not be built.
+    #[error("{path}: initial.mesh: {message}")]
+    Mesh {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// The scene file's contents.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// Scene name (used for bag names).
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// 2 or 3.
+    pub dimension: u8,
+    /// The domain.
+    pub container: ContainerSpec,
+    /// The initial density and its discretisation.
+    pub initial: InitialSpec,
+    /// Diffusivity [m^2/s].
+    pub kappa: f64,
+    /// Advection field.
+    #[serde(default)]
+    pub advection: AdvectionSpec,
+    /// Accuracy preset.
+    #[serde(default)]
+    pub accuracy: Option<String>,
+    /// Overrides of the preset's settings.
+    #[serde(default)]
+    pub solver: SolverOverrides,
+    /// Default end time of a headless run [s].
+    #[serde(default)]
+    pub end_time: Option<f64>,
+}
+
+/// Container of a scene (`type:` selects).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ContainerSpec {
+    /// No wall.
+    None,
+    /// A sphere (3-D) or disc (2-D).
+    #[serde(alias = "disc")]
+    Sphere {
+        /// Centre [m].
+        center: Vec<f64>,
+        /// Radius [m].
+        radius: f64,
+    },
+    /// Circular cylinder with axis z through the origin (3-D).
+    Cylinder {
+        /// Radius [m].
+        radius: f64,
+        /// Bottom [m].
+        z_min: f64,
+        /// Top [m].
+        z_max: f64,
+    },
+    /// Hollow cylinder with a square (rectangular) cross section, axis z (3-D).
+    SquareRing {
+        /// Inner radius [m].
+        inner_radius: f64,
+        /// Outer radius [m].
+        outer_radius: f64,
+        /// Bottom [m].
+        z_min: f64,
+        /// Top [m].
+        z_max: f64,
+    },
+    /// Annulus (2-D).
+    Annulus {
+        /// Centre [m].
+        center: Vec<f64>,
+        /// Inner radius [m].
+        inner_radius: f64,
+        /// Outer radius [m].
+        outer_radius: f64,
+    },
+    /// Axis-aligned box.
+    Box {
+        /// Lower corner [m].
+        min: Vec<f64>,
+        /// Upper corner [m].
+        max: Vec<f64>,
+    },
+}
+
+/// The initial state: uniform density in a ball (disc in 2-D).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// Ball centre [m].
+    pub center: Vec<f64>,
+    /// Ball radius [m].
+    pub radius: f64,
+    /// Density [kg/m^D].
+    pub density: f64,
+    /// Discretisation.
+    pub mesh: MeshSpec,
+    /// Seed of the mesh's jitter.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// Mesh of the initial ball: a named size of the paper's Table I or a uniform spacing.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum MeshSpec {
+    /// `coarse`, `medium` or `fine`.
+    Named(String),
+    /// Equal surface and interior spacing [m].
+    Uniform {
+        /// Node spacing [m].
+        spacing: f64,
+    },
+}
+
+/// Advection field of a scene.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum AdvectionSpec {
+    /// No field.
+    #[default]
+    None,
+    /// Rigid motion u = omega x (x - c) + v.
+    Rigid {
+        /// Angular velocity [rad/s] (3 components; 2-D uses z).
+        #[serde(default = "zero3")]
+        angular_velocity: Vec<f64>,
+        /// Centre of rotation [m].
+        #[serde(default = "zero3")]
+        center: Vec<f64>,
+        /// Translation velocity [m/s].
+        #[serde(default = "zero3")]
+        velocity: Vec<f64>,
+    },
+    /// LeVeque's time-reversing swirl.
+    Swirl {
+        /// Period T [s]: the flow reverses at T/2 and returns everything at T.
+        period: f64,
+        /// Peak speed scale [m/s].
+        #[serde(default = "one")]
+        amplitude: f64,
+        /// Centre of the swirl box [m].
+        #[serde(default = "zero3")]
+        center: Vec<f64>,
+        /// Half-width of the swirl box [m].
+        scale: f64,
+    },
+}
+
+fn zero3() -> Vec<f64> {
+    vec![0.0; 3]
+}
+fn one() -> f64 {
+    1.0
+}
+
+/// Optional overrides of solver settings (names as the node's `solver.*` parameters).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SolverOverrides {
+    /// See [`Settings::gamma`].
+    pub gamma: Option<f64>,
+    /// See [`Settings::dt_factor`].
+    pub dt_factor: Option<f64>,
+    /// See [`Settings::max_displacement`].
+    pub max_displacement: Option<f64>,
+    /// See [`Settings::courant`].
+    pub courant: Option<f64>,
+    /// See [`Settings::neighbor_tolerance`].
+    pub neighbor_tolerance: Option<f64>,
+    /// See [`Settings::rebuild_tolerance`].
+    pub rebuild_tolerance: Option<f64>,
+    /// `lumped` (the paper's) or `lumped_floor`.
+    pub scheme: Option<String>,
+    /// Floor fraction of `lumped_floor`.
+    pub mass_floor: Option<f64>,
+    /// Worker threads (0: one per core).
+    pub threads: Option<usize>,
+}
+
+impl SolverOverrides {
+    /// Applies the overrides to `s`; errors name the key.
+    pub fn apply(&self, s: &mut Settings) -> Result<(), (String, String)> {
+        macro_rules! set {
+            ($f:ident) => {
+                if let Some(v) = self.$f {
+                    s.$f = v;
+                }
+            };
+        }
+        set!(gamma);
+        set!(dt_factor);
+        set!(max_displacement);
+        set!(courant);
+        set!(neighbor_tolerance);
+        set!(rebuild_tolerance);
+        set!(threads);
+        let floor = self.mass_floor.unwrap_or(match s.scheme {
+            Scheme::LumpedFloor { floor } => floor,
+            Scheme::Lumped => 0.1,
+        });
+        match self.scheme.as_deref() {
+            None => {
+                if let (Some(f), Scheme::LumpedFloor { .. }) = (self.mass_floor, s.scheme) {
+                    s.scheme = Scheme::LumpedFloor { floor: f };
+                }
+            }
+            Some("lumped") => s.scheme = Scheme::Lumped,
+            Some("lumped_floor") => s.scheme = Scheme::LumpedFloor { floor },
+            Some(other) => {
+                return Err((
+                    "solver.scheme".into(),
+                    format!("unknown scheme '{other}' (expected lumped | lumped_floor)"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A loaded, validated scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Where it came from.
+    pub path: PathBuf,
+    /// Its contents.
+    pub file: SceneFile,
+}
+
+impl Scene {
+    /// Reads and validates a scene file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, SceneError> {
+        let path = path.as_ref().to_path_buf();
+        let text = std::fs::read_to_string(&path).map_err(|source| SceneError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Self::from_str(&text, path)
+    }
+
+    /// Parses and validates scene text (`path` names it in errors).
+    pub fn from_str(text: &str, path: PathBuf) -> Result<Self, SceneError> {
+        let file: SceneFile = serde_saphyr::from_str(text).map_err(|e| SceneError::Parse {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let scene = Self { path, file };
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    fn invalid(&self, key: &str, problem: impl Into<String>) -> SceneError {
+        SceneError::Invalid {
+            path: self.path.clone(),
+            key: key.into(),
+            problem: problem.into(),
+        }
+    }
+
+    /// Checks every value that can be checked without building anything.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let f = &self.file;
+        if f.dimension != 2 && f.dimension != 3 {
+            return Err(self.invalid("dimension", format!("must be 2 or 3, got {}", f.dimension)));
+        }
+        if !(f.kappa.is_finite() && f.kappa >= 0.0) {
+            return Err(self.invalid("kappa", format!("must be finite and >= 0 [m^2/s], got {}", f.kappa)));
+        }
+        let i = &f.initial;
+        if !(i.radius.is_finite() && i.radius > 0.0) {
+            return Err(self.invalid(
+                "initial.radius",
+                format!("must be finite and > 0 (an empty region has no material), got {}", i.radius),
+            ));
+        }
+        if !(i.density.is_finite() && i.density > 0.0) {
+            return Err(self.invalid("initial.density", format!("must be finite and > 0, got {}", i.density)));
+        }
+        self.vector("initial.center", &i.center)?;
+        match &i.mesh {
+            MeshSpec::Named(n) if !["coarse", "medium", "fine"].contains(&n.as_str()) => {
+                return Err(self.invalid(
+                    "initial.mesh",
+                    format!("unknown size '{n}' (expected coarse | medium | fine | {{spacing: h}})"),
+                ));
+            }
+            MeshSpec::Uniform { spacing } if !(spacing.is_finite() && *spacing > 0.0 && *spacing < i.radius) => {
+                return Err(self.invalid(
+                    "initial.mesh.spacing",
+                    format!("must be in (0, initial.radius = {}), got {spacing}", i.radius),
+                ));
+            }
+            _ => {}
+        }
+        if let Some(t) = f.end_time
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(self.invalid("end_time", format!("must be finite and >= 0 [s], got {t}")));
+        }
+        let mut settings = self.preset_settings()?;
+        f.solver
+            .apply(&mut settings)
+            .map_err(|(k, p)| self.invalid(&k, p))?;
+        settings
+            .validate()
+            .map_err(|e| self.invalid("solver", e.to_string()))?;
+        Ok(())
+    }
+
+    fn vector(&self, key: &str, v: &[f64]) -> Result<(), SceneError> {
+        let d = self.file.dimension as usize;
+        if v.len() != d && v.len() != 3 {
+            return Err(self.invalid(key, format!("needs {d} components, got {}", v.len())));
+        }
+        if v.iter().any(|c| !c.is_finite()) {
+            return Err(self.invalid(key, "components must be finite"));
+        }
+        Ok(())
+    }
+
+    /// The settings of the scene's accuracy preset (default `balanced`).
+    pub fn preset_settings(&self) -> Result<Settings, SceneError> {
+        let name = self.file.accuracy.as_deref().unwrap_or("balanced");
+        Settings::preset(name).ok_or_else(|| {
+            self.invalid(
+                "accuracy",
+                format!("unknown preset '{name}' (expected draft | balanced | precise)"),
+            )
+        })
+    }
+
+    /// The solver settings: preset, then the scene's overrides.
+    pub fn settings(&self) -> Result<Settings, SceneError> {
+        let mut s = self.preset_settings()?;
+        self.file
+            .solver
+            .apply(&mut s)
+            .map_err(|(k, p)| self.invalid(&k, p))?;
+        Ok(s)
+    }
+
+    /// Builds the solver of this scene.
+    pub fn build(&self) -> Result<AnySolver, SceneError> {
+        match self.file.dimension {
+            2 => Ok(AnySolver::D2(Box::new(self.build_dim::<2>()?))),
+            _ => Ok(AnySolver::D3(Box::new(self.build_dim::<3>()?))),
+        }
+    }
+
+    fn vec_d<const D: usize>(&self, key: &str, v: &[f64]) -> Result<Vector<D>, SceneError> {
+        self.vector(key, v)?;
+        if v.len() > D && v[D..].iter().any(|c| *c != 0.0) {
+            return Err(self.invalid(key, format!("a {D}-D scene takes {D} components")));
+        }
+        Ok(Vector::<D>::from_fn(|i, _| v[i]))
+    }
+
+    /// The container in `D` dimensions.
+    pub fn container<const D: usize>(&self) -> Result<Container<D>, SceneError> {
+        let c = match &self.file.container {
+            ContainerSpec::None => Container::Unbounded,
+            ContainerSpec::Sphere { center, radius } => Container::Ball {
+                center: self.vec_d::<D>("container.center", center)?,
+                radius: *radius,
+            },
+            other => {
+                return Err(self.invalid(
+                    "container.type",
+                    format!("{other:?} is not available in this build"),
+                ));
+            }
+        };
+        c.validate()
+            .map_err(|e| self.invalid("container", e.to_string()))?;
+        Ok(c)
+    }
+
+    /// The advection field in `D` dimensions.
+    pub fn advection<const D: usize>(&self) -> Result<Advection<D>, SceneError> {
+        match &self.file.advection {
+            AdvectionSpec::None => Ok(Advection::None),
+            other => Err(self.invalid(
+                "advection.type",
+                format!("{other:?} is not available in this build"),
+            )),
+        }
+    }
+
+    /// The initial discretisation.
+    pub fn discretisation<const D: usize>(&self) -> Result<crate::solver::Discretisation<D>, SceneError> {
+        let i = &self.file.initial;
+        let center = self.vec_d::<D>("initial.center", &i.center)?;
+        let kind = match &i.mesh {
+            MeshSpec::Named(n) => mesh::BallMesh::Paper(match n.as_str() {
+                "coarse" => mesh::PaperSize::Coarse,
+                "medium" => mesh::PaperSize::Medium,
+                _ => mesh::PaperSize::Fine,
+            }),
+            MeshSpec::Uniform { spacing } => mesh::BallMesh::Uniform { spacing: *spacing },
+        };
+        mesh::ball::<D>(center, i.radius, &kind, i.seed).map_err(|e| SceneError::Mesh {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })
+    }
+
+    fn build_dim<const D: usize>(&self) -> Result<Solver<D>, SceneError> {
+        let setup = Setup {
+            discretisation: self.discretisation::<D>()?,
+            density: self.file.initial.density,
+            kappa: self.file.kappa,
+            container: self.container::<D>()?,
+            advection: self.advection::<D>()?,
+            settings: self.settings()?,
+        };
+        Solver::new(setup).map_err(|source| SceneError::Solver {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}

@@ -1,0 +1,250 @@
+//! Neighbour sets: which nodes enter the shape functions of each material point.
+//!
+//! Storage (compressed adjacency, rebuilt from a kiddo k-d tree):
+//!
+//! ```text
+//!   MP -> nodes (CSR)                      node -> slots (transpose, CSR)
+//!   offsets: [0, k0, k0+k1, ...]           t_offsets: [0, n0, n0+n1, ...]
+//!   nodes:   [a, b, c | d, e | ...]        t_slots:   [s, s', ... | ...]   (ascending slot)
+//!            '-- MP 0 -' '- MP 1 -'         slot s indexes nodes[], and the per-slot
+//!                                           shape function arrays N[s], grad N[s]
+//! ```
+//!
+//! The transpose turns the scatter sums of the lumped mass and the flux (eqs. 42, 45) into gathers,
+//! one task per node, summed in ascending slot order: results do not depend on the thread count.
+//!
+//! The cutoff of MP p is the radius where `exp(-beta_p r^2)` falls to `tolerance`:
+//! `r_p = h_p sqrt(ln(1 / tolerance) / gamma)`, with `h_p` the distance to the k-th nearest node.
+
+use std::num::NonZeroUsize;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+use super::Vector;
+
+/// A k-d tree over node positions.
+pub struct NodeTree<const D: usize> {
+    tree: ImmutableKdTree<f64, D>,
+}
+
+impl<const D: usize> NodeTree<D> {
+    /// Builds the tree (nodes must be finite).
+    pub fn new(nodes: &[Vector<D>]) -> Self {
+        let pts: Vec<[f64; D]> = nodes.iter().map(|x| (*x).into()).collect();
+        let tree = ImmutableKdTree::new_from_slice(&pts).expect("finite node coordinates");
+        Self { tree }
+    }
+
+    /// Indices of the nodes within `radius` of `x` (closed ball), ascending.
+    pub fn within(&self, x: &Vector<D>, radius: f64) -> Vec<u32> {
+        let q: [f64; D] = (*x).into();
+        // kiddo's SquaredEuclidean takes the squared radius.
+        let mut v: Vec<u32> = self
+            .tree
+            .query(&q)
+            .within::<SquaredEuclidean<f64>>(radius * radius)
+            .unsorted()
+            .execute()
+            .into_iter()
+            .map(|r| r.item)
+            .collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// Squared distances to the `n` nearest nodes, ascending.
+    pub fn nearest_sq(&self, x: &Vector<D>, n: usize) -> Vec<f64> {
+        let q: [f64; D] = (*x).into();
+        let n = NonZeroUsize::new(n.max(1)).expect("n >= 1");
+        self.tree
+            .query(&q)
+            .nearest_n::<SquaredEuclidean<f64>>(n)
+            .execute()
+            .into_iter()
+            .map(|r| r.distance)
+            .collect()
+    }
+}
+
+/// The cutoff radius factor `r / h = sqrt(ln(1 / tolerance) / gamma)`.
+pub fn cutoff_factor(gamma: f64, tolerance: f64) -> f64 {
+    ((1.0 / tolerance).ln() / gamma).sqrt()
+}
+
+/// MP -> node adjacency and its transpose.
+#[derive(Clone, Debug, Default)]
+pub struct Adjacency {
+    /// `offsets[p]..offsets[p + 1]` are MP p's slots.
+    pub offsets: Vec<usize>,
+    /// Node index of each slot.
+    pub nodes: Vec<u32>,
+    /// MP index of each slot.
+    pub slot_point: Vec<u32>,
+    /// `t_offsets[a]..t_offsets[a + 1]` index `t_slots`: node a's slots.
+    pub t_offsets: Vec<usize>,
+    /// Slots of each node, ascending.
+    pub t_slots: Vec<u32>,
+}
+
+impl Adjacency {
+    /// Builds from per-MP neighbour lists (each ascending).
+    pub fn from_lists(lists: Vec<Vec<u32>>, node_count: usize) -> Self {
+        let mut offsets = Vec::with_capacity(lists.len() + 1);
+        offsets.push(0);
+        let total: usize = lists.iter().map(Vec::len).sum();
+        let mut nodes = Vec::with_capacity(total);
+        let mut slot_point = Vec::with_capacity(total);
+        for (p, l) in lists.into_iter().enumerate() {
+            slot_point.extend(std::iter::repeat_n(p as u32, l.len()));
+            nodes.extend(l);
+            offsets.push(nodes.len());
+        }
+        // Counting sort by node: slots come out ascending within each node.
+        let mut t_offsets = vec![0usize; node_count + 1];
+        for &a in &nodes {
+            t_offsets[a as usize + 1] += 1;
+        }
+        for a in 0..node_count {
+            t_offsets[a + 1] += t_offsets[a];
+        }
+        let mut fill = t_offsets.clone();
+        let mut t_slots = vec![0u32; nodes.len()];
+        for (s, &a) in nodes.iter().enumerate() {
+            t_slots[fill[a as usize]] = s as u32;
+            fill[a as usize] += 1;
+        }
+        Self {
+            offsets,
+            nodes,
+            slot_point,
+            t_offsets,
+            t_slots,
+        }
+    }
+
+    /// Number of MPs.
+    pub fn point_count(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    /// MP p's neighbour nodes.
+    pub fn of(&self, p: usize) -> &[u32] {
+        &self.nodes[self.offsets[p]..self.offsets[p + 1]]
+    }
+
+    /// Largest neighbourhood size.
+    pub fn max_size(&self) -> usize {
+        (0..self.point_count())
+            .map(|p| self.offsets[p + 1] - self.offsets[p])
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// The local spacing `h_p`: distance from `x` to its `k`-th nearest node among `nbrs`
+/// (`nbrs.len() >= k`), using `buf` as scratch.
+pub fn kth_distance<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    k: usize,
+    buf: &mut Vec<f64>,
+) -> f64 {
+    buf.clear();
+    buf.extend(nbrs.iter().map(|&a| (x - nodes[a as usize]).norm_squared()));
+    let k = k.min(buf.len()).max(1);
+    let (_, kth, _) = buf.select_nth_unstable_by(k - 1, f64::total_cmp);
+    kth.sqrt()
+}
+
+/// Builds the neighbour lists of all MPs from the tree (in parallel, deterministic).
+///
+/// Returns the lists and, per MP, the spacing `h_p` (k-th nearest node distance).
+pub fn build_lists<const D: usize>(
+    tree: &NodeTree<D>,
+    points: &[Vector<D>],
+    k: usize,
+    cutoff_factor: f64,
+) -> (Vec<Vec<u32>>, Vec<f64>) {
+    points
+        .par_iter()
+        .map(|x| {
+            let d2 = tree.nearest_sq(x, k);
+            let h = d2.last().copied().unwrap_or(0.0).sqrt();
+            (tree.within(x, h * cutoff_factor), h)
+        })
+        .unzip()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(nodes: &[Vector<3>], x: &Vector<3>, r: f64) -> Vec<u32> {
+        (0..nodes.len() as u32)
+            .filter(|&a| (nodes[a as usize] - x).norm_squared() <= r * r)
+            .collect()
+    }
+
+    /// Neighbour search against brute force, including nodes placed at 0.9999 r, r and 1.0001 r.
+    #[test]
+    fn within_matches_brute_force_at_the_edge() {
+        let mut nodes = Vec::new();
+        let mut s = 12345u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            nodes.push(Vector::<3>::new(rnd(), rnd(), rnd()));
+        }
+        let x = Vector::<3>::new(0.1, -0.05, 0.2);
+        let r = 0.3;
+        let dir = Vector::<3>::new(1.0, 2.0, -0.5).normalize();
+        // Multiples of r chosen so that x + f r dir is at distance f r to within one ulp; the
+        // brute force decides with the same squared-distance arithmetic as the tree.
+        for f in [0.9999, 1.0, 1.0001] {
+            nodes.push(x + dir * (f * r));
+        }
+        let tree = NodeTree::new(&nodes);
+        for q in [x, Vector::<3>::new(-0.7, 0.4, 0.0), Vector::<3>::new(0.95, 0.95, 0.95)] {
+            assert_eq!(tree.within(&q, r), brute(&nodes, &q, r));
+        }
+        let got = tree.within(&x, r);
+        let n = nodes.len() as u32;
+        assert!(got.contains(&(n - 3)), "0.9999 r must be inside");
+        assert!(!got.contains(&(n - 1)), "1.0001 r must be outside");
+    }
+
+    #[test]
+    fn transpose_is_consistent() {
+        let lists = vec![vec![0, 2, 3], vec![1, 2], vec![0, 3]];
+        let adj = Adjacency::from_lists(lists, 4);
+        for a in 0..4 {
+            for &s in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                assert_eq!(adj.nodes[s as usize] as usize, a);
+            }
+        }
+        assert_eq!(adj.t_slots.len(), adj.nodes.len());
+        assert_eq!(adj.slot_point, vec![0, 0, 0, 1, 1, 2, 2]);
+    }
+
+    #[test]
+    fn nearest_matches_brute_force() {
+        let nodes: Vec<Vector<3>> = (0..200)
+            .map(|i| {
+                let t = i as f64;
+                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
+            })
+            .collect();
+        let tree = NodeTree::new(&nodes);
+        let x = Vector::<3>::new(0.05, 0.1, -0.2);
+        let mut d: Vec<f64> = nodes.iter().map(|n| (n - x).norm_squared()).collect();
+        d.sort_by(f64::total_cmp);
+        assert_eq!(tree.nearest_sq(&x, 4), d[..4].to_vec());
+        let all: Vec<u32> = (0..200).collect();
+        let mut buf = Vec::new();
+        assert_eq!(kth_distance(&x, &nodes, &all, 4, &mut buf), d[3].sqrt());
+    }
+}

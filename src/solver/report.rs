@@ -1,0 +1,90 @@
+//! What a step tells its caller: the step report (diagnostics, status message, CSV time series).
+
+/// Wall-clock seconds spent in each stage of the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Advection by the exact flow map [s].
+    pub advection: f64,
+    /// Neighbour-list rebuilds and nearest-node distances [s].
+    pub neighbors: f64,
+    /// Max-ent shape functions at the MPs [s].
+    pub shape_functions: f64,
+    /// Lumped mass, flux and nodal velocities [s].
+    pub fluxes: f64,
+    /// Node move, projection, MP positions, deformation gradients and volumes [s].
+    pub update: f64,
+}
+
+/// The state of the solver after a step. Counts are cumulative since construction.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepReport {
+    /// Simulation time [s].
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Time step of the last step [s] (0 before the first).
+    pub dt: f64,
+    /// Diffusive limit `c h_min^2 / kappa` [s] (infinite without diffusion).
+    pub dt_limit_diffusive: f64,
+    /// Advective Courant limit [s] (infinite when it does not apply).
+    pub dt_limit_advective: f64,
+    /// Nodal displacement limit [s] (infinite without diffusion).
+    pub dt_limit_displacement: f64,
+    /// Smallest distance between two mass-carrying nodes [m] (eq. 46's Delta x).
+    pub h_min: f64,
+    /// Diffusivity [m^2/s].
+    pub kappa: f64,
+    /// Nodes.
+    pub node_count: usize,
+    /// Material points.
+    pub point_count: usize,
+    /// Total mass `sum m_p` [kg].
+    pub total_mass: f64,
+    /// `(M - M0) / M0` (exactly 0: masses are constant; kept as a check).
+    pub mass_drift: f64,
+    /// Average density `M / sum v_p` [kg/m^D].
+    pub mean_density: f64,
+    /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: FINDINGS trap 11).
+    pub occupied_volume: f64,
+    /// Largest node distance from the container centre [m].
+    pub max_node_radius: f64,
+    /// Largest MP distance from the container centre [m].
+    pub max_point_radius: f64,
+    /// Second moment `sum m_p |x_p - c|^2` about the container centre [kg m^2].
+    pub second_moment: f64,
+    /// Smallest `det F_p` of the last step (1 without diffusion).
+    pub min_det_f: f64,
+    /// Largest Newton iteration count of the last step.
+    pub newton_iterations_max: u32,
+    /// Mean Newton iterations per MP of the last step.
+    pub newton_iterations_mean: f64,
+    /// MPs whose shape functions needed the last-resort fallback (cumulative).
+    pub newton_fallbacks: u64,
+    /// MPs whose neighbourhood had to grow for Newton to converge (cumulative).
+    pub neighborhood_growths: u64,
+    /// Neighbour-list rebuilds (cumulative).
+    pub rebuilds: u64,
+    /// Steps rejected (an MP would have inverted) and redone with a smaller dt (cumulative).
+    pub rejected_steps: u64,
+    /// Steps shortened by the displacement limit after the fact (cumulative).
+    pub shortened_steps: u64,
+    /// Node positions put back on the container wall (cumulative).
+    pub nodes_projected: u64,
+    /// MPs outside the container after the last step.
+    pub points_outside: usize,
+    /// Whether the discretisation under-resolves a concave wall (eqs. 47-48).
+    pub under_resolved: bool,
+    /// Mean neighbours per MP.
+    pub neighbors_mean: f64,
+    /// Stage times of the last step.
+    pub stage_seconds: StageTimes,
+}
+
+/// What [`super::Solver::advance`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TickReport {
+    /// Steps taken to cover the interval.
+    pub substeps: u32,
+    /// Wall-clock time spent [s].
+    pub wall_seconds: f64,
+}

@@ -1,0 +1,155 @@
+//! Accuracy and cost settings of the solver, with their defaults (measured: see `docs/`).
+
+/// How nodal velocities are obtained from the lumped mass and the flux (eqs. 44-45).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Scheme {
+    /// The paper's row-sum lumped mass (eq. 45): `v_a = f_a / M_a` (`v_a = 0` where `M_a = 0`).
+    Lumped,
+    /// Lumped mass with a floor: `v_a = f_a / max(M_a, floor * median_b M_b)`.
+    ///
+    /// Nodes at the front lose their MP support (`M_a -> 0`) while their flux does not vanish as
+    /// fast, so the plain scheme throws them ahead of the material (FINDINGS trap 7) and the
+    /// front MPs over-expand. The floor bounds the velocity of poorly supported nodes by that of
+    /// a node with `floor` times the typical support; it changes nothing where `M_a` is above the
+    /// floor, i.e. in the bulk, and keeps the flux identities (`sum f_a = 0`) untouched since it
+    /// acts on velocities only.
+    LumpedFloor {
+        /// Fraction of the median nodal mass (dimensionless, > 0). 0.1 in the prototype.
+        floor: f64,
+    },
+}
+
+/// Solver settings. Every field has a default that the accuracy tables in `docs/` justify.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// Locality of the max-ent shape functions, `beta = gamma / h^2` (dimensionless, > 0).
+    /// Default 1.8 (best accuracy of 0.5..10 in the prototype; FINDINGS "Locality gamma").
+    pub gamma: f64,
+    /// Which nearest node defines the local spacing `h_p` of an MP (>= 1). Default `D + 1`
+    /// (4th nearest in 3-D): the smallest number of nodes that can enclose a point.
+    pub spacing_neighbor: Option<usize>,
+    /// Neighbour cutoff: nodes with `exp(-beta r^2) < neighbor_tolerance` are dropped
+    /// (dimensionless, in (0, 1)). Default 1e-6.
+    pub neighbor_tolerance: f64,
+    /// Diffusive time-step factor `c` in `dt <= c h_min^2 / kappa` (eq. 46), dimensionless, > 0.
+    /// Default 0.25.
+    pub dt_factor: f64,
+    /// Largest nodal displacement per step as a fraction of the node's nearest-node distance
+    /// (dimensionless, > 0). Default 0.5 (FINDINGS trap 10: the failure mode is a fold after one
+    /// large first step).
+    pub max_displacement: f64,
+    /// Advective Courant number: `dt <= courant * h_min / max |u|` when diffusion and a non-rigid
+    /// field are both active (dimensionless, > 0). Default 0.5.
+    pub courant: f64,
+    /// Rebuild the neighbour lists when the largest stretch since the last rebuild,
+    /// `max_p |F_p^T F_p - I|`, passes this (dimensionless, >= 0; 0 rebuilds every step).
+    /// Default 0.05.
+    pub rebuild_tolerance: f64,
+    /// Mass matrix / velocity scheme. Default [`Scheme::Lumped`] (the paper's).
+    pub scheme: Scheme,
+    /// Newton settings of the shape functions.
+    pub newton: super::max_ent::NewtonSettings,
+    /// Worker threads of the solver's own pool (0: one per core). Results do not depend on it.
+    pub threads: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            gamma: 1.8,
+            spacing_neighbor: None,
+            neighbor_tolerance: 1e-6,
+            dt_factor: 0.25,
+            max_displacement: 0.5,
+            courant: 0.5,
+            rebuild_tolerance: 0.05,
+            scheme: Scheme::Lumped,
+            newton: Default::default(),
+            threads: 0,
+        }
+    }
+}
+
+impl Settings {
+    /// Checks every field; the error names the field and its limit.
+    pub fn validate(&self) -> Result<(), super::SolverError> {
+        use super::SolverError::InvalidSetting as E;
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(E {
+                    name,
+                    value: v,
+                    limit: "must be finite and > 0",
+                })
+            }
+        };
+        pos("gamma", self.gamma)?;
+        pos("dt_factor", self.dt_factor)?;
+        pos("max_displacement", self.max_displacement)?;
+        pos("courant", self.courant)?;
+        pos("newton.tolerance", self.newton.tolerance)?;
+        if !(self.neighbor_tolerance > 0.0 && self.neighbor_tolerance < 1.0) {
+            return Err(E {
+                name: "neighbor_tolerance",
+                value: self.neighbor_tolerance,
+                limit: "must be in (0, 1)",
+            });
+        }
+        if !(self.rebuild_tolerance.is_finite() && self.rebuild_tolerance >= 0.0) {
+            return Err(E {
+                name: "rebuild_tolerance",
+                value: self.rebuild_tolerance,
+                limit: "must be finite and >= 0",
+            });
+        }
+        if let Scheme::LumpedFloor { floor } = self.scheme {
+            pos("scheme.floor", floor)?;
+        }
+        if self.spacing_neighbor == Some(0) {
+            return Err(E {
+                name: "spacing_neighbor",
+                value: 0.0,
+                limit: "must be >= 1",
+            });
+        }
+        if self.newton.max_iterations == 0 {
+            return Err(E {
+                name: "newton.max_iterations",
+                value: 0.0,
+                limit: "must be >= 1",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Names of the accuracy presets, cheapest first.
+pub const PRESETS: [&str; 3] = ["draft", "balanced", "precise"];
+
+impl Settings {
+    /// The settings of a named accuracy preset (`draft`, `balanced`, `precise`), or None.
+    ///
+    /// Chosen from the measured speed/accuracy map (docs/accuracy.md): `draft` takes large steps
+    /// with the paper's scheme; `balanced` is the default; `precise` takes small steps and the
+    /// mass floor that removes the front's runaway nodes.
+    pub fn preset(name: &str) -> Option<Self> {
+        let base = Self::default();
+        match name {
+            "draft" => Some(Self {
+                dt_factor: 0.5,
+                rebuild_tolerance: 0.3,
+                ..base
+            }),
+            "balanced" => Some(base),
+            "precise" => Some(Self {
+                dt_factor: 0.1,
+                rebuild_tolerance: 0.0,
+                scheme: Scheme::LumpedFloor { floor: 0.1 },
+                ..base
+            }),
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,693 @@
+//! One step of the scheme: Algorithm 1 of the seed paper with the lumped mass of eq. 45.
+//!
+//! ```text
+//!  1  advect nodes and MPs by the exact flow map chi_{t -> t+dt} (eqs. 12-14)   [if a field]
+//!  2  N_a(x_p), grad N_a(x_p): max-ent shape functions at the advected MPs       [max_ent.rs]
+//!  3  M_a = sum_p m_p N_a(x_p) (eq. 45),  f_a = kappa sum_p m_p grad N_a(x_p) (eq. 42)
+//!  4  v_a = f_a / M_a (eq. 44, lumped; or with a floor on M_a, see Scheme)
+//!  5  dt = min(c h_min^2 / kappa (eq. 46), displacement limit, Courant limit, time left)
+//!  6  x_a <- P(x_a + dt v_a), P the projection onto the container (Neumann condition, Sec. 3)
+//!  7  incremental MP update with dx_a = (new - old) x_a  (FINDINGS trap 6: the literal eq. 31
+//!     leaks the Newton residual into every step):
+//!        x_p += sum_a N_a(x_p) dx_a
+//!        F_p  = I + sum_a dx_a (x) grad N_a(x_p),   v_p *= det F_p          (Algorithm 1, 5-6)
+//!  8  any det F_p <= 0 or non-finite value: reject, halve dt, redo from 1
+//! ```
+//!
+//! Everything is computed into fresh arrays and committed only when the step is accepted, so a
+//! rejected or failed step leaves the state as it was.
+//!
+//! Parallel loops write each output from exactly one task (MPs in stage 2 and 7, nodes in 3-6);
+//! the scatter sums of stage 3 are gathers over the transposed adjacency in ascending slot order.
+//! Reductions are sequential or order-independent (min/max). Results are bitwise independent of
+//! the thread count.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use super::max_ent::{self, Outcome, Scratch};
+use super::neighbors::{self, Adjacency, NodeTree};
+use super::{Matrix, Scheme, Solver, SolverError, Vector};
+
+/// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
+/// carrying mass for the time-step limits: they are the massless runaway nodes of the front
+/// (FINDINGS trap 7), which no MP sees, and whose spacing says nothing about the material.
+const CARRYING_FRACTION: f64 = 1e-3;
+
+/// Attempts per step before giving up (each halves dt: 2^-40 of the first try).
+const MAX_ATTEMPTS: u32 = 40;
+
+/// Caches of the diffusive stage, rebuilt as needed.
+#[derive(Default)]
+pub(super) struct Work<const D: usize> {
+    adjacency: Adjacency,
+    valid: bool,
+    shape_n: Vec<f64>,
+    shape_grad: Vec<Vector<D>>,
+    pub(super) nodal_mass: Vec<f64>,
+    pub(super) flux: Vec<Vector<D>>,
+    /// Estimates from the last accepted step, for the next step's first dt.
+    dt_diffusive: Option<f64>,
+    dt_displacement: Option<f64>,
+}
+
+impl<const D: usize> Work<D> {
+    pub(super) fn invalidate(&mut self) {
+        self.valid = false;
+        self.dt_diffusive = None;
+        self.dt_displacement = None;
+    }
+
+    pub(super) fn shape_functions(&self, p: usize) -> (&[u32], &[f64], &[Vector<D>]) {
+        if !self.valid || p >= self.adjacency.point_count() || self.shape_n.is_empty() {
+            return (&[], &[], &[]);
+        }
+        let r = self.adjacency.offsets[p]..self.adjacency.offsets[p + 1];
+        (
+            &self.adjacency.nodes[r.clone()],
+            &self.shape_n[r.clone()],
+            &self.shape_grad[r],
+        )
+    }
+}
+
+pub(super) fn step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
+    let remaining = t_max - s.time;
+    if remaining <= 0.0 {
+        return Ok(());
+    }
+    if s.kappa > 0.0 {
+        diffusive_step(s, t_max)
+    } else if !s.advection.is_none() {
+        advective_step(s, t_max)
+    } else if remaining.is_finite() {
+        // Nothing moves: time passes.
+        s.time = t_max;
+        s.report.step += 1;
+        s.report.dt = remaining;
+        Ok(())
+    } else {
+        Err(SolverError::InvalidSetting {
+            name: "kappa",
+            value: 0.0,
+            limit: "nothing to step without diffusion or advection: give an end time (advance)",
+        })
+    }
+}
+
+/// kappa = 0: the exact flow map alone, in one step to `t_max` (no shape functions at all).
+fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
+    let t0 = s.time;
+    let dt = if t_max.is_finite() {
+        t_max - t0
+    } else {
+        // An open-ended step: a Courant step on the mean spacing keeps snapshots meaningful.
+        let tree = NodeTree::new(&s.nodes);
+        let spacing = node_spacing(&tree, &s.nodes);
+        let h = median(spacing.iter().copied().filter(|h| h.is_finite()));
+        let speed = s.advection.max_speed(
+            &s.container.center(),
+            s.report.max_node_radius.max(s.report.max_point_radius),
+            t0,
+        );
+        if speed > 0.0 && h > 0.0 {
+            s.settings.courant * h / speed
+        } else {
+            return Err(SolverError::InvalidSetting {
+                name: "advection",
+                value: speed,
+                limit: "field has no speed and kappa = 0: give an end time (advance)",
+            });
+        }
+    };
+    let t1 = t0 + dt;
+    let started = Instant::now();
+    let rigid = s.advection.is_rigid();
+    let (nodes, _) = advect(&s.advection, &s.nodes, t0, t1, false);
+    let (points, jac) = advect(&s.advection, &s.points, t0, t1, !rigid);
+    check_finite(&nodes, &points).map_err(|reason| SolverError::StepFailed {
+        step: s.report.step,
+        time: t0,
+        attempts: 1,
+        dt,
+        reason,
+    })?;
+    s.nodes = nodes;
+    s.points = points;
+    if let Some(j) = jac {
+        // A non-rigid incompressible field: volumes follow det of the integrated Jacobian.
+        for (v, (det, f)) in s.volumes.iter_mut().zip(j) {
+            *v *= det;
+            let _ = f;
+        }
+    }
+    s.time = if t_max.is_finite() { t_max } else { t1 };
+    let r = &mut s.report;
+    r.step += 1;
+    r.dt = dt;
+    r.min_det_f = 1.0;
+    r.dt_limit_diffusive = f64::INFINITY;
+    r.dt_limit_displacement = f64::INFINITY;
+    r.dt_limit_advective = f64::INFINITY;
+    r.stage_seconds = super::StageTimes {
+        advection: started.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    Ok(())
+}
+
+/// Advects `xs` by the flow map; with `jacobians`, also returns det of each point's Jacobian and
+/// the Jacobian itself.
+#[allow(clippy::type_complexity)]
+fn advect<const D: usize>(
+    field: &super::advection::Advection<D>,
+    xs: &[Vector<D>],
+    t0: f64,
+    t1: f64,
+    jacobians: bool,
+) -> (Vec<Vector<D>>, Option<Vec<(f64, Matrix<D>)>>) {
+    let mapped: Vec<(Vector<D>, Matrix<D>)> =
+        xs.par_iter().map(|x| field.flow_map(x, t0, t1)).collect();
+    let jac = jacobians.then(|| mapped.iter().map(|(_, j)| (super::det(j), *j)).collect());
+    (mapped.into_iter().map(|(x, _)| x).collect(), jac)
+}
+
+fn check_finite<const D: usize>(nodes: &[Vector<D>], points: &[Vector<D>]) -> Result<(), String> {
+    if let Some(i) = nodes.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+        return Err(format!("node {i} has a non-finite position"));
+    }
+    if let Some(p) = points.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+        return Err(format!("material point {p} has a non-finite position"));
+    }
+    Ok(())
+}
+
+/// Nearest distinct-node distance of every node [m] (infinite for an isolated node).
+/// Coincident nodes (closer than 1e-12 of the spacing) are skipped: FINDINGS "coincident nodes":
+/// eq. 46 on twins gives dt = 0.
+fn node_spacing<const D: usize>(tree: &NodeTree<D>, nodes: &[Vector<D>]) -> Vec<f64> {
+    nodes
+        .par_iter()
+        .map(|x| {
+            let mut n = 2;
+            loop {
+                let d2 = tree.nearest_sq(x, n.min(nodes.len()));
+                let far = d2.last().copied().unwrap_or(0.0);
+                if let Some(d) = d2.iter().find(|&&d| d > 1e-24 * far.max(f64::MIN_POSITIVE)) {
+                    return d.sqrt();
+                }
+                if n >= nodes.len() {
+                    return f64::INFINITY;
+                }
+                n *= 2;
+            }
+        })
+        .collect()
+}
+
+fn median(it: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = it.collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+/// Max-ent evaluation of every MP into per-slot arrays.
+struct ShapeStage<const D: usize> {
+    n: Vec<f64>,
+    grad: Vec<Vector<D>>,
+    mu: Vec<Vector<D>>,
+    h: Vec<f64>,
+    outcomes: Vec<Outcome>,
+}
+
+fn shape_stage<const D: usize>(
+    s: &Solver<D>,
+    adj: &Adjacency,
+    nodes: &[Vector<D>],
+    points: &[Vector<D>],
+    mu0: &[Vector<D>],
+) -> ShapeStage<D> {
+    let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
+    let total = adj.nodes.len();
+    let mut n = vec![0.0; total];
+    let mut grad = vec![Vector::<D>::zeros(); total];
+    // Per-MP disjoint output slices.
+    let mut slices: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(points.len());
+    {
+        let (mut rn, mut rg) = (&mut n[..], &mut grad[..]);
+        for p in 0..points.len() {
+            let len = adj.offsets[p + 1] - adj.offsets[p];
+            let (a, b) = rn.split_at_mut(len);
+            let (c, d) = rg.split_at_mut(len);
+            slices.push((a, c));
+            rn = b;
+            rg = d;
+        }
+    }
+    let gamma = s.settings.gamma;
+    let newton = s.settings.newton;
+    let results: Vec<(Vector<D>, f64, Outcome)> = slices
+        .into_par_iter()
+        .enumerate()
+        .map_init(
+            || (Scratch::<D>::default(), Vec::new()),
+            |(scratch, buf), (p, (n_out, g_out))| {
+                let nbrs = adj.of(p);
+                let x = &points[p];
+                let h = neighbors::kth_distance(x, nodes, nbrs, k, buf);
+                let mut mu = mu0[p];
+                let out = max_ent::evaluate(
+                    x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
+                );
+                (mu, h, out)
+            },
+        )
+        .collect();
+    let mut mu = Vec::with_capacity(points.len());
+    let mut h = Vec::with_capacity(points.len());
+    let mut outcomes = Vec::with_capacity(points.len());
+    for (m, hh, o) in results {
+        mu.push(m);
+        h.push(hh);
+        outcomes.push(o);
+    }
+    ShapeStage {
+        n,
+        grad,
+        mu,
+        h,
+        outcomes,
+    }
+}
+
+/// Rebuilds the neighbour lists from a tree over `nodes`.
+fn rebuild<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
+    let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
+    let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
+    let (lists, _) = neighbors::build_lists(tree, &s.points, k, factor);
+    s.work.adjacency = Adjacency::from_lists(lists, s.nodes.len());
+    s.work.valid = true;
+    for f in &mut s.stretch {
+        *f = Matrix::<D>::identity();
+    }
+    s.report.rebuilds += 1;
+}
+
+/// Largest `|F^T F - I|` (Frobenius) over the MPs: the distortion of the neighbourhoods since
+/// the last rebuild, blind to rigid rotations.
+fn max_distortion<const D: usize>(stretch: &[Matrix<D>]) -> f64 {
+    stretch
+        .par_iter()
+        .map(|f| (f.transpose() * f - Matrix::<D>::identity()).norm())
+        .reduce(|| 0.0, f64::max)
+}
+
+fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
+    let mut times = super::StageTimes::default();
+    let t0 = s.time;
+    let remaining = t_max - t0;
+    let advecting = !s.advection.is_none();
+    let rigid = s.advection.is_rigid();
+
+    // Neighbour lists: rebuild when invalid or too distorted. The tree of the current nodes also
+    // gives the node spacings of the time-step limits.
+    let started = Instant::now();
+    let tree = NodeTree::new(&s.nodes);
+    if !s.work.valid
+        || s.work.adjacency.point_count() != s.points.len()
+        || max_distortion(&s.stretch) > s.settings.rebuild_tolerance
+    {
+        rebuild(s, &tree);
+    }
+    let spacing = node_spacing(&tree, &s.nodes);
+    times.neighbors = started.elapsed().as_secs_f64();
+
+    // Courant limit of a non-rigid field (rigid motions commute with the diffusive step up to
+    // the wall and are exact for any dt; FINDINGS: rotation + diffusion = diffusion alone to 4e-15).
+    let dt_adv = if advecting && !rigid {
+        let h_med = median(spacing.iter().copied().filter(|h| h.is_finite()));
+        let speed = s.advection.max_speed(
+            &s.container.center(),
+            s.report.max_node_radius.max(s.report.max_point_radius),
+            t0,
+        );
+        if speed > 0.0 {
+            s.settings.courant * h_med / speed
+        } else {
+            f64::INFINITY
+        }
+    } else {
+        f64::INFINITY
+    };
+
+    let mut dt = remaining.min(dt_adv);
+    if let Some(d) = s.work.dt_diffusive {
+        dt = dt.min(d);
+    }
+    if let Some(d) = s.work.dt_displacement {
+        // Velocities change little from step to step: allow 25 % growth of the last limit.
+        dt = dt.min(1.25 * d);
+    }
+
+    let mut attempts = 0;
+    let mut last_reason = String::new();
+    loop {
+        attempts += 1;
+        if attempts > MAX_ATTEMPTS || !(dt > 0.0) {
+            return Err(SolverError::StepFailed {
+                step: s.report.step,
+                time: t0,
+                attempts: attempts - 1,
+                dt,
+                reason: last_reason,
+            });
+        }
+        // 1. Advection.
+        let started = Instant::now();
+        let (adv_nodes, adv_points, adv_jac) = if advecting {
+            let (n, _) = advect(&s.advection, &s.nodes, t0, t0 + dt, false);
+            let (p, j) = advect(&s.advection, &s.points, t0, t0 + dt, !rigid);
+            (n, p, j)
+        } else {
+            (s.nodes.clone(), s.points.clone(), None)
+        };
+        if let Err(reason) = check_finite(&adv_nodes, &adv_points) {
+            last_reason = reason;
+            dt *= 0.5;
+            s.report.rejected_steps += 1;
+            continue;
+        }
+        times.advection += started.elapsed().as_secs_f64();
+
+        // 2. Shape functions.
+        let started = Instant::now();
+        let mut shape = shape_stage(s, &s.work.adjacency, &adv_nodes, &adv_points, &s.mu);
+        let failed: Vec<usize> = (0..adv_points.len())
+            .filter(|&p| !shape.outcomes[p].converged)
+            .collect();
+        if !failed.is_empty() {
+            shape = fallback(s, &adv_nodes, &adv_points, shape, &failed)?;
+        }
+        times.shape_functions += started.elapsed().as_secs_f64();
+
+        // 3-4. Lumped mass, flux, velocities.
+        let started = Instant::now();
+        let adj = &s.work.adjacency;
+        let kappa = s.kappa;
+        let masses = &s.masses;
+        let (nodal_mass, flux): (Vec<f64>, Vec<Vector<D>>) = (0..adv_nodes.len())
+            .into_par_iter()
+            .map(|a| {
+                let mut m = 0.0;
+                let mut f = Vector::<D>::zeros();
+                for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                    let slot = slot as usize;
+                    let mp = masses[adj.slot_point[slot] as usize];
+                    m += mp * shape.n[slot];
+                    f += shape.grad[slot] * (mp * kappa);
+                }
+                (m, f)
+            })
+            .unzip();
+        let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
+        times.fluxes += started.elapsed().as_secs_f64();
+
+        // 5. Time-step limits from the nodes that carry mass.
+        let mean_mass = s.report.total_mass / adv_nodes.len() as f64;
+        let carrying = |a: usize| nodal_mass[a] > CARRYING_FRACTION * mean_mass;
+        let h_min = (0..adv_nodes.len())
+            .filter(|&a| carrying(a))
+            .map(|a| spacing[a])
+            .fold(f64::INFINITY, f64::min);
+        let dt_diff = s.settings.dt_factor * h_min * h_min / kappa;
+        let dt_disp = (0..adv_nodes.len())
+            .filter(|&a| carrying(a))
+            .map(|a| {
+                let v = velocity[a].norm();
+                if v > 0.0 {
+                    s.settings.max_displacement * spacing[a] / v
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .fold(f64::INFINITY, f64::min);
+        let allowed = dt_diff.min(dt_disp);
+        if dt > allowed * (1.0 + 1e-12) {
+            if advecting {
+                // The advected state was for the longer dt: redo it.
+                dt = allowed;
+                s.report.shortened_steps += 1;
+                continue;
+            }
+            // Without advection the velocities do not depend on dt: just take the shorter step.
+            dt = allowed;
+        }
+
+        // 6. Nodes.
+        let started = Instant::now();
+        let container = &s.container;
+        let moved: Vec<(Vector<D>, bool)> = adv_nodes
+            .par_iter()
+            .zip(&velocity)
+            .map(|(x, v)| {
+                let trial = x + v * dt;
+                let p = container.project(&trial);
+                let projected = p != trial;
+                (p, projected)
+            })
+            .collect();
+        let projected = moved.iter().filter(|m| m.1).count() as u64;
+        let new_nodes: Vec<Vector<D>> = moved.into_iter().map(|m| m.0).collect();
+        let dx: Vec<Vector<D>> = new_nodes
+            .iter()
+            .zip(&adv_nodes)
+            .map(|(n, o)| n - o)
+            .collect();
+
+        // 7. MPs: incremental update.
+        let adj = &s.work.adjacency;
+        let updated: Vec<(Vector<D>, Matrix<D>, f64)> = (0..adv_points.len())
+            .into_par_iter()
+            .map(|p| {
+                let r = adj.offsets[p]..adj.offsets[p + 1];
+                let mut disp = Vector::<D>::zeros();
+                let mut f = Matrix::<D>::identity();
+                for slot in r {
+                    let d = dx[adj.nodes[slot] as usize];
+                    disp += d * shape.n[slot];
+                    f += d * shape.grad[slot].transpose();
+                }
+                (adv_points[p] + disp, f, super::det(&f))
+            })
+            .collect();
+        times.update += started.elapsed().as_secs_f64();
+
+        // 8. Accept or reject.
+        let bad = updated
+            .iter()
+            .position(|(x, _, det)| !(*det > 0.0) || x.iter().any(|c| !c.is_finite()));
+        if let Some(p) = bad {
+            last_reason = format!(
+                "material point {p} would invert (det F = {:e}) at dt = {dt:e} s",
+                updated[p].2
+            );
+            dt *= 0.5;
+            s.report.rejected_steps += 1;
+            continue;
+        }
+
+        // Commit.
+        let mut min_det = f64::INFINITY;
+        let adv_f: Option<Vec<Matrix<D>>> = adv_jac.as_ref().map(|j| j.iter().map(|x| x.1).collect());
+        for (p, (x, f, det)) in updated.into_iter().enumerate() {
+            s.points[p] = x;
+            let mut v = s.volumes[p] * det;
+            let mut fa = Matrix::<D>::identity();
+            if let Some(j) = &adv_jac {
+                v *= j[p].0;
+                fa = j[p].1;
+            }
+            s.volumes[p] = v;
+            s.stretch[p] = if let Some(af) = &adv_f {
+                let _ = fa;
+                f * af[p] * s.stretch[p]
+            } else {
+                f * s.stretch[p]
+            };
+            min_det = min_det.min(det);
+        }
+        s.nodes = new_nodes;
+        s.mu = shape.mu;
+        s.time = if dt >= remaining { t_max } else { t0 + dt };
+
+        let iters: u64 = shape.outcomes.iter().map(|o| o.iterations as u64).sum();
+        let r = &mut s.report;
+        r.step += 1;
+        r.dt = dt;
+        r.dt_limit_diffusive = dt_diff;
+        r.dt_limit_displacement = dt_disp;
+        r.dt_limit_advective = dt_adv;
+        r.h_min = h_min;
+        r.min_det_f = min_det;
+        r.nodes_projected += projected;
+        r.newton_iterations_max = shape.outcomes.iter().map(|o| o.iterations).max().unwrap_or(0);
+        r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
+        r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
+        r.under_resolved = s
+            .container
+            .min_concave_radius()
+            .is_some_and(|rc| h_min > 0.5 * rc || kappa * dt > 0.05 * rc * rc);
+        r.stage_seconds = times;
+        s.work.shape_n = shape.n;
+        s.work.shape_grad = shape.grad;
+        s.work.nodal_mass = nodal_mass;
+        s.work.flux = flux;
+        s.work.dt_diffusive = Some(dt_diff);
+        s.work.dt_displacement = Some(dt_disp);
+        let _ = last_reason;
+        return Ok(());
+    }
+}
+
+/// Nodal velocities from the lumped mass and the flux (eqs. 44-45).
+fn velocities<const D: usize>(
+    scheme: &Scheme,
+    nodal_mass: &[f64],
+    flux: &[Vector<D>],
+) -> Vec<Vector<D>> {
+    let floor = match *scheme {
+        Scheme::Lumped => 0.0,
+        Scheme::LumpedFloor { floor } => {
+            floor * median(nodal_mass.iter().copied().filter(|m| *m > 0.0))
+        }
+    };
+    nodal_mass
+        .par_iter()
+        .zip(flux)
+        .map(|(m, f)| {
+            // A node that no MP sees has M_a = 0 and f_a = 0: it stays (not 0/0).
+            if *m > 0.0 {
+                f / m.max(floor)
+            } else {
+                Vector::<D>::zeros()
+            }
+        })
+        .collect()
+}
+
+/// Shape functions for the MPs whose Newton solve failed (FINDINGS "MP outside the nodal hull"):
+/// (1) grow the neighbourhood (radius x2, x4) and retry; this fixed every case met in runs;
+/// (2) only then evaluate at `x* = c + s (x - c)`, with c the centroid of the neighbours and the
+/// largest s in [0, 1] for which Newton converges (bisection), and use those shape functions in
+/// the incremental update: an affine extrapolation of the step map that keeps consistency.
+fn fallback<const D: usize>(
+    s: &mut Solver<D>,
+    nodes: &[Vector<D>],
+    points: &[Vector<D>],
+    shape: ShapeStage<D>,
+    failed: &[usize],
+) -> Result<ShapeStage<D>, SolverError> {
+    let tree = NodeTree::new(nodes);
+    let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
+    let gamma = s.settings.gamma;
+    let newton = s.settings.newton;
+    let mut lists: Vec<Vec<u32>> = (0..points.len())
+        .map(|p| s.work.adjacency.of(p).to_vec())
+        .collect();
+    let mut scratch = Scratch::<D>::default();
+    let mut grew = false;
+    let mut still_failed = Vec::new();
+    for &p in failed {
+        let x = &points[p];
+        let h = shape.h[p];
+        let mut fixed = false;
+        for g in 1..=2 {
+            let list = tree.within(x, h * factor * f64::from(1u32 << g));
+            if list.len() <= lists[p].len() {
+                continue;
+            }
+            let mut n = vec![0.0; list.len()];
+            let mut gr = vec![Vector::<D>::zeros(); list.len()];
+            let mut mu = Vector::<D>::zeros();
+            let out = max_ent::evaluate(
+                x, nodes, &list, h, gamma, &newton, &mut mu, &mut n, &mut gr, &mut scratch,
+            );
+            if out.converged {
+                lists[p] = list;
+                fixed = true;
+                break;
+            }
+        }
+        if fixed {
+            s.report.neighborhood_growths += 1;
+            grew = true;
+        } else {
+            still_failed.push(p);
+        }
+    }
+    let mut shape = if grew {
+        s.work.adjacency = Adjacency::from_lists(lists, nodes.len());
+        shape_stage(s, &s.work.adjacency, nodes, points, &shape.mu)
+    } else {
+        shape
+    };
+    for p in still_failed {
+        if shape.outcomes[p].converged {
+            continue;
+        }
+        let nbrs = s.work.adjacency.of(p).to_vec();
+        let x = points[p];
+        let h = shape.h[p];
+        let c = nbrs
+            .iter()
+            .fold(Vector::<D>::zeros(), |acc, &a| acc + nodes[a as usize])
+            / nbrs.len().max(1) as f64;
+        let k = nbrs.len();
+        let mut best: Option<(Vec<f64>, Vec<Vector<D>>, Vector<D>)> = None;
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        // s = 0 (the centroid) must work for a non-degenerate neighbourhood.
+        for it in 0..32 {
+            let sv = if it == 0 { 0.0 } else { 0.5 * (lo + hi) };
+            let xs = c + (x - c) * sv;
+            let mut n = vec![0.0; k];
+            let mut gr = vec![Vector::<D>::zeros(); k];
+            let mut mu = Vector::<D>::zeros();
+            let out = max_ent::evaluate(
+                &xs, nodes, &nbrs, h, gamma, &newton, &mut mu, &mut n, &mut gr, &mut scratch,
+            );
+            if out.converged {
+                best = Some((n, gr, mu));
+                lo = sv;
+            } else if it == 0 {
+                break;
+            } else {
+                hi = sv;
+            }
+        }
+        let Some((n, gr, mu)) = best else {
+            return Err(SolverError::StepFailed {
+                step: s.report.step,
+                time: s.time,
+                attempts: 1,
+                dt: 0.0,
+                reason: format!(
+                    "shape functions of material point {p} failed even at the centroid of its {k} \
+                     neighbours (degenerate neighbourhood; residual {:e} after {} iterations)",
+                    shape.outcomes[p].residual, shape.outcomes[p].iterations
+                ),
+            });
+        };
+        let off = s.work.adjacency.offsets[p];
+        shape.n[off..off + k].copy_from_slice(&n);
+        shape.grad[off..off + k].copy_from_slice(&gr);
+        shape.mu[p] = mu;
+        shape.outcomes[p].converged = true;
+        s.report.newton_fallbacks += 1;
+    }
+    Ok(shape)
+}

@@ -1,0 +1,232 @@
+//! The solver's exact invariants and robustness (issue 2). Accuracy against exact solutions is in
+//! `accuracy.rs`.
+
+use otm_sim::mesh::{self, BallMesh, PaperSize};
+use otm_sim::solver::{advection::Advection, container::Container, *};
+
+pub fn ball3(kind: BallMesh) -> Discretisation<3> {
+    mesh::ball::<3>(Vector::<3>::zeros(), 1.0, &kind, 1).expect("mesh")
+}
+
+pub fn sphere_setup(disc: Discretisation<3>, kappa: f64, settings: Settings) -> Setup<3> {
+    Setup {
+        discretisation: disc,
+        density: 1.0,
+        kappa,
+        container: Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius: 7.0,
+        },
+        advection: Advection::None,
+        settings,
+    }
+}
+
+fn solver(kind: BallMesh, kappa: f64, settings: Settings) -> Solver<3> {
+    Solver::new(sphere_setup(ball3(kind), kappa, settings)).expect("valid setup")
+}
+
+#[test]
+fn mass_is_bitwise_constant() {
+    let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, Settings::default());
+    let m0: Vec<f64> = s.masses().to_vec();
+    let total0 = s.report().total_mass;
+    s.advance(0.3).unwrap();
+    assert!(s.report().step > 10);
+    assert_eq!(s.masses(), &m0[..]);
+    assert_eq!(s.report().total_mass, total0);
+    assert_eq!(s.report().mass_drift, 0.0);
+}
+
+/// sum_a f_a = 0 and sum_a x_a . f_a = d kappa M hold for any mass matrix: they follow from
+/// sum_a grad N_a = 0 and sum_a x_a (x) grad N_a = I at every MP.
+#[test]
+fn flux_identities() {
+    let disc = ball3(BallMesh::Paper(PaperSize::Medium));
+    let nodes0 = disc.nodes.clone();
+    let kappa = 0.7;
+    let mut s = Solver::new(sphere_setup(disc, kappa, Settings::default())).unwrap();
+    let total = s.report().total_mass;
+    s.step().unwrap();
+    let (m, f) = s.nodal_mass_and_flux();
+    let sum_f: Vector<3> = f.iter().sum();
+    let scale: f64 = f.iter().map(|x| x.norm()).sum();
+    let virial: f64 = nodes0.iter().zip(f).map(|(x, f)| x.dot(f)).sum();
+    let sum_m: f64 = m.iter().sum();
+    // Round-off: sums of ~1e4 terms of magnitude `scale / N`; the Newton residual 1e-12 enters
+    // the consistency of grad N at 1e-10 (see max_ent's tests).
+    assert!(sum_f.norm() <= 1e-12 * scale, "sum f = {sum_f:?}, scale {scale}");
+    assert!(
+        (virial - 3.0 * kappa * total).abs() <= 1e-9 * 3.0 * kappa * total,
+        "sum x.f = {virial}, 3 kappa M = {}",
+        3.0 * kappa * total
+    );
+    assert!((sum_m - total).abs() <= 1e-12 * total, "sum M_a = {sum_m} vs M = {total}");
+}
+
+#[test]
+fn kappa_zero_moves_nothing() {
+    let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let mut s = Solver::new(sphere_setup(disc.clone(), 0.0, Settings::default())).unwrap();
+    for _ in 0..20 {
+        s.advance(0.05).unwrap();
+    }
+    assert_eq!(s.nodes(), &disc.nodes[..]);
+    assert_eq!(s.points(), &disc.points[..]);
+    assert_eq!(s.volumes(), &disc.volumes[..]);
+    assert!((s.time() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let run = |threads| {
+        let settings = Settings {
+            threads,
+            rebuild_tolerance: 0.1,
+            ..Settings::default()
+        };
+        let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
+        s.advance(0.2).unwrap();
+        (s.nodes().to_vec(), s.points().to_vec(), s.volumes().to_vec())
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(4));
+}
+
+#[test]
+fn no_inversion_and_clamped_dt_far_above_the_stable_factor() {
+    // c = 20 is 5x past the prototype's first inversion (c = 3-6): the displacement limit and the
+    // rejection of inverting steps must keep every det F > 0.
+    let settings = Settings {
+        dt_factor: 20.0,
+        ..Settings::default()
+    };
+    let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
+    let mut min_det = f64::INFINITY;
+    while s.time() < 0.2 {
+        let r = s.step_until(0.2).unwrap();
+        min_det = min_det.min(r.min_det_f);
+    }
+    assert!(min_det > 0.0);
+    assert!(s.volumes().iter().all(|v| v.is_finite() && *v > 0.0));
+    assert!(s.points().iter().all(|x| x.iter().all(|c| c.is_finite())));
+}
+
+#[test]
+fn impossible_settings_are_refused_before_anything_runs() {
+    let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let bad = |setup: Setup<3>| Solver::new(setup).err().map(|e| e.to_string());
+    let e = bad(sphere_setup(
+        disc.clone(),
+        1.0,
+        Settings {
+            gamma: 0.0,
+            ..Settings::default()
+        },
+    ))
+    .expect("gamma = 0 refused");
+    assert!(e.contains("gamma"), "{e}");
+    let e = bad(sphere_setup(disc.clone(), -1.0, Settings::default())).expect("kappa < 0 refused");
+    assert!(e.contains("kappa"), "{e}");
+    let e = bad(sphere_setup(disc.clone(), f64::NAN, Settings::default())).expect("NaN refused");
+    assert!(e.contains("kappa"), "{e}");
+    let empty = Discretisation::<3>::default();
+    let e = bad(sphere_setup(empty, 1.0, Settings::default())).expect("empty refused");
+    assert!(e.contains("empty"), "{e}");
+    let mut zero_vol = disc.clone();
+    zero_vol.volumes[3] = 0.0;
+    let e = bad(sphere_setup(zero_vol, 1.0, Settings::default())).expect("v = 0 refused");
+    assert!(e.contains("material point 3"), "{e}");
+}
+
+#[test]
+fn coincident_nodes_do_not_stall_the_step() {
+    let mut disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let clean = Solver::new(sphere_setup(disc.clone(), 1.0, Settings::default())).unwrap();
+    for i in 0..10 {
+        let x = disc.nodes[i * 7];
+        disc.nodes.push(x);
+    }
+    let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
+    s.advance(0.05).unwrap();
+    let r = s.report();
+    // Same dt as without twins within a factor 2 (eq. 46 over distinct positions).
+    let mut c = clean;
+    c.step().unwrap();
+    assert!(r.h_min > 0.0);
+    assert!(r.step < 4 * (0.05 / c.report().dt).ceil() as u64, "{} steps", r.step);
+}
+
+#[test]
+fn material_point_outside_the_hull_uses_the_fallback() {
+    let mut disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let r_max = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
+    disc.points.push(Vector::<3>::new(r_max + 0.1, 0.0, 0.0));
+    disc.volumes.push(1e-3);
+    let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
+    s.advance(0.05).unwrap();
+    let r = s.report();
+    assert!(r.newton_fallbacks + r.neighborhood_growths >= 1, "{r:?}");
+    assert!(s.points().iter().all(|x| x.iter().all(|c| c.is_finite())));
+}
+
+#[test]
+fn a_single_material_point_diffuses() {
+    let nodes = vec![
+        Vector::<3>::new(1.0, 1.0, 1.0),
+        Vector::<3>::new(1.0, -1.0, -1.0),
+        Vector::<3>::new(-1.0, 1.0, -1.0),
+        Vector::<3>::new(-1.0, -1.0, 1.0),
+    ];
+    let disc = Discretisation {
+        nodes,
+        points: vec![Vector::<3>::zeros()],
+        volumes: vec![8.0 / 3.0],
+    };
+    let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
+    s.advance(0.1).unwrap();
+    // One Dirac at the centroid of a regular simplex: by symmetry it stays put, and its volume
+    // grows (the nodes spread).
+    assert!(s.points()[0].norm() < 1e-12, "{:?}", s.points()[0]);
+    assert!(s.volumes()[0] > 8.0 / 3.0);
+}
+
+/// Results depend on kappa t and x / L only: a scene 1e3 times larger or smaller, with kappa
+/// scaled by L^2, gives the same positions in units of L.
+#[test]
+fn scale_invariance() {
+    let base = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let run = |l: f64| {
+        let disc = Discretisation {
+            nodes: base.nodes.iter().map(|x| x * l).collect(),
+            points: base.points.iter().map(|x| x * l).collect(),
+            volumes: base.volumes.iter().map(|v| v * l * l * l).collect(),
+        };
+        let setup = Setup {
+            container: Container::Ball {
+                center: Vector::<3>::zeros(),
+                radius: 7.0 * l,
+            },
+            ..sphere_setup(disc, l * l, Settings::default())
+        };
+        let mut s = Solver::new(setup).unwrap();
+        s.advance(0.1).unwrap();
+        (
+            s.points().iter().map(|x| x / l).collect::<Vec<_>>(),
+            s.report().step,
+        )
+    };
+    let (p1, n1) = run(1.0);
+    for l in [1e-3, 1e3] {
+        let (pl, nl) = run(l);
+        assert_eq!(n1, nl, "same number of steps at L = {l}");
+        let err = p1
+            .iter()
+            .zip(&pl)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        // Only round-off differs: 1e-12 of the unit length over ~10 steps.
+        assert!(err < 1e-11, "L = {l}: max deviation {err:e}");
+    }
+}

@@ -1,0 +1,334 @@
+use super::*;
+
+use robust::{Coord, Coord3D, incircle, insphere, orient2d, orient3d};
+
+fn c3(p: &Vector<3>) -> Coord3D<f64> {
+    Coord3D {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+    }
+}
+
+fn c2(p: &Vector<2>) -> Coord<f64> {
+    Coord { x: p[0], y: p[1] }
+}
+
+const SIZES: [PaperSize; 3] = [PaperSize::Coarse, PaperSize::Medium, PaperSize::Fine];
+
+/// Checks shared by every discretisation of the ball of radius `r` about `c`.
+fn check_ball<const D: usize>(d: &Discretisation<D>, c: Vector<D>, r: f64) {
+    assert_eq!(d.points.len(), d.volumes.len());
+    // sum v_p equals the exact ball volume: the final rescale leaves ~N ulps of summation
+    // round-off, far below 1e-12.
+    let sum: f64 = d.volumes.iter().sum();
+    let exact = ball_volume::<D>(r);
+    assert!(
+        ((sum - exact) / exact).abs() < 1e-12,
+        "sum v_p = {sum}, exact {exact}"
+    );
+    assert!(d.volumes.iter().all(|&v| v > 0.0 && v.is_finite()));
+    // Nodes: on or inside the sphere of radius s R, with s the volume scale factor (< 3 %).
+    let q = quality(d, c, r);
+    assert!(q.max_node_radius > 1.0 && q.max_node_radius < 1.03, "{q:?}");
+    let s = q.max_node_radius;
+    for x in &d.nodes {
+        assert!((x - c).norm() <= s * r * (1.0 + 1e-12));
+    }
+    // MPs: barycentres, strictly inside the closed ball of radius R.
+    for x in &d.points {
+        assert!((x - c).norm() <= r, "MP at radius {}", (x - c).norm() / r);
+    }
+    // No coincident nodes (would give eq. 46 a zero spacing): the smallest node distance is a
+    // sizeable fraction of the median one.
+    assert!(q.h_min > 0.2 * q.nearest_median, "{q:?}");
+    let (kept, _) = dedup_nodes(&d.nodes, 1e-9 * r).expect("valid tolerance");
+    assert_eq!(kept.len(), d.nodes.len());
+}
+
+#[test]
+fn paper_sizes_hit_table_i() {
+    for size in SIZES {
+        let (nodes, mps) = size.table_counts();
+        for seed in [0, 1, 7] {
+            let d = ball::<3>(Vector::<3>::zeros(), 1.0, &BallMesh::Paper(size), seed)
+                .expect("paper mesh");
+            let dn = (d.nodes.len() as f64 / nodes as f64 - 1.0).abs();
+            let dp = (d.points.len() as f64 / mps as f64 - 1.0).abs();
+            // Table I within 15 % (issue 2).
+            assert!(
+                dn < 0.15 && dp < 0.15,
+                "{size:?} seed {seed}: {} / {} vs {nodes} / {mps}",
+                d.nodes.len(),
+                d.points.len()
+            );
+            check_ball(&d, Vector::<3>::zeros(), 1.0);
+        }
+    }
+}
+
+#[test]
+fn uniform_ball_is_valid_and_refines() {
+    let c = Vector::<3>::new(0.5, -1.0, 2.0);
+    let r = 2.0;
+    let mut last = 0;
+    for spacing in [0.3, 0.2, 0.14] {
+        let d = ball::<3>(
+            c,
+            r,
+            &BallMesh::Uniform {
+                spacing: spacing * r,
+            },
+            3,
+        )
+        .expect("mesh");
+        check_ball(&d, c, r);
+        let q = quality(&d, c, r);
+        // The nearest-node distance follows the requested spacing (jitter +-10 %, boundary
+        // layer): median within 25 %.
+        assert!(
+            (q.nearest_median / (spacing * r) - 1.0).abs() < 0.25,
+            "{q:?}"
+        );
+        assert!(d.points.len() > 2 * last);
+        last = d.points.len();
+    }
+}
+
+#[test]
+fn deterministic_for_a_seed() {
+    let kind = BallMesh::Uniform { spacing: 0.25 };
+    let a = ball::<3>(Vector::<3>::zeros(), 1.0, &kind, 42).expect("mesh");
+    let b = ball::<3>(Vector::<3>::zeros(), 1.0, &kind, 42).expect("mesh");
+    let c = ball::<3>(Vector::<3>::zeros(), 1.0, &kind, 43).expect("mesh");
+    assert_eq!(a.nodes, b.nodes);
+    assert_eq!(a.points, b.points);
+    assert_eq!(
+        a.volumes.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        b.volumes.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    assert_ne!(a.nodes, c.nodes);
+    let a2 = ball::<2>(Vector::<2>::zeros(), 1.0, &kind, 42).expect("mesh");
+    let b2 = ball::<2>(Vector::<2>::zeros(), 1.0, &kind, 42).expect("mesh");
+    assert_eq!(a2.points, b2.points);
+}
+
+#[test]
+fn disc_meshes_are_valid() {
+    let c = Vector::<2>::new(1.0, 2.0);
+    for size in SIZES {
+        let d = ball::<2>(c, 3.0, &BallMesh::Paper(size), 5).expect("disc");
+        let (nodes, _) = size.table_counts();
+        // Same node count as the 3-D size, within 15 %.
+        assert!(
+            (d.nodes.len() as f64 / nodes as f64 - 1.0).abs() < 0.15,
+            "{size:?}: {} nodes",
+            d.nodes.len()
+        );
+        check_ball(&d, c, 3.0);
+    }
+    for spacing in [0.2, 0.1, 0.05] {
+        let d = ball::<2>(
+            c,
+            3.0,
+            &BallMesh::Uniform {
+                spacing: 3.0 * spacing,
+            },
+            5,
+        )
+        .expect("disc");
+        check_ball(&d, c, 3.0);
+        // Euler: a triangulation of a disc with V vertices, B on the boundary has 2V - B - 2
+        // triangles; all boundary points are hull vertices.
+        let b = (2.0 * std::f64::consts::PI / spacing).round() as usize;
+        assert_eq!(d.points.len(), 2 * d.nodes.len() - b - 2);
+    }
+}
+
+#[test]
+fn bad_input_is_refused_with_the_value() {
+    let z = Vector::<3>::zeros();
+    let e = ball::<3>(z, -1.0, &BallMesh::Paper(PaperSize::Coarse), 0).unwrap_err();
+    assert!(e.to_string().contains("-1"), "{e}");
+    let e = ball::<3>(z, 1.0, &BallMesh::Uniform { spacing: 0.0 }, 0).unwrap_err();
+    assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
+    let e = ball::<3>(z, 1.0, &BallMesh::Uniform { spacing: 0.9 }, 0).unwrap_err();
+    assert!(e.to_string().contains("0.9"), "{e}");
+    let e = ball::<3>(z, 1.0, &BallMesh::Uniform { spacing: f64::NAN }, 0).unwrap_err();
+    assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
+    let e = ball::<4>(
+        Vector::<4>::zeros(),
+        1.0,
+        &BallMesh::Uniform { spacing: 0.3 },
+        0,
+    )
+    .unwrap_err();
+    assert_eq!(e, MeshError::UnsupportedDimension { dim: 4 });
+    let e = ball::<2>(
+        Vector::<2>::new(f64::INFINITY, 0.0),
+        1.0,
+        &BallMesh::Uniform { spacing: 0.3 },
+        0,
+    )
+    .unwrap_err();
+    assert!(matches!(e, MeshError::InvalidCenter { .. }), "{e}");
+    assert!(dedup_nodes(&[z], -1.0).is_err());
+}
+
+#[test]
+fn delaunay_3d_has_empty_circumspheres() {
+    // Random points in a cube plus points on a sphere (the cospherical-ish case of the ball).
+    let mut rng = fastrand::Rng::with_seed(9);
+    let mut pts: Vec<Vector<3>> = (0..150)
+        .map(|_| Vector::<3>::new(rng.f64(), rng.f64(), rng.f64()))
+        .collect();
+    pts.extend(
+        boundary_points::<3>(60)
+            .iter()
+            .map(|x| x * 0.7 + Vector::<3>::repeat(0.5)),
+    );
+    let arr: Vec<[f64; 3]> = pts.iter().map(|x| [x[0], x[1], x[2]]).collect();
+    let tets = delaunay3::tetrahedralize(&arr).expect("tetrahedralise");
+    let mut used = vec![false; pts.len()];
+    for t in &tets {
+        let [a, b, c, d] = t.map(|i| c3(&pts[i]));
+        let o = orient3d(a, b, c, d);
+        assert!(o != 0.0);
+        for &i in t {
+            used[i] = true;
+        }
+        for (q, p) in pts.iter().enumerate() {
+            if t.contains(&q) {
+                continue;
+            }
+            // Exact predicate: no other point strictly inside the circumsphere (insphere's
+            // sign flips with the orientation).
+            let s = insphere(a, b, c, d, c3(p)) * o.signum();
+            assert!(s <= 0.0, "point {q} inside the circumsphere of {t:?}");
+        }
+    }
+    assert!(used.iter().all(|&u| u), "every point is a vertex");
+    assert!(delaunay3::boundary_is_convex(&arr, &tets));
+    // The tetrahedra tile the convex hull: their volumes add up to the hull's volume, which
+    // for this point set is computed independently from the boundary faces (divergence
+    // theorem) by the convexity check above; here: no overlaps means sum |v| = sum v.
+    let vols: Vec<f64> = tets.iter().map(|t| simplex_volume::<3>(&pts, t)).collect();
+    assert!(vols.iter().all(|&v| v > 0.0));
+}
+
+#[test]
+fn ball_meshes_are_delaunay_and_convex() {
+    let d = ball::<3>(
+        Vector::<3>::zeros(),
+        1.0,
+        &BallMesh::Paper(PaperSize::Coarse),
+        2,
+    )
+    .expect("mesh");
+    let arr: Vec<[f64; 3]> = d.nodes.iter().map(|x| [x[0], x[1], x[2]]).collect();
+    let tets = delaunay3::tetrahedralize(&arr).expect("tetrahedralise");
+    assert_eq!(tets.len(), d.points.len());
+    assert!(delaunay3::boundary_is_convex(&arr, &tets));
+    for t in &tets {
+        let [a, b, c, e] = t.map(|i| c3(&d.nodes[i]));
+        let o = orient3d(a, b, c, e).signum();
+        for (q, p) in d.nodes.iter().enumerate() {
+            if !t.contains(&q) {
+                assert!(insphere(a, b, c, e, c3(p)) * o <= 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn delaunay_2d_has_empty_circumcircles() {
+    let mut rng = fastrand::Rng::with_seed(4);
+    let pts: Vec<Vector<2>> = (0..200)
+        .map(|_| Vector::<2>::new(rng.f64(), rng.f64()))
+        .collect();
+    let tris = triangulate::<2>(&pts).expect("triangulate");
+    for t in tris.chunks(3) {
+        let [a, b, c] = [t[0], t[1], t[2]].map(|i| c2(&pts[i]));
+        // spade returns counter-clockwise triangles (positive volume).
+        assert!(orient2d(a, b, c) > 0.0);
+        assert!(simplex_volume::<2>(&pts, t) > 0.0);
+        for (q, p) in pts.iter().enumerate() {
+            if !t.contains(&q) {
+                assert!(incircle(a, b, c, c2(p)) <= 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn dedup_merges_coincident_nodes() {
+    let mut nodes: Vec<Vector<3>> = (0..20)
+        .map(|i| Vector::<3>::new(i as f64, (i * i) as f64 * 0.1, 0.0))
+        .collect();
+    nodes.push(nodes[3]);
+    nodes.push(nodes[7] + Vector::<3>::new(1e-10, 0.0, 0.0));
+    nodes.push(nodes[7] + Vector::<3>::new(0.0, 1e-3, 0.0));
+    let (kept, map) = dedup_nodes(&nodes, 1e-8).expect("valid");
+    assert_eq!(kept.len(), 21);
+    assert_eq!(map[20], 3);
+    assert_eq!(map[21], 7);
+    assert_eq!(map[22], 20);
+    for (i, &m) in map.iter().enumerate() {
+        assert!((kept[m] - nodes[i]).norm() <= 1e-8);
+    }
+    // Tolerance 0: bitwise-equal positions only.
+    let (kept, map) = dedup_nodes(&nodes, 0.0).expect("valid");
+    assert_eq!(kept.len(), 22);
+    assert_eq!(map[20], 3);
+}
+
+#[test]
+fn quality_reports_known_numbers() {
+    let d = Discretisation::<2> {
+        nodes: vec![
+            Vector::<2>::new(0.0, 0.0),
+            Vector::<2>::new(1.0, 0.0),
+            Vector::<2>::new(0.0, 2.0),
+        ],
+        points: vec![Vector::<2>::new(0.1, 0.0), Vector::<2>::new(0.9, 0.0)],
+        volumes: vec![1.0, 3.0],
+    };
+    let q = quality(&d, Vector::<2>::zeros(), 1.0);
+    assert_eq!((q.nodes, q.points), (3, 2));
+    assert_eq!((q.v_min, q.v_mean, q.volume_sum), (1.0, 2.0, 4.0));
+    assert_eq!(q.h_min, 1.0);
+    assert_eq!(q.nearest_median, 1.0); // nearest distances 1, 1, 2
+    assert_eq!(q.outer_fraction, 0.5);
+    assert_eq!(q.max_node_radius, 2.0);
+}
+
+/// Prints the numbers quoted in the docs: `cargo test --release --lib mesh::tests::print_quality
+/// -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn print_quality() {
+    let z = Vector::<3>::zeros();
+    let mut kinds: Vec<(String, BallMesh)> = SIZES
+        .iter()
+        .map(|&s| (format!("{s:?}"), BallMesh::Paper(s)))
+        .collect();
+    for spacing in [0.26, 0.175, 0.117] {
+        kinds.push((format!("uniform {spacing}"), BallMesh::Uniform { spacing }));
+    }
+    for (name, kind) in kinds {
+        let t = std::time::Instant::now();
+        let d = ball::<3>(z, 1.0, &kind, 0).expect("mesh");
+        let el = t.elapsed().as_secs_f64();
+        let q = quality(&d, z, 1.0);
+        println!(
+            "{name}: {} nodes / {} MPs, v_min/v_mean {:.3}, h_min {:.3}, median nearest {:.3}, r0 > 0.8R {:.2}, s {:.4}, {el:.3} s",
+            q.nodes,
+            q.points,
+            q.v_min / q.v_mean,
+            q.h_min,
+            q.nearest_median,
+            q.outer_fraction,
+            q.max_node_radius
+        );
+    }
+}

@@ -1,0 +1,16 @@
+# The expanding sphere of the seed paper (Sec. 3.1, Figs. 1-2), fine mesh of Table I:
+# a ball of radius 1 and uniform density 1 diffusing inside a spherical container of radius 7.
+# The paper gives no kappa: results depend on kappa t only, so kappa = 1.
+name: expanding_sphere_fine
+dimension: 3
+container: {type: sphere, center: [0.0, 0.0, 0.0], radius: 7.0}
+initial:
+  center: [0.0, 0.0, 0.0]
+  radius: 1.0
+  density: 1.0
+  mesh: fine
+  seed: 1
+kappa: 1.0
+advection: {type: none}
+accuracy: balanced
+end_time: 0.5

@@ -62,9 +62,9 @@ pub enum AdvectionError {
         "advection rigid: in 2-D the angular velocity must be about z, got x = {x} rad/s, y = {y} rad/s (must be 0)"
     )]
     NotAboutZ {
-        /// x component [rad/s].
+        /// x component \[rad/s\].
         x: f64,
-        /// y component [rad/s].
+        /// y component \[rad/s\].
         y: f64,
     },
     /// Integrator tolerance out of range.
@@ -85,7 +85,7 @@ pub enum AdvectionError {
     },
 }
 
-/// A prescribed advection velocity field u(x, t) [m/s].
+/// A prescribed advection velocity field u(x, t) \[m/s\].
 #[derive(Clone, Debug, PartialEq)]
 pub enum Advection<const D: usize> {
     /// No advection: the solver skips the advective stage.
@@ -93,12 +93,12 @@ pub enum Advection<const D: usize> {
     /// Rigid-body motion u(x) = omega x (x - center) + velocity (steady). Covers pure rotation
     /// (`velocity` = 0), pure translation (`angular_velocity` = 0) and their combination.
     Rigid {
-        /// Angular velocity vector [rad/s]. In 2-D only the z component is used (rotation in the
+        /// Angular velocity vector \[rad/s\]. In 2-D only the z component is used (rotation in the
         /// plane, counter-clockwise for > 0); x and y must be 0.
         angular_velocity: [f64; 3],
-        /// A point on the rotation axis [m].
+        /// A point on the rotation axis \[m\].
         center: Vector<D>,
-        /// Translation velocity [m/s].
+        /// Translation velocity \[m/s\].
         velocity: Vector<D>,
     },
     /// LeVeque's time-reversing deformational flow (LeVeque 1996, SIAM J. Numer. Anal. 33; the
@@ -118,14 +118,14 @@ pub enum Advection<const D: usize> {
     /// over [0, period] (times measured from t = 0) is the identity. LeVeque's tests: 2-D
     /// period 8 (or 4, 1.5), 3-D period 3, amplitude 1, scale 1.
     Swirl {
-        /// Reversal period T [s], > 0: the map over [0, T] is the identity.
+        /// Reversal period T \[s\], > 0: the map over [0, T] is the identity.
         period: f64,
-        /// Rate [1/s]: the peak speed is amplitude * scale (2-D: times sqrt 2 at most; 3-D:
+        /// Rate \[1/s\]: the peak speed is amplitude * scale (2-D: times sqrt 2 at most; 3-D:
         /// sqrt 6).
         amplitude: f64,
-        /// Centre of the cube [m].
+        /// Centre of the cube \[m\].
         center: Vector<D>,
-        /// Side of the cube [m], > 0.
+        /// Side of the cube \[m\], > 0.
         scale: f64,
         /// Local error tolerance of the integrator (relative to `scale` for positions, absolute
         /// and relative for F), in [1e-14, 1e-3]; default [`SWIRL_DEFAULT_TOLERANCE`].
@@ -154,15 +154,15 @@ pub enum Advection<const D: usize> {
 pub struct RigidStep<const D: usize> {
     /// exp(W dt): the Jacobian of the map (a rotation).
     pub rotation: Matrix<D>,
-    /// The rotation centre [m].
+    /// The rotation centre \[m\].
     pub center: Vector<D>,
-    /// (int_0^dt exp(W s) ds) v [m].
+    /// (int_0^dt exp(W s) ds) v \[m\].
     pub shift: Vector<D>,
 }
 
 impl<const D: usize> RigidStep<D> {
-    /// The map for `angular_velocity` [rad/s] about `center` [m] with translation `velocity`
-    /// [m/s], over `dt` [s] (may be negative).
+    /// The map for `angular_velocity` \[rad/s\] about `center` \[m\] with translation `velocity`
+    /// \[m/s\], over `dt` \[s\] (may be negative).
     pub fn new(
         angular_velocity: [f64; 3],
         center: Vector<D>,
@@ -209,7 +209,7 @@ impl<const D: usize> RigidStep<D> {
         }
     }
 
-    /// chi(x) [m].
+    /// chi(x) \[m\].
     pub fn apply(&self, x: &Vector<D>) -> Vector<D> {
         self.center + self.rotation * (x - self.center) + self.shift
     }
@@ -232,7 +232,7 @@ fn skew<const D: usize>(w: [f64; 3]) -> Matrix<D> {
     m
 }
 
-/// |omega| as seen in dimension D [rad/s].
+/// |omega| as seen in dimension D \[rad/s\].
 fn omega_norm<const D: usize>(w: [f64; 3]) -> f64 {
     if D == 2 {
         w[2].abs()
@@ -547,12 +547,12 @@ impl<const D: usize> Advection<D> {
         }
     }
 
-    /// The velocity u(x, t) [m/s] at `x` [m] and time `t` [s].
+    /// The velocity u(x, t) \[m/s\] at `x` \[m\] and time `t` \[s\].
     pub fn velocity(&self, x: &Vector<D>, t: f64) -> Vector<D> {
         self.velocity_and_gradient(x, t).0
     }
 
-    /// The velocity u(x, t) [m/s] and its gradient grad u (row i = grad u_i) [1/s].
+    /// The velocity u(x, t) \[m/s\] and its gradient grad u (row i = grad u_i) \[1/s\].
     pub fn velocity_and_gradient(&self, x: &Vector<D>, t: f64) -> (Vector<D>, Matrix<D>) {
         match self {
             Advection::None => (Vector::zeros(), Matrix::zeros()),
@@ -579,8 +579,8 @@ impl<const D: usize> Advection<D> {
         }
     }
 
-    /// Upper bound of the speed |u| [m/s] over the ball of radius `bounding_radius` [m] about
-    /// `bounding_center` [m] at time `t` [s], for the advective Courant limit.
+    /// Upper bound of the speed |u| \[m/s\] over the ball of radius `bounding_radius` \[m\] about
+    /// `bounding_center` \[m\] at time `t` \[s\], for the advective Courant limit.
     ///
     /// Rigid: |omega| (|bounding_center - center| + bounding_radius) + |velocity| (infinite for an
     /// infinite radius with omega != 0: pass the extent of the nodes, not of an unbounded
@@ -613,7 +613,7 @@ impl<const D: usize> Advection<D> {
         }
     }
 
-    /// The rigid map over [t0, t1] [s] in closed form, or `None` for the other fields.
+    /// The rigid map over [t0, t1] \[s\] in closed form, or `None` for the other fields.
     pub fn rigid_step(&self, t0: f64, t1: f64) -> Option<RigidStep<D>> {
         match self {
             Advection::Rigid {
@@ -630,7 +630,7 @@ impl<const D: usize> Advection<D> {
         }
     }
 
-    /// The exact flow map chi_{t0 -> t1}(x) (eq. 14) [m] and its Jacobian F = grad chi.
+    /// The exact flow map chi_{t0 -> t1}(x) (eq. 14) \[m\] and its Jacobian F = grad chi.
     ///
     /// - `None`: the identity.
     /// - `Rigid`: closed form ([`RigidStep`]); F = exp(W (t1 - t0)), a rotation.
@@ -1245,6 +1245,33 @@ mod tests {
                 .validate()
                 .is_ok()
         );
+    }
+
+    /// Cost of the swirl map (run by the full test command; prints the numbers quoted in the
+    /// report): `cargo test --release --lib swirl_cost -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn swirl_cost() {
+        for tol in [1e-8, 1e-10, 1e-12] {
+            let field = Advection::Swirl {
+                period: 3.0,
+                amplitude: 1.0,
+                center: Vector::<3>::zeros(),
+                scale: 1.0,
+                tolerance: tol,
+            };
+            let pts = grid(Vector::<3>::zeros(), 1.0, 10);
+            for steps in [2, 100, 1000] {
+                let t = std::time::Instant::now();
+                let (ret, det, evals) = swirl_return(&field, &pts, steps);
+                let secs = t.elapsed().as_secs_f64();
+                eprintln!(
+                    "3-D swirl tol {tol:e}, {steps:4} steps/period: return {ret:.1e}, |det-1| {det:.1e}, {evals:6.0} evals/point/period, {:.1} us/point/period ({:.0} ns/eval), 1 thread",
+                    secs / pts.len() as f64 * 1e6,
+                    secs / (evals * pts.len() as f64) * 1e9
+                );
+            }
+        }
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub enum ContainerError {
         shape: &'static str,
         /// Parameter name.
         field: &'static str,
-        /// The offending value [m].
+        /// The offending value \[m\].
         value: f64,
     },
     /// The lower bound of a range is not strictly below its upper bound.
@@ -63,9 +63,9 @@ pub enum ContainerError {
         lower: &'static str,
         /// Name of the upper bound.
         upper: &'static str,
-        /// Lower bound [m].
+        /// Lower bound \[m\].
         min: f64,
-        /// Upper bound [m].
+        /// Upper bound \[m\].
         max: f64,
     },
     /// A 3-D-only shape used in a scene of another dimension.
@@ -97,19 +97,19 @@ pub enum Container<const D: usize> {
     Unbounded,
     /// Sphere (3-D) or disc (2-D): |x - center| <= radius.
     Ball {
-        /// Centre [m].
+        /// Centre \[m\].
         center: Vector<D>,
-        /// Radius [m], > 0.
+        /// Radius \[m\], > 0.
         radius: f64,
     },
     /// Solid circular cylinder with its axis on z through the origin (3-D only; the paper's
     /// bucket, Sec. 3.3): sqrt(x^2 + y^2) <= radius, z_min <= z <= z_max.
     Cylinder {
-        /// Radius [m], > 0.
+        /// Radius \[m\], > 0.
         radius: f64,
-        /// Bottom plane [m].
+        /// Bottom plane \[m\].
         z_min: f64,
-        /// Top plane [m], > z_min.
+        /// Top plane \[m\], > z_min.
         z_max: f64,
     },
     /// Hollow cylinder with rectangular (the paper's: square) cross section, axis on z through the
@@ -117,29 +117,29 @@ pub enum Container<const D: usize> {
     /// inner_radius <= sqrt(x^2 + y^2) <= outer_radius, z_min <= z <= z_max. The inner wall is
     /// concave.
     SquareRing {
-        /// Radius of the (concave) inner wall [m], > 0.
+        /// Radius of the (concave) inner wall \[m\], > 0.
         inner_radius: f64,
-        /// Radius of the outer wall [m], > inner_radius.
+        /// Radius of the outer wall \[m\], > inner_radius.
         outer_radius: f64,
-        /// Bottom plane [m].
+        /// Bottom plane \[m\].
         z_min: f64,
-        /// Top plane [m], > z_min.
+        /// Top plane \[m\], > z_min.
         z_max: f64,
     },
     /// Annulus (2-D only): inner_radius <= |x - center| <= outer_radius. The inner wall is concave.
     Annulus {
-        /// Centre [m].
+        /// Centre \[m\].
         center: Vector<D>,
-        /// Radius of the (concave) inner wall [m], > 0.
+        /// Radius of the (concave) inner wall \[m\], > 0.
         inner_radius: f64,
-        /// Radius of the outer wall [m], > inner_radius.
+        /// Radius of the outer wall \[m\], > inner_radius.
         outer_radius: f64,
     },
     /// Axis-aligned box (any D): min_k <= x_k <= max_k.
     Box {
-        /// Lower corner [m].
+        /// Lower corner \[m\].
         min: Vector<D>,
-        /// Upper corner [m], > min in every component.
+        /// Upper corner \[m\], > min in every component.
         max: Vector<D>,
     },
 }
@@ -355,7 +355,7 @@ impl<const D: usize> Container<D> {
         }
     }
 
-    /// Signed distance to the wall [m]: negative inside, zero on the wall, positive outside
+    /// Signed distance to the wall \[m\]: negative inside, zero on the wall, positive outside
     /// (exact, not a bound). `-inf` for `Unbounded`.
     pub fn signed_distance(&self, x: &Vector<D>) -> f64 {
         self.distance_and_normal(x).0
@@ -369,7 +369,7 @@ impl<const D: usize> Container<D> {
         self.distance_and_normal(x).1
     }
 
-    /// Signed distance [m] and outward unit normal, in one pass.
+    /// Signed distance \[m\] and outward unit normal, in one pass.
     pub fn distance_and_normal(&self, x: &Vector<D>) -> (f64, Vector<D>) {
         // Unit vector along `d`, or e_0 when `d` is zero.
         let unit = |d: Vector<D>, n: f64| {
@@ -585,7 +585,7 @@ impl<const D: usize> Container<D> {
             .sum()
     }
 
-    /// Reference point for radii in the step report [m]: the ball's / annulus's centre, the box's
+    /// Reference point for radii in the step report \[m\]: the ball's / annulus's centre, the box's
     /// midpoint, the point on the axis halfway between the planes; the origin when unbounded.
     pub fn center(&self) -> Vector<D> {
         match self {
@@ -603,7 +603,7 @@ impl<const D: usize> Container<D> {
         }
     }
 
-    /// Largest distance from [`Container::center`] to a point of the container [m]; `inf` when
+    /// Largest distance from [`Container::center`] to a point of the container \[m\]; `inf` when
     /// unbounded.
     pub fn bounding_radius(&self) -> f64 {
         match self {
@@ -625,7 +625,7 @@ impl<const D: usize> Container<D> {
         }
     }
 
-    /// The smallest radius of curvature of a concave part of the wall [m]: the feature size R of
+    /// The smallest radius of curvature of a concave part of the wall \[m\]: the feature size R of
     /// the paper's resolution requirements dx << R (eq. 47) and dt << R^2 / kappa (eq. 48). The
     /// inner radius of the square ring and of the annulus; `None` for convex containers (ball,
     /// cylinder, box) and when unbounded.
@@ -637,7 +637,7 @@ impl<const D: usize> Container<D> {
         }
     }
 
-    /// Volume (3-D) or area (2-D) of the container [m^D], for the uniform-density limit M / V;
+    /// Volume (3-D) or area (2-D) of the container \[m^D\], for the uniform-density limit M / V;
     /// `inf` when unbounded.
     pub fn volume(&self) -> f64 {
         use std::f64::consts::PI;

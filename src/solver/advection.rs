@@ -351,7 +351,7 @@ fn dopri5<const D: usize>(
     span: f64,
     tol: f64,
 ) -> (Augmented<D>, IntegrationStats) {
-    const C: [f64; 7] = [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0];
+    // The nodes c = (0, 1/5, 3/10, 4/5, 8/9, 1, 1) are not needed: the field is autonomous.
     const A21: f64 = 1.0 / 5.0;
     const A3: [f64; 2] = [3.0 / 40.0, 9.0 / 40.0];
     const A4: [f64; 3] = [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0];
@@ -387,7 +387,6 @@ fn dopri5<const D: usize>(
         22.0 / 525.0,
         -1.0 / 40.0,
     ];
-    let _ = C; // the field is autonomous; the nodes c_i are documented, not used.
 
     let mut stats = IntegrationStats::default();
     let total = span.abs();
@@ -610,6 +609,18 @@ impl<const D: usize> Advection<D> {
                 };
                 amplitude.abs() * scale * bound
             }
+        }
+    }
+
+    /// The swirl's cube (lower and upper corner \[m\]), the natural container of a swirl scene
+    /// (its faces are invariant); `None` for the other fields.
+    pub fn swirl_cube(&self) -> Option<(Vector<D>, Vector<D>)> {
+        match self {
+            Advection::Swirl { center, scale, .. } => {
+                let half = Vector::<D>::repeat(0.5 * scale);
+                Some((center - half, center + half))
+            }
+            _ => None,
         }
     }
 
@@ -1089,7 +1100,13 @@ mod tests {
             .map(|p| (field.flow_map(p, 0.0, 1.5).0 - p).norm())
             .fold(0.0, f64::max);
         assert!(moved > 0.1, "{moved}");
-        // Every point stays in its cube (the faces are invariant).
+        // Every point stays in its cube (the faces are invariant; 1e-12: the tolerance times
+        // the global error growth, far below the spacing).
+        let (lo, hi) = field.swirl_cube().unwrap();
+        assert_eq!(
+            (lo, hi),
+            (Vector::<3>::repeat(-0.25), Vector::<3>::repeat(0.25))
+        );
         for p in &pts {
             let y = field.flow_map(p, 0.0, 1.5).0;
             assert!(y.iter().all(|c| c.abs() <= 0.25 + 1e-12));

@@ -442,12 +442,39 @@ impl Scene {
                 center: self.vec_d::<D>("container.center", center)?,
                 radius: *radius,
             },
-            other => {
-                return Err(self.invalid(
-                    "container.type",
-                    format!("{other:?} is not available in this build"),
-                ));
-            }
+            ContainerSpec::Cylinder {
+                radius,
+                z_min,
+                z_max,
+            } => Container::Cylinder {
+                radius: *radius,
+                z_min: *z_min,
+                z_max: *z_max,
+            },
+            ContainerSpec::SquareRing {
+                inner_radius,
+                outer_radius,
+                z_min,
+                z_max,
+            } => Container::SquareRing {
+                inner_radius: *inner_radius,
+                outer_radius: *outer_radius,
+                z_min: *z_min,
+                z_max: *z_max,
+            },
+            ContainerSpec::Annulus {
+                center,
+                inner_radius,
+                outer_radius,
+            } => Container::Annulus {
+                center: self.vec_d::<D>("container.center", center)?,
+                inner_radius: *inner_radius,
+                outer_radius: *outer_radius,
+            },
+            ContainerSpec::Box { min, max } => Container::Box {
+                min: self.vec_d::<D>("container.min", min)?,
+                max: self.vec_d::<D>("container.max", max)?,
+            },
         };
         c.validate()
             .map_err(|e| self.invalid("container", e.to_string()))?;
@@ -456,13 +483,40 @@ impl Scene {
 
     /// The advection field in `D` dimensions.
     pub fn advection<const D: usize>(&self) -> Result<Advection<D>, SceneError> {
-        match &self.file.advection {
-            AdvectionSpec::None => Ok(Advection::None),
-            other => Err(self.invalid(
-                "advection.type",
-                format!("{other:?} is not available in this build"),
-            )),
-        }
+        let a = match &self.file.advection {
+            AdvectionSpec::None => Advection::None,
+            AdvectionSpec::Rigid {
+                angular_velocity,
+                center,
+                velocity,
+            } => {
+                if angular_velocity.len() != 3 {
+                    return Err(self.invalid(
+                        "advection.angular_velocity",
+                        format!("needs 3 components [rad/s], got {}", angular_velocity.len()),
+                    ));
+                }
+                Advection::Rigid {
+                    angular_velocity: [angular_velocity[0], angular_velocity[1], angular_velocity[2]],
+                    center: self.vec_d::<D>("advection.center", center)?,
+                    velocity: self.vec_d::<D>("advection.velocity", velocity)?,
+                }
+            }
+            AdvectionSpec::Swirl {
+                period,
+                amplitude,
+                center,
+                scale,
+            } => Advection::swirl(
+                *period,
+                *amplitude,
+                self.vec_d::<D>("advection.center", center)?,
+                *scale,
+            ),
+        };
+        a.validate()
+            .map_err(|e| self.invalid("advection", e.to_string()))?;
+        Ok(a)
     }
 
     /// The initial discretisation.

@@ -32,6 +32,8 @@ pub struct StepReport {
     pub dt_limit_displacement: f64,
     /// Smallest distance between two mass-carrying nodes [m] (eq. 46's Delta x).
     pub h_min: f64,
+    /// Smallest max-ent support spacing h_p over the MPs [m] (the length of the diffusive limit).
+    pub h_support_min: f64,
     /// Diffusivity [m^2/s].
     pub kappa: f64,
     /// Nodes.

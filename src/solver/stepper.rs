@@ -424,7 +424,14 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .filter(|&a| carrying(a))
             .map(|a| spacing[a])
             .fold(f64::INFINITY, f64::min);
-        let dt_diff = s.settings.dt_factor * h_min * h_min / kappa;
+        // eq. 46 with Delta x the smallest LME support spacing h_p (distance from an MP to its
+        // (D+1)-th nearest node): the shape-function gradients, hence the stiffness of the
+        // discrete diffusion, scale as 1/h_p. The smallest node-node distance (the paper's
+        // literal Delta x) is not that scale: on the paper's surface-dense meshes pairs of front
+        // nodes slide together tangentially (fine mesh: 0.13 -> 0.03 by t = 0.15) while every
+        // MP keeps its support, and a dt bound on their distance collapsed 13x for nothing.
+        let h_lme = shape.h.iter().copied().fold(f64::INFINITY, f64::min);
+        let dt_diff = s.settings.dt_factor * h_lme * h_lme / kappa;
         let dt_disp = (0..adv_nodes.len())
             .filter(|&a| carrying(a))
             .map(|a| {
@@ -533,6 +540,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         r.dt_limit_displacement = dt_disp;
         r.dt_limit_advective = dt_adv;
         r.h_min = h_min;
+        r.h_support_min = h_lme;
         r.min_det_f = min_det;
         r.nodes_projected += projected;
         r.newton_iterations_max = shape.outcomes.iter().map(|o| o.iterations).max().unwrap_or(0);

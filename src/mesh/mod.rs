@@ -185,7 +185,7 @@ pub enum BallMesh {
 const JITTER: f64 = 0.1;
 /// Margin between the interior lattice and the boundary for [`BallMesh::Uniform`], in units of
 /// the spacing.
-const UNIFORM_MARGIN: f64 = 0.5;
+const UNIFORM_MARGIN: f64 = 0.8;
 
 /// Build the initial discretisation of the ball (D = 3) or disc (D = 2) of radius `radius` [m]
 /// about `center` [m]. Deterministic: the same arguments give bitwise the same output.

@@ -312,7 +312,7 @@ fn print_quality() {
         .iter()
         .map(|&s| (format!("{s:?}"), BallMesh::Paper(s)))
         .collect();
-    for spacing in [0.26, 0.175, 0.117] {
+    for spacing in [0.3, 0.21, 0.141, 0.03] {
         kinds.push((format!("uniform {spacing}"), BallMesh::Uniform { spacing }));
     }
     for (name, kind) in kinds {

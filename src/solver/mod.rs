@@ -6,6 +6,7 @@
 
 pub mod advection;
 pub mod container;
+pub mod exact;
 
 use nalgebra::{SMatrix, SVector};
 

@@ -18,9 +18,10 @@
 
 pub mod advection;
 pub mod container;
+pub mod any;
+pub mod exact;
 pub mod max_ent;
 pub mod neighbors;
-pub mod any;
 mod report;
 mod settings;
 mod stepper;

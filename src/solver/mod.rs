@@ -21,6 +21,7 @@ pub mod container;
 pub mod any;
 pub mod exact;
 pub mod max_ent;
+pub mod metrics;
 pub mod neighbors;
 mod report;
 mod settings;

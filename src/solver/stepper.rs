@@ -400,20 +400,29 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let adj = &s.work.adjacency;
         let kappa = s.kappa;
         let masses = &s.masses;
-        let (nodal_mass, flux): (Vec<f64>, Vec<Vector<D>>) = (0..adv_nodes.len())
+        let h_mp = &shape.h;
+        let gathered: Vec<(f64, Vector<D>, f64)> = (0..adv_nodes.len())
             .into_par_iter()
             .map(|a| {
                 let mut m = 0.0;
                 let mut f = Vector::<D>::zeros();
+                let mut h = f64::INFINITY;
                 for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
                     let slot = slot as usize;
-                    let mp = masses[adj.slot_point[slot] as usize];
+                    let p = adj.slot_point[slot] as usize;
+                    let mp = masses[p];
                     m += mp * shape.n[slot];
                     f += shape.grad[slot] * (mp * kappa);
+                    h = h.min(h_mp[p]);
                 }
-                (m, f)
+                (m, f, h)
             })
-            .unzip();
+            .collect();
+        let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
+        let flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
+        // The length each node's motion is measured against: the smallest support spacing h_p
+        // of the MPs that see it (what a fold would have to cross).
+        let h_node: Vec<f64> = gathered.iter().map(|g| g.2).collect();
         let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
         times.fluxes += started.elapsed().as_secs_f64();
 
@@ -437,7 +446,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .map(|a| {
                 let v = velocity[a].norm();
                 if v > 0.0 {
-                    s.settings.max_displacement * spacing[a] / v
+                    s.settings.max_displacement * h_node[a] / v
                 } else {
                     f64::INFINITY
                 }

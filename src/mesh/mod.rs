@@ -40,7 +40,7 @@
 //! ball of radius `R`.
 //!
 //! # Output layout
-//! [`Discretisation`]: `nodes[a]` (positions [m]), `points[p]` (MP positions [m]) and
+//! [`Discretisation`]: `nodes[a]` (positions \[m\]), `points[p]` (MP positions \[m\]) and
 //! `volumes[p]` ([m^D]), one array per field. Same `seed` -> bitwise-same output.
 
 pub mod delaunay3;
@@ -63,13 +63,13 @@ pub enum MeshError {
     /// The radius must be finite and > 0.
     #[error("ball radius {radius} m is invalid (must be finite and > 0)")]
     InvalidRadius {
-        /// The radius given [m].
+        /// The radius given \[m\].
         radius: f64,
     },
     /// The centre must be finite.
     #[error("ball centre {center:?} has a non-finite coordinate")]
     InvalidCenter {
-        /// The centre given [m].
+        /// The centre given \[m\].
         center: Vec<f64>,
     },
     /// The spacing must be finite, > 0, at most half the radius, and not so small that the
@@ -78,19 +78,19 @@ pub enum MeshError {
         "mesh spacing {spacing} m is invalid for radius {radius} m (must be in [{min:.3e}, {max:.3e}] m)"
     )]
     InvalidSpacing {
-        /// The spacing given [m].
+        /// The spacing given \[m\].
         spacing: f64,
-        /// The ball radius [m].
+        /// The ball radius \[m\].
         radius: f64,
-        /// Smallest allowed spacing [m] (node-count limit).
+        /// Smallest allowed spacing \[m\] (node-count limit).
         min: f64,
-        /// Largest allowed spacing [m] (radius / 2).
+        /// Largest allowed spacing \[m\] (radius / 2).
         max: f64,
     },
     /// The de-duplication tolerance must be finite and >= 0.
     #[error("node de-duplication tolerance {tolerance} m is invalid (must be finite and >= 0)")]
     InvalidTolerance {
-        /// The tolerance given [m].
+        /// The tolerance given \[m\].
         tolerance: f64,
     },
     /// The 2-D triangulation failed.
@@ -174,9 +174,9 @@ impl PaperSize {
 pub enum BallMesh {
     /// A mesh with the node and MP counts of the paper's Table I (dense surface).
     Paper(PaperSize),
-    /// Equal surface and interior spacing `spacing` [m] (nearest-node distance).
+    /// Equal surface and interior spacing `spacing` \[m\] (nearest-node distance).
     Uniform {
-        /// Target nearest-node distance [m]; in (0, R/2].
+        /// Target nearest-node distance \[m\]; in (0, R/2].
         spacing: f64,
     },
 }
@@ -187,8 +187,8 @@ const JITTER: f64 = 0.1;
 /// the spacing.
 const UNIFORM_MARGIN: f64 = 0.8;
 
-/// Build the initial discretisation of the ball (D = 3) or disc (D = 2) of radius `radius` [m]
-/// about `center` [m]. Deterministic: the same arguments give bitwise the same output.
+/// Build the initial discretisation of the ball (D = 3) or disc (D = 2) of radius `radius` \[m\]
+/// about `center` \[m\]. Deterministic: the same arguments give bitwise the same output.
 pub fn ball<const D: usize>(
     center: Vector<D>,
     radius: f64,
@@ -306,7 +306,7 @@ fn build<const D: usize>(
     let mut volumes = Vec::with_capacity(points.capacity());
     for (index, s) in simplices.chunks(D + 1).enumerate() {
         let volume = simplex_volume::<D>(&nodes, s);
-        if !(volume > 0.0) {
+        if volume.is_nan() || volume <= 0.0 {
             return Err(MeshError::FlatSimplex { index, volume });
         }
         let mut bary = Vector::<D>::zeros();
@@ -456,9 +456,9 @@ pub struct MeshQuality {
     pub v_min: f64,
     /// Mean MP volume [m^D].
     pub v_mean: f64,
-    /// Smallest distance between two nodes [m] (eq. 46's Delta x at t = 0).
+    /// Smallest distance between two nodes \[m\] (eq. 46's Delta x at t = 0).
     pub h_min: f64,
-    /// Median over nodes of the distance to the nearest other node [m].
+    /// Median over nodes of the distance to the nearest other node \[m\].
     pub nearest_median: f64,
     /// Fraction of MPs farther than 0.8 R from the centre.
     pub outer_fraction: f64,
@@ -544,7 +544,7 @@ impl<const D: usize> Grid<D> {
     }
 }
 
-/// Distance from each point to its nearest other point [m] (infinite for a lone point).
+/// Distance from each point to its nearest other point \[m\] (infinite for a lone point).
 fn nearest_distances<const D: usize>(points: &[Vector<D>]) -> Vec<f64> {
     if points.len() < 2 {
         return vec![f64::INFINITY; points.len()];
@@ -591,7 +591,7 @@ fn grid_span<const D: usize>(grid: &Grid<D>) -> i64 {
     (0..D).map(|d| hi[d] - lo[d]).max().unwrap_or(0) + 1
 }
 
-/// Merge nodes closer than `tolerance` [m] (coincident nodes give eq. 46 a zero spacing and
+/// Merge nodes closer than `tolerance` \[m\] (coincident nodes give eq. 46 a zero spacing and
 /// dt = 0, FINDINGS "coincident nodes"). Greedy in index order: each node maps to the first
 /// earlier kept node within `tolerance`, or is kept. Returns the kept nodes (in their original
 /// order) and, for every input node, the index of the kept node it maps to.

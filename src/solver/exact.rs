@@ -1,8 +1,8 @@
 //! Exact references for tests and studies: a uniform ball (3-D) or disc (2-D) of radius `R`
-//! [m] and density `rho0` [kg/m^D] diffusing in free space with diffusivity `kappa` [m^2/s].
+//! \[m\] and density `rho0` [kg/m^D] diffusing in free space with diffusivity `kappa` [m^2/s].
 //! Pure functions, no I/O.
 //!
-//! With `s = sqrt(4 kappa t)` [m] (the diffusion length), `h = R / s`, `m = r / s`:
+//! With `s = sqrt(4 kappa t)` \[m\] (the diffusion length), `h = R / s`, `m = r / s`:
 //!
 //! # 3-D density (closed form)
 //! The solution is the convolution of the indicator with the heat kernel
@@ -60,8 +60,8 @@
 //! with the scaled `I0e(z) = exp(-z) I0(z)` (power series for `z <= 25`, all terms positive;
 //! the asymptotic series beyond, truncated error `< exp(-2 z)`; ~1e-15 relative). The integrand
 //! is positive; it is integrated by adaptive Gauss-Kronrod (7-15) to a relative tolerance of
-//! 1e-13, on `[r - 40 s, r + 40 s]` clipped to `[0, R]` (outside, the kernel is below
-//! `exp(-1600)`). The enclosed mass is `2 pi int_0^r q rho dq`, by the same quadrature.
+//! 1e-13, on `[r - 27 s, r + 27 s]` clipped to `[0, R]` (outside, the kernel is below
+//! `exp(-729)`). The enclosed mass is `2 pi int_0^r q rho dq`, by the same quadrature.
 //! Tests: against a nested quadrature of the kernel over the disc to 5e-14 relative.
 //!
 //! # Lagrangian (mass-quantile) trajectories
@@ -88,7 +88,7 @@ pub enum ExactError {
     /// The radius must be finite and > 0.
     #[error("ball radius {radius} m is invalid (must be finite and > 0)")]
     InvalidRadius {
-        /// The radius given [m].
+        /// The radius given \[m\].
         radius: f64,
     },
     /// The density must be finite and > 0.
@@ -108,9 +108,9 @@ pub enum ExactError {
 /// A uniform `D`-ball (`D` = 2: disc, 3: ball) diffusing in free space.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DiffusingBall<const D: usize> {
-    /// Centre [m].
+    /// Centre \[m\].
     pub center: Vector<D>,
-    /// Initial radius R [m].
+    /// Initial radius R \[m\].
     pub radius: f64,
     /// Initial uniform density rho0 [kg/m^D].
     pub density: f64,
@@ -120,13 +120,14 @@ pub struct DiffusingBall<const D: usize> {
 
 /// Above this `h = R/s` the closed form (A) is used, below it the Hermite series.
 const H_SERIES: f64 = 1.0;
-/// Half-width of the integration window around `r` in the 2-D quadrature, in units of `s`.
-const WINDOW: f64 = 40.0;
+/// Half-width of the integration window around `r` in the 2-D quadrature, in units of `s`:
+/// the kernel factor exp(-v^2) is below 1e-313 beyond it.
+const WINDOW: f64 = 27.0;
 /// Relative tolerance of the adaptive quadrature.
 const QUAD_TOL: f64 = 1e-13;
 
 impl<const D: usize> DiffusingBall<D> {
-    /// A ball of radius `radius` [m] and density `density` [kg/m^D] about `center` [m],
+    /// A ball of radius `radius` \[m\] and density `density` [kg/m^D] about `center` \[m\],
     /// diffusing with `kappa` [m^2/s].
     pub fn new(
         center: Vector<D>,
@@ -154,7 +155,7 @@ impl<const D: usize> DiffusingBall<D> {
         })
     }
 
-    /// Diffusion length `s = sqrt(4 kappa t)` [m]; NaN for `t < 0`.
+    /// Diffusion length `s = sqrt(4 kappa t)` \[m\]; NaN for `t < 0`.
     fn length(&self, t: f64) -> f64 {
         if t >= 0.0 {
             (4.0 * self.kappa * t).sqrt()
@@ -163,7 +164,7 @@ impl<const D: usize> DiffusingBall<D> {
         }
     }
 
-    /// Total mass `rho0 |B_R|` [kg].
+    /// Total mass `rho0 |B_R|` \[kg\].
     pub fn total_mass(&self) -> f64 {
         let v = if D == 3 {
             4.0 / 3.0 * PI * self.radius.powi(3)
@@ -173,7 +174,7 @@ impl<const D: usize> DiffusingBall<D> {
         self.density * v
     }
 
-    /// Exact second moment `int |x - c|^2 rho dx` [kg m^2] at time `t` [s]:
+    /// Exact second moment `int |x - c|^2 rho dx` \[kg m^2\] at time `t` \[s\]:
     /// `D / (D + 2) R^2 M + 2 D kappa M t` (the free-space heat equation's moment law).
     pub fn second_moment(&self, t: f64) -> f64 {
         let d = D as f64;
@@ -181,7 +182,7 @@ impl<const D: usize> DiffusingBall<D> {
         d / (d + 2.0) * self.radius * self.radius * m + 2.0 * d * self.kappa * m * t
     }
 
-    /// Density [kg/m^D] at distance `r` [m] from the centre at time `t` [s] (`t < 0`: NaN).
+    /// Density [kg/m^D] at distance `r` \[m\] from the centre at time `t` \[s\] (`t < 0`: NaN).
     /// At `t = 0` (or `kappa = 0`) the initial data: `rho0` for `r <= R`, 0 beyond.
     pub fn density(&self, r: f64, t: f64) -> f64 {
         let r = r.abs();
@@ -204,12 +205,12 @@ impl<const D: usize> DiffusingBall<D> {
         self.density * u.max(0.0)
     }
 
-    /// Density [kg/m^D] at the point `x` [m] at time `t` [s].
+    /// Density [kg/m^D] at the point `x` \[m\] at time `t` \[s\].
     pub fn density_at(&self, x: Vector<D>, t: f64) -> f64 {
         self.density((x - self.center).norm(), t)
     }
 
-    /// Mass [kg] inside the radius `r` [m] about the centre at time `t` [s].
+    /// Mass \[kg\] inside the radius `r` \[m\] about the centre at time `t` \[s\].
     pub fn enclosed_mass(&self, r: f64, t: f64) -> f64 {
         let r = r.abs();
         let s = self.length(t);
@@ -247,7 +248,7 @@ impl<const D: usize> DiffusingBall<D> {
         }
     }
 
-    /// Radius [m] at time `t` [s] of the material point that started at radius `r0` [m]
+    /// Radius \[m\] at time `t` \[s\] of the material point that started at radius `r0` \[m\]
     /// (`0 <= r0 < R`): the radius enclosing the same mass as `r0` did at `t = 0`.
     pub fn lagrangian_radius(&self, r0: f64, t: f64) -> f64 {
         self.lagrangian_radii(&[r0], t)[0]
@@ -334,7 +335,7 @@ impl<const D: usize> DiffusingBall<D> {
         }
     }
 
-    /// Position [m] at time `t` [s] of the material point that started at `x0` [m] (inside the
+    /// Position \[m\] at time `t` \[s\] of the material point that started at `x0` \[m\] (inside the
     /// ball): same direction from the centre, radius [`Self::lagrangian_radius`].
     pub fn trajectory(&self, x0: Vector<D>, t: f64) -> Vector<D> {
         let d = x0 - self.center;
@@ -428,17 +429,34 @@ fn ball_mass_unit(h: f64, m: f64) -> f64 {
 /// 2-D density / rho0 in units `h = R/s`, `m = r/s` (quadrature over the disc's radius).
 fn disc_density_unit(h: f64, m: f64) -> f64 {
     let f = |q: f64| 2.0 * q * (-(m - q) * (m - q)).exp() * bessel_i0e(2.0 * m * q);
+    if m + WINDOW <= h {
+        // The whole kernel window lies in the disc and the kernel integrates to 1 over the
+        // plane: the missing tail is below exp(-729).
+        return 1.0;
+    }
     let lo = (m - WINDOW).max(0.0);
     let hi = (m + WINDOW).min(h);
     if lo >= hi {
         return 0.0;
     }
-    // Break at the peak of the Gaussian factor, where the adaptive rule needs resolution.
-    if m > lo && m < hi {
-        adaptive(&f, lo, m, QUAD_TOL) + adaptive(&f, m, hi, QUAD_TOL)
-    } else {
-        adaptive(&f, lo, hi, QUAD_TOL)
+    // Break at the peak of the Gaussian factor and on its flanks, where the adaptive rule
+    // needs resolution; outside m +- 8 the factor is below exp(-64) of the peak.
+    let mut breaks = vec![lo];
+    breaks.extend(
+        [m - 8.0, m - 3.0, m - 1.0, m, m + 1.0, m + 3.0, m + 8.0]
+            .into_iter()
+            .filter(|&b| b > lo && b < hi),
+    );
+    breaks.push(hi);
+    // Windows nearest the peak first; the far ones only need to be accurate against the sum.
+    let mut windows: Vec<(f64, f64)> = breaks.windows(2).map(|w| (w[0], w[1])).collect();
+    let gap = |w: &(f64, f64)| (w.0 - m).max(m - w.1).max(0.0);
+    windows.sort_by(|x, y| gap(x).total_cmp(&gap(y)).then(x.0.total_cmp(&y.0)));
+    let mut sum = 0.0;
+    for (a, b) in windows {
+        sum += adaptive_tol(&f, a, b, QUAD_TOL, QUAD_TOL * sum);
     }
+    sum
 }
 
 /// `exp(-z) I0(z)` for `z >= 0`, ~1e-15 relative.
@@ -556,13 +574,18 @@ fn kronrod(f: &impl Fn(f64) -> f64, a: f64, b: f64) -> (f64, f64) {
 /// with the largest error estimate until the total estimate is below `rel` of the integral
 /// (or 1e-300 absolute), at most 4000 subintervals.
 pub fn adaptive(f: &impl Fn(f64) -> f64, a: f64, b: f64, rel: f64) -> f64 {
+    adaptive_tol(f, a, b, rel, 1e-300)
+}
+
+/// [`adaptive`] with the stopping rule `error <= max(rel |integral|, abs)`.
+pub fn adaptive_tol(f: &impl Fn(f64) -> f64, a: f64, b: f64, rel: f64, abs: f64) -> f64 {
     if a == b {
         return 0.0;
     }
     let (k, e) = kronrod(f, a, b);
     let mut parts = vec![(a, b, k, e)];
     let (mut total, mut error) = (k, e);
-    while error > (rel * total.abs()).max(1e-300) && parts.len() < 4000 {
+    while error > (rel * total.abs()).max(abs).max(1e-300) && parts.len() < 4000 {
         let (i, _) =
             parts.iter().enumerate().fold(
                 (0, -1.0),

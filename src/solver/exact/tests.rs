@@ -310,3 +310,45 @@ fn bad_parameters_are_refused() {
     let e = DiffusingBall::new(z, 1.0, 1.0, -2.0).unwrap_err();
     assert!(e.to_string().contains("-2"));
 }
+
+/// Cost of the exact trajectories of a fine paper mesh's MPs:
+/// `cargo test --release --lib solver::exact::tests::time_trajectories -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn time_trajectories() {
+    use crate::mesh::{BallMesh, PaperSize, ball as mesh_ball};
+    let d3 = mesh_ball::<3>(
+        Vector::<3>::zeros(),
+        1.0,
+        &BallMesh::Paper(PaperSize::Fine),
+        0,
+    )
+    .expect("mesh");
+    let d2 = mesh_ball::<2>(
+        Vector::<2>::zeros(),
+        1.0,
+        &BallMesh::Paper(PaperSize::Fine),
+        0,
+    )
+    .expect("mesh");
+    let r3: Vec<f64> = d3.points.iter().map(|x| x.norm()).collect();
+    let r2: Vec<f64> = d2.points.iter().map(|x| x.norm()).collect();
+    for kt in [0.001, 0.05, 0.2, 2.0] {
+        let t0 = std::time::Instant::now();
+        let a = ball(1.0).lagrangian_radii(&r3, kt);
+        let e3 = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let b = disc(1.0).lagrangian_radii(&r2, kt);
+        let e2 = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let rho: f64 = r3.iter().map(|&r| ball(1.0).density(r, kt)).sum();
+        let ed = t0.elapsed().as_secs_f64();
+        println!(
+            "kappa t {kt}: 3-D {} MPs {e3:.3} s (max r {:.3}), 2-D {} MPs {e2:.3} s (max r {:.3}), 3-D density {ed:.4} s ({rho:.3})",
+            r3.len(),
+            a.iter().cloned().fold(0.0, f64::max),
+            r2.len(),
+            b.iter().cloned().fold(0.0, f64::max)
+        );
+    }
+}

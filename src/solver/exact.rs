@@ -69,7 +69,11 @@
 //! and the current density radial: a material point starting at radius `r0 <= R` moves along
 //! its ray to the radius `r(t)` with `M(r(t), t) = M(r0, 0) = M_total (r0 / R)^D`. The root is
 //! found by safeguarded Newton (derivative `dM/dr = |S^{D-1}| r^{D-1} rho`) inside a bracket
-//! that is halved whenever the Newton step leaves it, to `|dr| <= 1e-14 (r + s)`. `t = 0`
+//! that is halved whenever the Newton step leaves it, to `|dr| <= 1e-14 s`. In 2-D, `M(., t)`
+//! is first tabulated on panels of width `min(s, R)/4` with a degree-15 Legendre interpolant of
+//! `dM/dr` per panel (16 Gauss points), so that a batch of radii costs one table (~1e4 density
+//! evaluations) plus cheap Newton steps: 2,769 MPs in 0.03 s. Tests: `M(r(t), t)` equals
+//! `M(r0, 0)` to 6e-15 of the total mass in both dimensions. `t = 0`
 //! returns `r0` exactly; `r0 >= R` (all the mass inside) has no finite image for `t > 0` and
 //! returns infinity.
 
@@ -294,20 +298,37 @@ impl<const D: usize> DiffusingBall<D> {
                 })
                 .collect()
         } else {
-            // Cumulative mass on panels of width min(s, R)/4 up to R + 40 s (K15 per panel:
-            // exact to degree 22, the density varies on the scale s).
+            // Cumulative mass on panels of width min(s, R)/4 up to R + 27 s. On each panel the
+            // mass flux f = 2 pi r rho is replaced by its degree-15 Legendre interpolant at 16
+            // Gauss nodes (f varies on the scale s, so the interpolation error is ~(1/8)^16 of
+            // f; the tests check M(r(t), t) against the adaptive quadrature to 1e-11 M), whose
+            // integral from the panel start is a Legendre sum: Newton then costs no new
+            // density evaluations.
             let width = 0.25 * s.min(self.radius);
             let end = self.radius + WINDOW * s;
             let panels = (end / width).ceil() as usize;
-            let f = |q: f64| 2.0 * PI * q * self.density(q, t);
+            let (nodes, weights) = gauss_legendre::<LEGENDRE_N>();
             let mut edges = Vec::with_capacity(panels + 1);
             let mut cum = Vec::with_capacity(panels + 1);
+            let mut coef: Vec<[f64; LEGENDRE_N]> = Vec::with_capacity(panels);
             let mut acc = 0.0;
             edges.push(0.0);
             cum.push(0.0);
             for k in 0..panels {
                 let (a, b) = (k as f64 * width, ((k + 1) as f64 * width).min(end));
-                acc += kronrod(&f, a, b).0;
+                let values: [f64; LEGENDRE_N] = std::array::from_fn(|i| {
+                    let q = 0.5 * (a + b) + 0.5 * (b - a) * nodes[i];
+                    2.0 * PI * q * self.density(q, t)
+                });
+                let mut c = [0.0; LEGENDRE_N];
+                for i in 0..LEGENDRE_N {
+                    let p = legendre_all::<LEGENDRE_N>(nodes[i]);
+                    for n in 0..LEGENDRE_N {
+                        c[n] += (2 * n + 1) as f64 / 2.0 * weights[i] * values[i] * p[n];
+                    }
+                }
+                acc += (b - a) * c[0];
+                coef.push(c);
                 edges.push(b);
                 cum.push(acc);
             }
@@ -321,10 +342,23 @@ impl<const D: usize> DiffusingBall<D> {
                     let k = cum.partition_point(|&c| c < target).clamp(1, panels) - 1;
                     let (a, b) = (edges[k], edges[k + 1]);
                     let base = cum[k];
+                    let c = &coef[k];
                     let guess =
                         a + (b - a) * ((target - base) / (cum[k + 1] - base)).clamp(0.0, 1.0);
                     solve_increasing(
-                        |r| (base + kronrod(&f, a, r).0 - target, f(r)),
+                        |r| {
+                            let tau = (2.0 * r - a - b) / (b - a);
+                            // P_0 .. P_N at tau: the integral of P_n from -1 is
+                            // (P_{n+1} - P_{n-1}) / (2 n + 1), that of P_0 is tau + 1.
+                            let p = legendre_all::<{ LEGENDRE_N + 1 }>(tau);
+                            let mut integral = c[0] * (tau + 1.0);
+                            let mut value = c[0];
+                            for n in 1..LEGENDRE_N {
+                                integral += c[n] * (p[n + 1] - p[n - 1]) / (2 * n + 1) as f64;
+                                value += c[n] * p[n];
+                            }
+                            (base + 0.5 * (b - a) * integral - target, value)
+                        },
                         a,
                         b,
                         guess,
@@ -487,6 +521,50 @@ pub fn bessel_i0e(z: f64) -> f64 {
         }
         sum / (2.0 * PI * z).sqrt()
     }
+}
+
+/// Gauss-Legendre points per panel of the 2-D mass table.
+const LEGENDRE_N: usize = 16;
+
+/// Legendre polynomials `P_0 .. P_{N-1}` at `x` (three-term recurrence).
+fn legendre_all<const N: usize>(x: f64) -> [f64; N] {
+    let mut p = [0.0; N];
+    p[0] = 1.0;
+    if N > 1 {
+        p[1] = x;
+    }
+    for n in 2..N {
+        p[n] = ((2 * n - 1) as f64 * x * p[n - 1] - (n - 1) as f64 * p[n - 2]) / n as f64;
+    }
+    p
+}
+
+/// `N`-point Gauss-Legendre nodes and weights on [-1, 1] (Newton on `P_N` from the
+/// Tricomi initial guesses; converged to round-off).
+fn gauss_legendre<const N: usize>() -> ([f64; N], [f64; N]) {
+    let mut x = [0.0; N];
+    let mut w = [0.0; N];
+    for i in 0..N {
+        let mut z = (PI * (i as f64 + 0.75) / (N as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, z);
+            for n in 2..=N {
+                let p2 = ((2 * n - 1) as f64 * z * p1 - (n - 1) as f64 * p0) / n as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = N as f64 * (z * p1 - p0) / (z * z - 1.0);
+            let step = p1 / dp;
+            z -= step;
+            if step.abs() < 1e-16 {
+                break;
+            }
+        }
+        x[i] = z;
+        w[i] = 2.0 / ((1.0 - z * z) * dp * dp);
+    }
+    (x, w)
 }
 
 /// Root of an increasing `f` (returning value and derivative) in `[lo, hi]` with

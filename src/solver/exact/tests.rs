@@ -196,16 +196,19 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
     assert_eq!(b.trajectory(x0, 0.0), x0);
     let m = b.total_mass();
     let mut previous_dev = f64::INFINITY;
+    let mut worst: f64 = 0.0;
     for kt in [0.2f64, 0.05, 0.01, 1e-4, 1e-6] {
         let t = kt / b.kappa;
         let r = b.lagrangian_radii(&r0, t);
         // Monotone in r0.
         assert!(r.windows(2).all(|w| w[0] < w[1]), "kappa t {kt}: {r:?}");
-        // Same enclosed mass as at t = 0 (the root finder's 1e-14 (r + s) tolerance).
+        // Same enclosed mass as at t = 0: the root finder stops at 1e-14 s in radius; seen
+        // 6e-15 of M in 2-D and 3-D, 1e-13 leaves room for the quadrature's 1e-13.
         for (a, b0) in r.iter().zip(&r0) {
             let want = m * (b0 / b.radius).powi(D as i32);
             let got = b.enclosed_mass(*a, t);
-            assert!((got - want).abs() < 1e-11 * m, "r0 {b0}: M {got} vs {want}");
+            worst = worst.max((got - want).abs() / m);
+            assert!((got - want).abs() < 1e-13 * m, "r0 {b0}: M {got} vs {want}");
         }
         // r(t) -> r0 as t -> 0.
         let dev = r
@@ -219,6 +222,7 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
         );
         previous_dev = dev;
     }
+    println!("{D}-D trajectories: worst |M(r(t), t) - M(r0, 0)| / M = {worst:.1e}");
     // The single-point API agrees with the batch; trajectories keep their direction.
     let t = 0.2 / b.kappa;
     let single = b.lagrangian_radius(r0[10], t);
@@ -350,5 +354,19 @@ fn time_trajectories() {
             r2.len(),
             b.iter().cloned().fold(0.0, f64::max)
         );
+    }
+}
+
+#[test]
+fn gauss_legendre_is_exact_to_degree_2n_minus_1() {
+    let (x, w) = gauss_legendre::<LEGENDRE_N>();
+    for p in 0..(2 * LEGENDRE_N as i32) {
+        let got: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(p)).sum();
+        let want = if p % 2 == 0 {
+            2.0 / (p + 1) as f64
+        } else {
+            0.0
+        };
+        assert!((got - want).abs() < 1e-14, "degree {p}: {got} vs {want}");
     }
 }

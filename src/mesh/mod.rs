@@ -36,7 +36,7 @@
 //! about the centre by `s = (V_ball / V_polytope)^(1/D)` and the volumes recomputed from the
 //! scaled nodes, so that `sum v_p` equals the exact ball volume (pi R^2 or 4/3 pi R^3) to
 //! round-off and the mass `rho0 sum v_p` equals the ball's. Boundary nodes then sit at radius
-//! `s R` (s - 1 is 0.5-3 %, reported as [`MeshQuality::max_node_radius`]); MPs stay inside the
+//! `s R` (s - 1 is 0.1-1.5 % for the meshes here, reported as [`MeshQuality::max_node_radius`]); MPs stay inside the
 //! ball of radius `R`.
 //!
 //! # Output layout
@@ -559,14 +559,16 @@ fn nearest_distances<const D: usize>(points: &[Vector<D>]) -> Vec<f64> {
     let extent = (hi - lo).max().max(f64::MIN_POSITIVE);
     let cell = extent / (points.len() as f64).powf(1.0 / D as f64);
     let grid = Grid::new(points, cell);
+    let span = grid_span::<D>(&grid);
     points
         .iter()
         .enumerate()
         .map(|(i, x)| {
             let mut best = f64::INFINITY;
             let mut ring = 0;
-            // Points in rings beyond `ring` are at least `ring * cell` away.
-            while best > ring as f64 * cell && ring <= grid_span::<D>(&grid) {
+            // Points in ring k or beyond are at least (k - 1) cell away: once rings
+            // 0 .. ring - 1 are done, nothing unvisited can beat best <= (ring - 1) cell.
+            while best > (ring - 1) as f64 * cell && ring <= span {
                 grid.ring(x, ring, &mut |j| {
                     if j != i {
                         best = best.min((points[j] - x).norm());

@@ -283,6 +283,26 @@ fn dedup_merges_coincident_nodes() {
 }
 
 #[test]
+fn nearest_distances_match_brute_force() {
+    let mut rng = fastrand::Rng::with_seed(11);
+    // Clustered and uniform points, so that the grid cells are uneven.
+    let mut pts: Vec<Vector<3>> = (0..400)
+        .map(|_| Vector::<3>::new(rng.f64(), rng.f64(), rng.f64()))
+        .collect();
+    pts.extend((0..100).map(|_| Vector::<3>::new(5.0 + 0.01 * rng.f64(), 0.01 * rng.f64(), 0.0)));
+    let got = nearest_distances(&pts);
+    for (i, x) in pts.iter().enumerate() {
+        let want = pts
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, y)| (y - x).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(got[i], want, "point {i}");
+    }
+}
+
+#[test]
 fn quality_reports_known_numbers() {
     let d = Discretisation::<2> {
         nodes: vec![
@@ -314,6 +334,20 @@ fn print_quality() {
         .collect();
     for spacing in [0.3, 0.21, 0.141, 0.03] {
         kinds.push((format!("uniform {spacing}"), BallMesh::Uniform { spacing }));
+    }
+    for (name, kind) in kinds.iter().take(6) {
+        let d = ball::<2>(Vector::<2>::zeros(), 1.0, kind, 0).expect("mesh");
+        let q = quality(&d, Vector::<2>::zeros(), 1.0);
+        println!(
+            "2-D {name}: {} nodes / {} MPs, v_min/v_mean {:.3}, h_min {:.3}, median nearest {:.3}, r0 > 0.8R {:.2}, s {:.4}",
+            q.nodes,
+            q.points,
+            q.v_min / q.v_mean,
+            q.h_min,
+            q.nearest_median,
+            q.outer_fraction,
+            q.max_node_radius
+        );
     }
     for (name, kind) in kinds {
         let t = std::time::Instant::now();

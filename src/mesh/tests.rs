@@ -366,3 +366,33 @@ fn print_quality() {
         );
     }
 }
+
+#[test]
+fn uniform_interior_is_well_shaped() {
+    // The jittered BCC lattice gives well-shaped interior tetrahedra: every tetrahedron whose
+    // barycentre is deeper than 1.5 h has at least 0.1 of the mean volume (small ones exist
+    // only in the lattice-to-surface layer, and there are few: seen 3-6 per mesh).
+    for h in [0.3, 0.21, 0.141] {
+        let d = ball::<3>(
+            Vector::<3>::zeros(),
+            1.0,
+            &BallMesh::Uniform { spacing: h },
+            0,
+        )
+        .expect("mesh");
+        let mean = d.volumes.iter().sum::<f64>() / d.volumes.len() as f64;
+        let small: Vec<f64> = d
+            .volumes
+            .iter()
+            .zip(&d.points)
+            .filter(|(v, _)| **v < 0.1 * mean)
+            .map(|(_, x)| x.norm())
+            .collect();
+        assert!(
+            small.len() * 100 < d.volumes.len(),
+            "h {h}: {} small",
+            small.len()
+        );
+        assert!(small.iter().all(|&r| r > 1.0 - 1.5 * h), "h {h}: {small:?}");
+    }
+}

@@ -21,23 +21,40 @@
 //!
 //! # Triangulation
 //! - 2-D: `spade` (Delaunay triangulation with exact predicates, MIT/Apache-2.0).
-//! - 3-D: no permissively licensed, mature crate was found (tritet builds Tetgen under the AGPL;
-//!   the young `delaunay` crate needs a newer toolchain and changes its API between minor
-//!   releases), so [`delaunay3`] is a Bowyer-Watson tetrahedralisation written here on top of
-//!   Shewchuk's adaptive exact predicates (`robust` crate). It is checked against the
-//!   empty-circumsphere property by brute force in the tests, and the union of its tetrahedra is
-//!   checked to be convex.
+//! - 3-D: no crate fitted. tritet builds Tetgen (AGPL or MIT, C++ build); the `delaunay`
+//!   crate (BSD-3-Clause, 0.x) needs Rust 1.99 for its current 0.8 line (this toolchain is 1.95)
+//!   and changes its API between minor releases. So [`delaunay3`] is a Bowyer-Watson
+//!   tetrahedralisation written here (~300 lines) on top of Shewchuk's adaptive exact predicates
+//!   (`robust` crate, MIT/Apache-2.0). The tests check it against the empty-circumsphere
+//!   property by brute force, and that the union of its tetrahedra is convex (= the hull).
 //!
 //! Every simplex of the Delaunay triangulation is kept: with the lattice margin no simplex is
-//! flat (the tests assert `v_p > 0` and report `v_min / v_mean`), so no sliver removal is done.
+//! flat (the tests assert `v_p > 0`), so no sliver removal is done. `v_min / v_mean` is 0.27 /
+//! 0.10 / 0.022 on the coarse / medium / fine paper meshes and 0.015-0.044 on uniform ones,
+//! where fewer than 1 % of the tetrahedra are below 0.1 `v_mean`, all in the layer between the
+//! lattice and the surface (test `uniform_interior_is_well_shaped`).
 //!
 //! # Volume scaling
 //! The inscribed polytope is smaller than the ball. After meshing, node positions are scaled
 //! about the centre by `s = (V_ball / V_polytope)^(1/D)` and the volumes recomputed from the
 //! scaled nodes, so that `sum v_p` equals the exact ball volume (pi R^2 or 4/3 pi R^3) to
 //! round-off and the mass `rho0 sum v_p` equals the ball's. Boundary nodes then sit at radius
-//! `s R` (s - 1 is 0.1-1.5 % for the meshes here, reported as [`MeshQuality::max_node_radius`]); MPs stay inside the
+//! `s R` (s - 1 is 0.1-1.5 % for the meshes here, reported as
+//! [`MeshQuality::max_node_radius`]); MPs stay inside the
 //! ball of radius `R`.
+//!
+//! # Measured (R = 1, seed 0)
+//! `cargo test --release --lib mesh::tests::print_quality -- --ignored --nocapture`:
+//!
+//! | mesh | nodes / MPs | v_min/v_mean | h_min | median nearest | MPs at r0 > 0.8 R | s |
+//! |---|---|---|---|---|---|---|
+//! | `Paper(Coarse)` (Table I: 235 / 593) | 236 / 656 | 0.272 | 0.213 | 0.235 | 0.70 | 1.0093 |
+//! | `Paper(Medium)` (442 / 1,259) | 432 / 1,222 | 0.098 | 0.157 | 0.171 | 0.76 | 1.0050 |
+//! | `Paper(Fine)` (1,510 / 4,997) | 1,511 / 5,141 | 0.022 | 0.090 | 0.099 | 0.74 | 1.0016 |
+//! | `Uniform { spacing: 0.3 }` | 250 / 966 | 0.044 | 0.234 | 0.268 | 0.52 | 1.0122 |
+//! | `Uniform { spacing: 0.21 }` | 663 / 2,964 | 0.015 | 0.163 | 0.186 | 0.47 | 1.0059 |
+//! | `Uniform { spacing: 0.141 }` | 2,077 / 10,353 | 0.028 | 0.100 | 0.125 | 0.42 | 1.0027 |
+//! | `Uniform { spacing: 0.03 }` | 203,516 / 1,178,381 (1.9 s) | 0.007 | 0.021 | 0.027 | 0.47 | 1.0001 |
 //!
 //! # Output layout
 //! [`Discretisation`]: `nodes[a]` (positions \[m\]), `points[p]` (MP positions \[m\]) and

@@ -109,6 +109,15 @@ pub enum ExactError {
     },
 }
 
+/// Mass-weighted RMS and max of a per-MP error (dimensionless).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorNorms {
+    /// sqrt(sum m_p e_p^2 / sum m_p).
+    pub rms: f64,
+    /// max_p e_p.
+    pub max: f64,
+}
+
 /// A uniform `D`-ball (`D` = 2: disc, 3: ball) diffusing in free space.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DiffusingBall<const D: usize> {
@@ -366,6 +375,69 @@ impl<const D: usize> DiffusingBall<D> {
                     )
                 })
                 .collect()
+        }
+    }
+
+    /// Error of a particle density against this solution, as FINDINGS measures it: the
+    /// mass-weighted RMS and the max over MPs of `|m_p / v_p - rho(|x_p - c|, t)|`, both
+    /// divided by the peak `rho(0, t)`. `points` \[m\], `masses` \[kg\], `volumes` \[m^D\] are
+    /// per MP (equal lengths; extra entries of the longer ones are ignored).
+    pub fn density_errors(
+        &self,
+        points: &[Vector<D>],
+        masses: &[f64],
+        volumes: &[f64],
+        t: f64,
+    ) -> ErrorNorms {
+        let peak = self.density(0.0, t);
+        let (mut sum, mut weight, mut max) = (0.0, 0.0, 0.0f64);
+        for ((x, &m), &v) in points.iter().zip(masses).zip(volumes) {
+            let e = (m / v - self.density_at(*x, t)).abs() / peak;
+            sum += m * e * e;
+            weight += m;
+            max = max.max(e);
+        }
+        ErrorNorms {
+            rms: (sum / weight).sqrt(),
+            max,
+        }
+    }
+
+    /// Error of particle positions against the exact Lagrangian trajectories: the
+    /// mass-weighted RMS and the max over MPs of `|x_p - X(x0_p, t)|`, divided by the diffusion
+    /// length `sqrt(2 D kappa t)` (FINDINGS' `sqrt(6 kappa t)` in 3-D). `initial` are the MPs'
+    /// positions at `t = 0` \[m\], `points` at `t` \[m\], `masses` \[kg\].
+    pub fn position_errors(
+        &self,
+        initial: &[Vector<D>],
+        points: &[Vector<D>],
+        masses: &[f64],
+        t: f64,
+    ) -> ErrorNorms {
+        let r0: Vec<f64> = initial.iter().map(|x| (x - self.center).norm()).collect();
+        let r = self.lagrangian_radii(&r0, t);
+        let scale = (2.0 * D as f64 * self.kappa * t).sqrt();
+        let (mut sum, mut weight, mut max) = (0.0, 0.0, 0.0f64);
+        for (((x0, x), &m), (&a, &b)) in initial
+            .iter()
+            .zip(points)
+            .zip(masses)
+            .zip(r0.iter().zip(&r))
+        {
+            let d = x0 - self.center;
+            let exact = if a == 0.0 {
+                self.center
+            } else {
+                self.center + d * (b / a)
+            };
+            let e = (x - exact).norm() / scale;
+            sum += m * e * e;
+            weight += m;
+            max = max.max(e);
+        }
+        ErrorNorms {
+            rms: (sum / weight).sqrt(),
+            max,
         }
     }
 

@@ -370,3 +370,43 @@ fn gauss_legendre_is_exact_to_degree_2n_minus_1() {
         assert!((got - want).abs() < 1e-14, "degree {p}: {got} vs {want}");
     }
 }
+
+#[test]
+fn error_norms_of_exact_and_perturbed_particles() {
+    use crate::mesh::{BallMesh, PaperSize, ball as mesh_ball};
+    let c = Vector::<3>::new(0.5, 0.0, -1.0);
+    let b = DiffusingBall::new(c, 1.0, 2.0, 1.0).expect("valid");
+    let d = mesh_ball::<3>(c, 1.0, &BallMesh::Paper(PaperSize::Coarse), 0).expect("mesh");
+    let masses: Vec<f64> = d.volumes.iter().map(|v| 2.0 * v).collect();
+    // The mesh carries the ball's mass (volume scaling, mesh module) to round-off.
+    let total: f64 = masses.iter().sum();
+    assert!((total / b.total_mass() - 1.0).abs() < 1e-12);
+    // t = 0: density exact inside the ball, positions exact.
+    let e = b.density_errors(&d.points, &masses, &d.volumes, 0.0);
+    assert_eq!((e.rms, e.max), (0.0, 0.0));
+    // MPs put on their exact trajectories have zero position error; shifting every MP by
+    // 0.1 of the diffusion length gives exactly 0.1.
+    let t = 0.2;
+    let moved: Vec<Vector<3>> = d.points.iter().map(|x| b.trajectory(*x, t)).collect();
+    let e = b.position_errors(&d.points, &moved, &masses, t);
+    assert!(e.max < 1e-12, "{e:?}");
+    let shift = Vector::<3>::new(0.0, 0.1 * (6.0 * t).sqrt(), 0.0);
+    let shifted: Vec<Vector<3>> = moved.iter().map(|x| x + shift).collect();
+    let e = b.position_errors(&d.points, &shifted, &masses, t);
+    assert!(
+        (e.rms - 0.1).abs() < 1e-12 && (e.max - 0.1).abs() < 1e-12,
+        "{e:?}"
+    );
+    // Densities equal to the exact value at each MP have zero error; 1 % too dense everywhere
+    // gives 0.01 rho(x_p)/rho(0) per MP.
+    let exact_v: Vec<f64> = moved
+        .iter()
+        .zip(&masses)
+        .map(|(x, m)| m / b.density_at(*x, t))
+        .collect();
+    let e = b.density_errors(&moved, &masses, &exact_v, t);
+    assert!(e.max < 1e-12, "{e:?}");
+    let dense_v: Vec<f64> = exact_v.iter().map(|v| v / 1.01).collect();
+    let e = b.density_errors(&moved, &masses, &dense_v, t);
+    assert!(e.max <= 0.01 + 1e-12 && e.max > 0.009, "{e:?}");
+}

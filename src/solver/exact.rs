@@ -289,7 +289,12 @@ impl<const D: usize> DiffusingBall<D> {
                     }
                     let target = total * (r0 / self.radius).powi(d);
                     let mut hi = self.radius + s;
-                    while self.enclosed_mass(hi, t) < target {
+                    // Bounded: for r0 within round-off of R the target may exceed the
+                    // computed total; the answer is then the (huge) last bracket end.
+                    for _ in 0..200 {
+                        if self.enclosed_mass(hi, t) >= target {
+                            break;
+                        }
                         hi *= 2.0;
                     }
                     solve_increasing(

@@ -230,6 +230,9 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
     let x = b.trajectory(b.center + x0, t) - b.center;
     assert!((x.normalize() - x0.normalize()).norm() < 1e-15);
     assert!(b.lagrangian_radius(b.radius, t).is_infinite());
+    // Just inside R: finite (or huge), never a hang.
+    let edge = b.lagrangian_radius(b.radius * (1.0 - f64::EPSILON), t);
+    assert!(edge > b.radius, "{edge}");
 }
 
 #[test]

@@ -29,8 +29,8 @@
 //!   property by brute force, and that the union of its tetrahedra is convex (= the hull).
 //!
 //! Every simplex of the Delaunay triangulation is kept: with the lattice margin no simplex is
-//! flat (the tests assert `v_p > 0`), so no sliver removal is done. `v_min / v_mean` is 0.27 /
-//! 0.10 / 0.022 on the coarse / medium / fine paper meshes and 0.015-0.044 on uniform ones,
+//! flat (the tests assert `v_p > 0`), so no sliver removal is done. `v_min / v_mean` is 0.072 /
+//! 0.041 / 0.021 on the coarse / medium / fine paper meshes and 0.015-0.044 on uniform ones,
 //! where fewer than 1 % of the tetrahedra are below 0.1 `v_mean`, all in the layer between the
 //! lattice and the surface (test `uniform_interior_is_well_shaped`).
 //!
@@ -48,9 +48,10 @@
 //!
 //! | mesh | nodes / MPs | v_min/v_mean | h_min | median nearest | MPs at r0 > 0.8 R | s |
 //! |---|---|---|---|---|---|---|
-//! | `Paper(Coarse)` (Table I: 235 / 593) | 236 / 656 | 0.272 | 0.213 | 0.235 | 0.70 | 1.0093 |
-//! | `Paper(Medium)` (442 / 1,259) | 432 / 1,222 | 0.098 | 0.157 | 0.171 | 0.76 | 1.0050 |
-//! | `Paper(Fine)` (1,510 / 4,997) | 1,511 / 5,141 | 0.022 | 0.090 | 0.099 | 0.74 | 1.0016 |
+//! | `Paper(Coarse)` (Table I: 235 / 593) | 233 / 592 | 0.072 | 0.210 | 0.232 | 0.75 | 1.0091 |
+//! | `Paper(Medium)` (442 / 1,259) | 441 / 1,232 | 0.041 | 0.155 | 0.169 | 0.76 | 1.0048 |
+//! | `Paper(Fine)` (1,510 / 4,997) | 1,494 / 5,020 | 0.021 | 0.090 | 0.099 | 0.74 | 1.0016 |
+//! | 2-D `Paper(Coarse / Medium / Fine)` | 231 / 372, 440 / 748, 1,509 / 2,769 | 0.40, 0.32, 0.33 | 0.071, 0.048, 0.025 | 0.122, 0.088, 0.046 | 0.40 | 1.0004 |
 //! | `Uniform { spacing: 0.3 }` | 250 / 966 | 0.044 | 0.234 | 0.268 | 0.52 | 1.0122 |
 //! | `Uniform { spacing: 0.21 }` | 663 / 2,964 | 0.015 | 0.163 | 0.186 | 0.47 | 1.0059 |
 //! | `Uniform { spacing: 0.141 }` | 2,077 / 10,353 | 0.028 | 0.100 | 0.125 | 0.42 | 1.0027 |
@@ -163,24 +164,26 @@ impl PaperSize {
         }
     }
 
-    /// The node-set parameters (chosen by hand to hit Table I within a few percent; see the
-    /// `paper_sizes_hit_table_i` test).
+    /// The node-set parameters, chosen by a scan to hit Table I: over seeds 0-99 the counts
+    /// stay within nodes -3 % .. 0 % and MPs -7 % .. +4 % (coarse), -1 % .. +1 % and
+    /// -5 % .. +2 % (medium), -1.5 % .. -0.5 % and -1 % .. +2 % (fine); test
+    /// `paper_sizes_hit_table_i`.
     pub fn parameters(self) -> PaperParameters {
         match self {
             PaperSize::Coarse => PaperParameters {
-                surface_points: 215,
-                interior_spacing: 0.5,
-                margin: 0.5,
+                surface_points: 220,
+                interior_spacing: 0.52,
+                margin: 0.6,
             },
             PaperSize::Medium => PaperParameters {
-                surface_points: 390,
+                surface_points: 400,
                 interior_spacing: 0.4,
-                margin: 0.5,
+                margin: 0.55,
             },
             PaperSize::Fine => PaperParameters {
                 surface_points: 1183,
                 interior_spacing: 0.227,
-                margin: 0.5,
+                margin: 0.55,
             },
         }
     }

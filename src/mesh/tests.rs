@@ -396,3 +396,25 @@ fn uniform_interior_is_well_shaped() {
         assert!(small.iter().all(|&r| r > 1.0 - 1.5 * h), "h {h}: {small:?}");
     }
 }
+
+/// Count ranges over seeds 0-99 quoted in [`PaperSize::parameters`]:
+/// `cargo test --release --lib mesh::tests::paper_counts_over_seeds -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn paper_counts_over_seeds() {
+    for size in SIZES {
+        let (mut nmin, mut nmax, mut pmin, mut pmax) = (usize::MAX, 0, usize::MAX, 0);
+        for seed in 0..100u64 {
+            let d =
+                ball::<3>(Vector::<3>::zeros(), 1.0, &BallMesh::Paper(size), seed).expect("mesh");
+            nmin = nmin.min(d.nodes.len());
+            nmax = nmax.max(d.nodes.len());
+            pmin = pmin.min(d.points.len());
+            pmax = pmax.max(d.points.len());
+        }
+        println!(
+            "{size:?}: nodes {nmin}-{nmax}, MPs {pmin}-{pmax} (Table I {:?})",
+            size.table_counts()
+        );
+    }
+}

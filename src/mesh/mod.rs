@@ -21,26 +21,44 @@
 //!
 //! # Triangulation
 //! - 2-D: `spade` (Delaunay triangulation with exact predicates, MIT/Apache-2.0).
-//! - 3-D: no permissively licensed, mature crate was found (tritet builds Tetgen under the AGPL;
-//!   the young `delaunay` crate needs a newer toolchain and changes its API between minor
-//!   releases), so [`delaunay3`] is a Bowyer-Watson tetrahedralisation written here on top of
-//!   Shewchuk's adaptive exact predicates (`robust` crate). It is checked against the
-//!   empty-circumsphere property by brute force in the tests, and the union of its tetrahedra is
-//!   checked to be convex.
+//! - 3-D: no crate fitted. tritet builds Tetgen (AGPL or MIT, C++ build); the `delaunay`
+//!   crate (BSD-3-Clause, 0.x) needs Rust 1.99 for its current 0.8 line (this toolchain is 1.95)
+//!   and changes its API between minor releases. So [`delaunay3`] is a Bowyer-Watson
+//!   tetrahedralisation written here (~300 lines) on top of Shewchuk's adaptive exact predicates
+//!   (`robust` crate, MIT/Apache-2.0). The tests check it against the empty-circumsphere
+//!   property by brute force, and that the union of its tetrahedra is convex (= the hull).
 //!
 //! Every simplex of the Delaunay triangulation is kept: with the lattice margin no simplex is
-//! flat (the tests assert `v_p > 0` and report `v_min / v_mean`), so no sliver removal is done.
+//! flat (the tests assert `v_p > 0`), so no sliver removal is done. `v_min / v_mean` is 0.072 /
+//! 0.041 / 0.021 on the coarse / medium / fine paper meshes and 0.015-0.044 on uniform ones,
+//! where fewer than 1 % of the tetrahedra are below 0.1 `v_mean`, all in the layer between the
+//! lattice and the surface (test `uniform_interior_is_well_shaped`).
 //!
 //! # Volume scaling
 //! The inscribed polytope is smaller than the ball. After meshing, node positions are scaled
 //! about the centre by `s = (V_ball / V_polytope)^(1/D)` and the volumes recomputed from the
 //! scaled nodes, so that `sum v_p` equals the exact ball volume (pi R^2 or 4/3 pi R^3) to
 //! round-off and the mass `rho0 sum v_p` equals the ball's. Boundary nodes then sit at radius
-//! `s R` (s - 1 is 0.5-3 %, reported as [`MeshQuality::max_node_radius`]); MPs stay inside the
+//! `s R` (s - 1 is 0.1-1.5 % for the meshes here, reported as
+//! [`MeshQuality::max_node_radius`]); MPs stay inside the
 //! ball of radius `R`.
 //!
+//! # Measured (R = 1, seed 0)
+//! `cargo test --release --lib mesh::tests::print_quality -- --ignored --nocapture`:
+//!
+//! | mesh | nodes / MPs | v_min/v_mean | h_min | median nearest | MPs at r0 > 0.8 R | s |
+//! |---|---|---|---|---|---|---|
+//! | `Paper(Coarse)` (Table I: 235 / 593) | 233 / 592 | 0.072 | 0.210 | 0.232 | 0.75 | 1.0091 |
+//! | `Paper(Medium)` (442 / 1,259) | 441 / 1,232 | 0.041 | 0.155 | 0.169 | 0.76 | 1.0048 |
+//! | `Paper(Fine)` (1,510 / 4,997) | 1,494 / 5,020 | 0.021 | 0.090 | 0.099 | 0.74 | 1.0016 |
+//! | 2-D `Paper(Coarse / Medium / Fine)` | 231 / 372, 440 / 748, 1,509 / 2,769 | 0.40, 0.32, 0.33 | 0.071, 0.048, 0.025 | 0.122, 0.088, 0.046 | 0.40 | 1.0004 |
+//! | `Uniform { spacing: 0.3 }` | 250 / 966 | 0.044 | 0.234 | 0.268 | 0.52 | 1.0122 |
+//! | `Uniform { spacing: 0.21 }` | 663 / 2,964 | 0.015 | 0.163 | 0.186 | 0.47 | 1.0059 |
+//! | `Uniform { spacing: 0.141 }` | 2,077 / 10,353 | 0.028 | 0.100 | 0.125 | 0.42 | 1.0027 |
+//! | `Uniform { spacing: 0.03 }` | 203,516 / 1,178,381 (1.9 s) | 0.007 | 0.021 | 0.027 | 0.47 | 1.0001 |
+//!
 //! # Output layout
-//! [`Discretisation`]: `nodes[a]` (positions [m]), `points[p]` (MP positions [m]) and
+//! [`Discretisation`]: `nodes[a]` (positions \[m\]), `points[p]` (MP positions \[m\]) and
 //! `volumes[p]` ([m^D]), one array per field. Same `seed` -> bitwise-same output.
 
 pub mod delaunay3;
@@ -63,13 +81,13 @@ pub enum MeshError {
     /// The radius must be finite and > 0.
     #[error("ball radius {radius} m is invalid (must be finite and > 0)")]
     InvalidRadius {
-        /// The radius given [m].
+        /// The radius given \[m\].
         radius: f64,
     },
     /// The centre must be finite.
     #[error("ball centre {center:?} has a non-finite coordinate")]
     InvalidCenter {
-        /// The centre given [m].
+        /// The centre given \[m\].
         center: Vec<f64>,
     },
     /// The spacing must be finite, > 0, at most half the radius, and not so small that the
@@ -78,19 +96,19 @@ pub enum MeshError {
         "mesh spacing {spacing} m is invalid for radius {radius} m (must be in [{min:.3e}, {max:.3e}] m)"
     )]
     InvalidSpacing {
-        /// The spacing given [m].
+        /// The spacing given \[m\].
         spacing: f64,
-        /// The ball radius [m].
+        /// The ball radius \[m\].
         radius: f64,
-        /// Smallest allowed spacing [m] (node-count limit).
+        /// Smallest allowed spacing \[m\] (node-count limit).
         min: f64,
-        /// Largest allowed spacing [m] (radius / 2).
+        /// Largest allowed spacing \[m\] (radius / 2).
         max: f64,
     },
     /// The de-duplication tolerance must be finite and >= 0.
     #[error("node de-duplication tolerance {tolerance} m is invalid (must be finite and >= 0)")]
     InvalidTolerance {
-        /// The tolerance given [m].
+        /// The tolerance given \[m\].
         tolerance: f64,
     },
     /// The 2-D triangulation failed.
@@ -146,24 +164,26 @@ impl PaperSize {
         }
     }
 
-    /// The node-set parameters (chosen by hand to hit Table I within a few percent; see the
-    /// `paper_sizes_hit_table_i` test).
+    /// The node-set parameters, chosen by a scan to hit Table I: over seeds 0-99 the counts
+    /// stay within nodes -3 % .. 0 % and MPs -7 % .. +4 % (coarse), -1 % .. +1 % and
+    /// -5 % .. +2 % (medium), -1.5 % .. -0.5 % and -1 % .. +2 % (fine); test
+    /// `paper_sizes_hit_table_i`.
     pub fn parameters(self) -> PaperParameters {
         match self {
             PaperSize::Coarse => PaperParameters {
-                surface_points: 215,
-                interior_spacing: 0.5,
-                margin: 0.5,
+                surface_points: 220,
+                interior_spacing: 0.52,
+                margin: 0.6,
             },
             PaperSize::Medium => PaperParameters {
-                surface_points: 390,
+                surface_points: 400,
                 interior_spacing: 0.4,
-                margin: 0.5,
+                margin: 0.55,
             },
             PaperSize::Fine => PaperParameters {
                 surface_points: 1183,
                 interior_spacing: 0.227,
-                margin: 0.5,
+                margin: 0.55,
             },
         }
     }
@@ -174,9 +194,9 @@ impl PaperSize {
 pub enum BallMesh {
     /// A mesh with the node and MP counts of the paper's Table I (dense surface).
     Paper(PaperSize),
-    /// Equal surface and interior spacing `spacing` [m] (nearest-node distance).
+    /// Equal surface and interior spacing `spacing` \[m\] (nearest-node distance).
     Uniform {
-        /// Target nearest-node distance [m]; in (0, R/2].
+        /// Target nearest-node distance \[m\]; in (0, R/2].
         spacing: f64,
     },
 }
@@ -187,8 +207,8 @@ const JITTER: f64 = 0.1;
 /// the spacing.
 const UNIFORM_MARGIN: f64 = 0.8;
 
-/// Build the initial discretisation of the ball (D = 3) or disc (D = 2) of radius `radius` [m]
-/// about `center` [m]. Deterministic: the same arguments give bitwise the same output.
+/// Build the initial discretisation of the ball (D = 3) or disc (D = 2) of radius `radius` \[m\]
+/// about `center` \[m\]. Deterministic: the same arguments give bitwise the same output.
 pub fn ball<const D: usize>(
     center: Vector<D>,
     radius: f64,
@@ -306,7 +326,7 @@ fn build<const D: usize>(
     let mut volumes = Vec::with_capacity(points.capacity());
     for (index, s) in simplices.chunks(D + 1).enumerate() {
         let volume = simplex_volume::<D>(&nodes, s);
-        if !(volume > 0.0) {
+        if volume.is_nan() || volume <= 0.0 {
             return Err(MeshError::FlatSimplex { index, volume });
         }
         let mut bary = Vector::<D>::zeros();
@@ -456,9 +476,9 @@ pub struct MeshQuality {
     pub v_min: f64,
     /// Mean MP volume [m^D].
     pub v_mean: f64,
-    /// Smallest distance between two nodes [m] (eq. 46's Delta x at t = 0).
+    /// Smallest distance between two nodes \[m\] (eq. 46's Delta x at t = 0).
     pub h_min: f64,
-    /// Median over nodes of the distance to the nearest other node [m].
+    /// Median over nodes of the distance to the nearest other node \[m\].
     pub nearest_median: f64,
     /// Fraction of MPs farther than 0.8 R from the centre.
     pub outer_fraction: f64,
@@ -544,7 +564,7 @@ impl<const D: usize> Grid<D> {
     }
 }
 
-/// Distance from each point to its nearest other point [m] (infinite for a lone point).
+/// Distance from each point to its nearest other point \[m\] (infinite for a lone point).
 fn nearest_distances<const D: usize>(points: &[Vector<D>]) -> Vec<f64> {
     if points.len() < 2 {
         return vec![f64::INFINITY; points.len()];
@@ -559,14 +579,16 @@ fn nearest_distances<const D: usize>(points: &[Vector<D>]) -> Vec<f64> {
     let extent = (hi - lo).max().max(f64::MIN_POSITIVE);
     let cell = extent / (points.len() as f64).powf(1.0 / D as f64);
     let grid = Grid::new(points, cell);
+    let span = grid_span::<D>(&grid);
     points
         .iter()
         .enumerate()
         .map(|(i, x)| {
             let mut best = f64::INFINITY;
             let mut ring = 0;
-            // Points in rings beyond `ring` are at least `ring * cell` away.
-            while best > ring as f64 * cell && ring <= grid_span::<D>(&grid) {
+            // Points in ring k or beyond are at least (k - 1) cell away: once rings
+            // 0 .. ring - 1 are done, nothing unvisited can beat best <= (ring - 1) cell.
+            while best > (ring - 1) as f64 * cell && ring <= span {
                 grid.ring(x, ring, &mut |j| {
                     if j != i {
                         best = best.min((points[j] - x).norm());
@@ -591,7 +613,7 @@ fn grid_span<const D: usize>(grid: &Grid<D>) -> i64 {
     (0..D).map(|d| hi[d] - lo[d]).max().unwrap_or(0) + 1
 }
 
-/// Merge nodes closer than `tolerance` [m] (coincident nodes give eq. 46 a zero spacing and
+/// Merge nodes closer than `tolerance` \[m\] (coincident nodes give eq. 46 a zero spacing and
 /// dt = 0, FINDINGS "coincident nodes"). Greedy in index order: each node maps to the first
 /// earlier kept node within `tolerance`, or is kept. Returns the kept nodes (in their original
 /// order) and, for every input node, the index of the kept node it maps to.

@@ -283,6 +283,26 @@ fn dedup_merges_coincident_nodes() {
 }
 
 #[test]
+fn nearest_distances_match_brute_force() {
+    let mut rng = fastrand::Rng::with_seed(11);
+    // Clustered and uniform points, so that the grid cells are uneven.
+    let mut pts: Vec<Vector<3>> = (0..400)
+        .map(|_| Vector::<3>::new(rng.f64(), rng.f64(), rng.f64()))
+        .collect();
+    pts.extend((0..100).map(|_| Vector::<3>::new(5.0 + 0.01 * rng.f64(), 0.01 * rng.f64(), 0.0)));
+    let got = nearest_distances(&pts);
+    for (i, x) in pts.iter().enumerate() {
+        let want = pts
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, y)| (y - x).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(got[i], want, "point {i}");
+    }
+}
+
+#[test]
 fn quality_reports_known_numbers() {
     let d = Discretisation::<2> {
         nodes: vec![
@@ -315,6 +335,20 @@ fn print_quality() {
     for spacing in [0.3, 0.21, 0.141, 0.03] {
         kinds.push((format!("uniform {spacing}"), BallMesh::Uniform { spacing }));
     }
+    for (name, kind) in kinds.iter().take(6) {
+        let d = ball::<2>(Vector::<2>::zeros(), 1.0, kind, 0).expect("mesh");
+        let q = quality(&d, Vector::<2>::zeros(), 1.0);
+        println!(
+            "2-D {name}: {} nodes / {} MPs, v_min/v_mean {:.3}, h_min {:.3}, median nearest {:.3}, r0 > 0.8R {:.2}, s {:.4}",
+            q.nodes,
+            q.points,
+            q.v_min / q.v_mean,
+            q.h_min,
+            q.nearest_median,
+            q.outer_fraction,
+            q.max_node_radius
+        );
+    }
     for (name, kind) in kinds {
         let t = std::time::Instant::now();
         let d = ball::<3>(z, 1.0, &kind, 0).expect("mesh");
@@ -329,6 +363,58 @@ fn print_quality() {
             q.nearest_median,
             q.outer_fraction,
             q.max_node_radius
+        );
+    }
+}
+
+#[test]
+fn uniform_interior_is_well_shaped() {
+    // The jittered BCC lattice gives well-shaped interior tetrahedra: every tetrahedron whose
+    // barycentre is deeper than 1.5 h has at least 0.1 of the mean volume (small ones exist
+    // only in the lattice-to-surface layer, and there are few: seen 3-6 per mesh).
+    for h in [0.3, 0.21, 0.141] {
+        let d = ball::<3>(
+            Vector::<3>::zeros(),
+            1.0,
+            &BallMesh::Uniform { spacing: h },
+            0,
+        )
+        .expect("mesh");
+        let mean = d.volumes.iter().sum::<f64>() / d.volumes.len() as f64;
+        let small: Vec<f64> = d
+            .volumes
+            .iter()
+            .zip(&d.points)
+            .filter(|(v, _)| **v < 0.1 * mean)
+            .map(|(_, x)| x.norm())
+            .collect();
+        assert!(
+            small.len() * 100 < d.volumes.len(),
+            "h {h}: {} small",
+            small.len()
+        );
+        assert!(small.iter().all(|&r| r > 1.0 - 1.5 * h), "h {h}: {small:?}");
+    }
+}
+
+/// Count ranges over seeds 0-99 quoted in [`PaperSize::parameters`]:
+/// `cargo test --release --lib mesh::tests::paper_counts_over_seeds -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn paper_counts_over_seeds() {
+    for size in SIZES {
+        let (mut nmin, mut nmax, mut pmin, mut pmax) = (usize::MAX, 0, usize::MAX, 0);
+        for seed in 0..100u64 {
+            let d =
+                ball::<3>(Vector::<3>::zeros(), 1.0, &BallMesh::Paper(size), seed).expect("mesh");
+            nmin = nmin.min(d.nodes.len());
+            nmax = nmax.max(d.nodes.len());
+            pmin = pmin.min(d.points.len());
+            pmax = pmax.max(d.points.len());
+        }
+        println!(
+            "{size:?}: nodes {nmin}-{nmax}, MPs {pmin}-{pmax} (Table I {:?})",
+            size.table_counts()
         );
     }
 }

@@ -196,16 +196,19 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
     assert_eq!(b.trajectory(x0, 0.0), x0);
     let m = b.total_mass();
     let mut previous_dev = f64::INFINITY;
+    let mut worst: f64 = 0.0;
     for kt in [0.2f64, 0.05, 0.01, 1e-4, 1e-6] {
         let t = kt / b.kappa;
         let r = b.lagrangian_radii(&r0, t);
         // Monotone in r0.
         assert!(r.windows(2).all(|w| w[0] < w[1]), "kappa t {kt}: {r:?}");
-        // Same enclosed mass as at t = 0 (the root finder's 1e-14 (r + s) tolerance).
+        // Same enclosed mass as at t = 0: the root finder stops at 1e-14 s in radius; seen
+        // 6e-15 of M in 2-D and 3-D, 1e-13 leaves room for the quadrature's 1e-13.
         for (a, b0) in r.iter().zip(&r0) {
             let want = m * (b0 / b.radius).powi(D as i32);
             let got = b.enclosed_mass(*a, t);
-            assert!((got - want).abs() < 1e-11 * m, "r0 {b0}: M {got} vs {want}");
+            worst = worst.max((got - want).abs() / m);
+            assert!((got - want).abs() < 1e-13 * m, "r0 {b0}: M {got} vs {want}");
         }
         // r(t) -> r0 as t -> 0.
         let dev = r
@@ -219,6 +222,7 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
         );
         previous_dev = dev;
     }
+    println!("{D}-D trajectories: worst |M(r(t), t) - M(r0, 0)| / M = {worst:.1e}");
     // The single-point API agrees with the batch; trajectories keep their direction.
     let t = 0.2 / b.kappa;
     let single = b.lagrangian_radius(r0[10], t);
@@ -226,6 +230,9 @@ fn check_trajectories<const D: usize>(b: &DiffusingBall<D>) {
     let x = b.trajectory(b.center + x0, t) - b.center;
     assert!((x.normalize() - x0.normalize()).norm() < 1e-15);
     assert!(b.lagrangian_radius(b.radius, t).is_infinite());
+    // Just inside R: finite (or huge), never a hang.
+    let edge = b.lagrangian_radius(b.radius * (1.0 - f64::EPSILON), t);
+    assert!(edge > b.radius, "{edge}");
 }
 
 #[test]
@@ -309,4 +316,100 @@ fn bad_parameters_are_refused() {
     assert!(DiffusingBall::new(Vector::<4>::zeros(), 1.0, 1.0, 1.0).is_err());
     let e = DiffusingBall::new(z, 1.0, 1.0, -2.0).unwrap_err();
     assert!(e.to_string().contains("-2"));
+}
+
+/// Cost of the exact trajectories of a fine paper mesh's MPs:
+/// `cargo test --release --lib solver::exact::tests::time_trajectories -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn time_trajectories() {
+    use crate::mesh::{BallMesh, PaperSize, ball as mesh_ball};
+    let d3 = mesh_ball::<3>(
+        Vector::<3>::zeros(),
+        1.0,
+        &BallMesh::Paper(PaperSize::Fine),
+        0,
+    )
+    .expect("mesh");
+    let d2 = mesh_ball::<2>(
+        Vector::<2>::zeros(),
+        1.0,
+        &BallMesh::Paper(PaperSize::Fine),
+        0,
+    )
+    .expect("mesh");
+    let r3: Vec<f64> = d3.points.iter().map(|x| x.norm()).collect();
+    let r2: Vec<f64> = d2.points.iter().map(|x| x.norm()).collect();
+    for kt in [0.001, 0.05, 0.2, 2.0] {
+        let t0 = std::time::Instant::now();
+        let a = ball(1.0).lagrangian_radii(&r3, kt);
+        let e3 = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let b = disc(1.0).lagrangian_radii(&r2, kt);
+        let e2 = t0.elapsed().as_secs_f64();
+        let t0 = std::time::Instant::now();
+        let rho: f64 = r3.iter().map(|&r| ball(1.0).density(r, kt)).sum();
+        let ed = t0.elapsed().as_secs_f64();
+        println!(
+            "kappa t {kt}: 3-D {} MPs {e3:.3} s (max r {:.3}), 2-D {} MPs {e2:.3} s (max r {:.3}), 3-D density {ed:.4} s ({rho:.3})",
+            r3.len(),
+            a.iter().cloned().fold(0.0, f64::max),
+            r2.len(),
+            b.iter().cloned().fold(0.0, f64::max)
+        );
+    }
+}
+
+#[test]
+fn gauss_legendre_is_exact_to_degree_2n_minus_1() {
+    let (x, w) = gauss_legendre::<LEGENDRE_N>();
+    for p in 0..(2 * LEGENDRE_N as i32) {
+        let got: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(p)).sum();
+        let want = if p % 2 == 0 {
+            2.0 / (p + 1) as f64
+        } else {
+            0.0
+        };
+        assert!((got - want).abs() < 1e-14, "degree {p}: {got} vs {want}");
+    }
+}
+
+#[test]
+fn error_norms_of_exact_and_perturbed_particles() {
+    use crate::mesh::{BallMesh, PaperSize, ball as mesh_ball};
+    let c = Vector::<3>::new(0.5, 0.0, -1.0);
+    let b = DiffusingBall::new(c, 1.0, 2.0, 1.0).expect("valid");
+    let d = mesh_ball::<3>(c, 1.0, &BallMesh::Paper(PaperSize::Coarse), 0).expect("mesh");
+    let masses: Vec<f64> = d.volumes.iter().map(|v| 2.0 * v).collect();
+    // The mesh carries the ball's mass (volume scaling, mesh module) to round-off.
+    let total: f64 = masses.iter().sum();
+    assert!((total / b.total_mass() - 1.0).abs() < 1e-12);
+    // t = 0: density exact inside the ball, positions exact.
+    let e = b.density_errors(&d.points, &masses, &d.volumes, 0.0);
+    assert_eq!((e.rms, e.max), (0.0, 0.0));
+    // MPs put on their exact trajectories have zero position error; shifting every MP by
+    // 0.1 of the diffusion length gives exactly 0.1.
+    let t = 0.2;
+    let moved: Vec<Vector<3>> = d.points.iter().map(|x| b.trajectory(*x, t)).collect();
+    let e = b.position_errors(&d.points, &moved, &masses, t);
+    assert!(e.max < 1e-12, "{e:?}");
+    let shift = Vector::<3>::new(0.0, 0.1 * (6.0 * t).sqrt(), 0.0);
+    let shifted: Vec<Vector<3>> = moved.iter().map(|x| x + shift).collect();
+    let e = b.position_errors(&d.points, &shifted, &masses, t);
+    assert!(
+        (e.rms - 0.1).abs() < 1e-12 && (e.max - 0.1).abs() < 1e-12,
+        "{e:?}"
+    );
+    // Densities equal to the exact value at each MP have zero error; 1 % too dense everywhere
+    // gives 0.01 rho(x_p)/rho(0) per MP.
+    let exact_v: Vec<f64> = moved
+        .iter()
+        .zip(&masses)
+        .map(|(x, m)| m / b.density_at(*x, t))
+        .collect();
+    let e = b.density_errors(&moved, &masses, &exact_v, t);
+    assert!(e.max < 1e-12, "{e:?}");
+    let dense_v: Vec<f64> = exact_v.iter().map(|v| v / 1.01).collect();
+    let e = b.density_errors(&moved, &masses, &dense_v, t);
+    assert!(e.max <= 0.01 + 1e-12 && e.max > 0.009, "{e:?}");
 }

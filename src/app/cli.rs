@@ -33,7 +33,7 @@ pub struct HeadlessArgs {
     /// Scene file (YAML, see config/scenes/).
     #[arg(long)]
     pub scene: PathBuf,
-    /// End time [s] (default: the scene's `end_time`).
+    /// End time \[s\] (default: the scene's `end_time`).
     #[arg(long)]
     pub until: Option<f64>,
     /// Write the step reports as a CSV time series to this file.

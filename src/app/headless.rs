@@ -92,8 +92,16 @@ pub fn report_line(r: &StepReport) -> String {
 /// Writes the MP state as CSV.
 pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()> {
     let snap = solver.snapshot();
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
-    w.write_record(["x [m]", "y [m]", "z [m]", "density [kg/m^D]", "volume [m^D]", "mass [kg]"])?;
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    w.write_record([
+        "x [m]",
+        "y [m]",
+        "z [m]",
+        "density [kg/m^D]",
+        "volume [m^D]",
+        "mass [kg]",
+    ])?;
     for i in 0..snap.points.len() {
         let p = snap.points[i];
         w.write_record([
@@ -115,12 +123,16 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     let until = match args.until.or(scene.file.end_time) {
         Some(t) if t.is_finite() && t >= 0.0 => t,
         Some(t) => bail!("--until must be finite and >= 0 [s], got {t}"),
-        None => bail!("{}: no end time: give --until T or the scene's end_time", args.scene.display()),
+        None => bail!(
+            "{}: no end time: give --until T or the scene's end_time",
+            args.scene.display()
+        ),
     };
     let mut solver = scene.build()?;
     let mut csv = match &args.diagnostics_csv {
         Some(p) => {
-            let mut w = csv::Writer::from_path(p).with_context(|| format!("cannot create {}", p.display()))?;
+            let mut w = csv::Writer::from_path(p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
             w.write_record(DIAGNOSTICS_COLUMNS)?;
             w.write_record(diagnostics_row(solver.report(), 0.0))?;
             Some(w)
@@ -132,8 +144,10 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     } else {
         let b = ProgressBar::new(1000);
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {percent:>3}% t={msg} [{elapsed_precise} < {eta}]")
-                .expect("valid template"),
+            ProgressStyle::with_template(
+                "{bar:40} {percent:>3}% t={msg} [{elapsed_precise} < {eta}]",
+            )
+            .expect("valid template"),
         );
         b
     };

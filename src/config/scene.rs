@@ -16,7 +16,7 @@
 //! accuracy: balanced            # draft | balanced | precise
 //! solver: {gamma: 1.8}          # optional overrides of the preset, same names as the node's
 //!                               # `solver.*` parameters
-//! end_time: 0.5                 # [s], the headless runner's default --until
+//! end_time: 0.5                 # \[s\], the headless runner's default --until
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -101,7 +101,7 @@ pub struct SceneFile {
     /// Overrides of the preset's settings.
     #[serde(default)]
     pub solver: SolverOverrides,
-    /// Default end time of a headless run [s].
+    /// Default end time of a headless run \[s\].
     #[serde(default)]
     pub end_time: Option<f64>,
 }
@@ -115,45 +115,45 @@ pub enum ContainerSpec {
     /// A sphere (3-D) or disc (2-D).
     #[serde(alias = "disc")]
     Sphere {
-        /// Centre [m].
+        /// Centre \[m\].
         center: Vec<f64>,
-        /// Radius [m].
+        /// Radius \[m\].
         radius: f64,
     },
     /// Circular cylinder with axis z through the origin (3-D).
     Cylinder {
-        /// Radius [m].
+        /// Radius \[m\].
         radius: f64,
-        /// Bottom [m].
+        /// Bottom \[m\].
         z_min: f64,
-        /// Top [m].
+        /// Top \[m\].
         z_max: f64,
     },
     /// Hollow cylinder with a square (rectangular) cross section, axis z (3-D).
     SquareRing {
-        /// Inner radius [m].
+        /// Inner radius \[m\].
         inner_radius: f64,
-        /// Outer radius [m].
+        /// Outer radius \[m\].
         outer_radius: f64,
-        /// Bottom [m].
+        /// Bottom \[m\].
         z_min: f64,
-        /// Top [m].
+        /// Top \[m\].
         z_max: f64,
     },
     /// Annulus (2-D).
     Annulus {
-        /// Centre [m].
+        /// Centre \[m\].
         center: Vec<f64>,
-        /// Inner radius [m].
+        /// Inner radius \[m\].
         inner_radius: f64,
-        /// Outer radius [m].
+        /// Outer radius \[m\].
         outer_radius: f64,
     },
     /// Axis-aligned box.
     Box {
-        /// Lower corner [m].
+        /// Lower corner \[m\].
         min: Vec<f64>,
-        /// Upper corner [m].
+        /// Upper corner \[m\].
         max: Vec<f64>,
     },
 }
@@ -162,9 +162,9 @@ pub enum ContainerSpec {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct InitialSpec {
-    /// Ball centre [m].
+    /// Ball centre \[m\].
     pub center: Vec<f64>,
-    /// Ball radius [m].
+    /// Ball radius \[m\].
     pub radius: f64,
     /// Density [kg/m^D].
     pub density: f64,
@@ -185,9 +185,9 @@ fn default_seed() -> u64 {
 pub enum MeshSpec {
     /// `coarse`, `medium` or `fine`.
     Named(String),
-    /// Equal surface and interior spacing [m].
+    /// Equal surface and interior spacing \[m\].
     Uniform {
-        /// Node spacing [m].
+        /// Node spacing \[m\].
         spacing: f64,
     },
 }
@@ -204,7 +204,7 @@ pub enum AdvectionSpec {
         /// Angular velocity [rad/s] (3 components; 2-D uses z).
         #[serde(default = "zero3")]
         angular_velocity: Vec<f64>,
-        /// Centre of rotation [m].
+        /// Centre of rotation \[m\].
         #[serde(default = "zero3")]
         center: Vec<f64>,
         /// Translation velocity [m/s].
@@ -213,15 +213,15 @@ pub enum AdvectionSpec {
     },
     /// LeVeque's time-reversing swirl.
     Swirl {
-        /// Period T [s]: the flow reverses at T/2 and returns everything at T.
+        /// Period T \[s\]: the flow reverses at T/2 and returns everything at T.
         period: f64,
         /// Peak speed scale [m/s].
         #[serde(default = "one")]
         amplitude: f64,
-        /// Centre of the swirl box [m].
+        /// Centre of the swirl box \[m\].
         #[serde(default = "zero3")]
         center: Vec<f64>,
-        /// Half-width of the swirl box [m].
+        /// Half-width of the swirl box \[m\].
         scale: f64,
     },
 }
@@ -343,30 +343,46 @@ impl Scene {
             return Err(self.invalid("dimension", format!("must be 2 or 3, got {}", f.dimension)));
         }
         if !(f.kappa.is_finite() && f.kappa >= 0.0) {
-            return Err(self.invalid("kappa", format!("must be finite and >= 0 [m^2/s], got {}", f.kappa)));
+            return Err(self.invalid(
+                "kappa",
+                format!("must be finite and >= 0 [m^2/s], got {}", f.kappa),
+            ));
         }
         let i = &f.initial;
         if !(i.radius.is_finite() && i.radius > 0.0) {
             return Err(self.invalid(
                 "initial.radius",
-                format!("must be finite and > 0 (an empty region has no material), got {}", i.radius),
+                format!(
+                    "must be finite and > 0 (an empty region has no material), got {}",
+                    i.radius
+                ),
             ));
         }
         if !(i.density.is_finite() && i.density > 0.0) {
-            return Err(self.invalid("initial.density", format!("must be finite and > 0, got {}", i.density)));
+            return Err(self.invalid(
+                "initial.density",
+                format!("must be finite and > 0, got {}", i.density),
+            ));
         }
         self.vector("initial.center", &i.center)?;
         match &i.mesh {
             MeshSpec::Named(n) if !["coarse", "medium", "fine"].contains(&n.as_str()) => {
                 return Err(self.invalid(
                     "initial.mesh",
-                    format!("unknown size '{n}' (expected coarse | medium | fine | {{spacing: h}})"),
+                    format!(
+                        "unknown size '{n}' (expected coarse | medium | fine | {{spacing: h}})"
+                    ),
                 ));
             }
-            MeshSpec::Uniform { spacing } if !(spacing.is_finite() && *spacing > 0.0 && *spacing < i.radius) => {
+            MeshSpec::Uniform { spacing }
+                if !(spacing.is_finite() && *spacing > 0.0 && *spacing < i.radius) =>
+            {
                 return Err(self.invalid(
                     "initial.mesh.spacing",
-                    format!("must be in (0, initial.radius = {}), got {spacing}", i.radius),
+                    format!(
+                        "must be in (0, initial.radius = {}), got {spacing}",
+                        i.radius
+                    ),
                 ));
             }
             _ => {}
@@ -497,7 +513,11 @@ impl Scene {
                     ));
                 }
                 Advection::Rigid {
-                    angular_velocity: [angular_velocity[0], angular_velocity[1], angular_velocity[2]],
+                    angular_velocity: [
+                        angular_velocity[0],
+                        angular_velocity[1],
+                        angular_velocity[2],
+                    ],
                     center: self.vec_d::<D>("advection.center", center)?,
                     velocity: self.vec_d::<D>("advection.velocity", velocity)?,
                 }
@@ -520,7 +540,9 @@ impl Scene {
     }
 
     /// The initial discretisation.
-    pub fn discretisation<const D: usize>(&self) -> Result<crate::solver::Discretisation<D>, SceneError> {
+    pub fn discretisation<const D: usize>(
+        &self,
+    ) -> Result<crate::solver::Discretisation<D>, SceneError> {
         let i = &self.file.initial;
         let center = self.vec_d::<D>("initial.center", &i.center)?;
         let kind = match &i.mesh {

@@ -14,17 +14,17 @@ pub enum AnySolver {
 /// A copy of the state for publishing and recording: one array per field.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Snapshot {
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub time: f64,
-    /// MP positions [m] (z = 0 in 2-D).
+    /// MP positions \[m\] (z = 0 in 2-D).
     pub points: Vec<[f64; 3]>,
     /// MP densities [kg/m^D].
     pub densities: Vec<f64>,
     /// MP volumes [m^D].
     pub volumes: Vec<f64>,
-    /// MP masses [kg].
+    /// MP masses \[kg\].
     pub masses: Vec<f64>,
-    /// Node positions [m] (z = 0 in 2-D).
+    /// Node positions \[m\] (z = 0 in 2-D).
     pub nodes: Vec<[f64; 3]>,
 }
 

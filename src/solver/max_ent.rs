@@ -179,7 +179,12 @@ struct LogZ<const D: usize> {
 }
 
 /// log Z, its gradient r and Hessian J at `mu`; writes the shape functions into `p`.
-fn eval_log_z<const D: usize>(d: &[Vector<D>], w: &[f64], mu: &Vector<D>, p: &mut [f64]) -> LogZ<D> {
+fn eval_log_z<const D: usize>(
+    d: &[Vector<D>],
+    w: &[f64],
+    mu: &Vector<D>,
+    p: &mut [f64],
+) -> LogZ<D> {
     let mut emax = f64::NEG_INFINITY;
     for (i, di) in d.iter().enumerate() {
         let e = w[i] + mu.dot(di);
@@ -281,10 +286,12 @@ mod tests {
     fn random_cloud() -> impl Strategy<Value = (Vec<Vector<3>>, Vector<3>, f64)> {
         (
             proptest::collection::vec(
-                (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0).prop_map(|(a, b, c)| Vector::<3>::new(a, b, c)),
+                (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0)
+                    .prop_map(|(a, b, c)| Vector::<3>::new(a, b, c)),
                 30..80,
             ),
-            (-0.3f64..0.3, -0.3f64..0.3, -0.3f64..0.3).prop_map(|(a, b, c)| Vector::<3>::new(a, b, c)),
+            (-0.3f64..0.3, -0.3f64..0.3, -0.3f64..0.3)
+                .prop_map(|(a, b, c)| Vector::<3>::new(a, b, c)),
             0.5f64..4.0,
         )
     }
@@ -341,8 +348,12 @@ mod tests {
         let mut mu = Vector::<3>::zeros();
         let mut s = Scratch::default();
         let st = NewtonSettings::default();
-        let first = evaluate(&x, &nodes, &nbrs, 0.5, 1.8, &st, &mut mu, &mut n, &mut g, &mut s);
-        let second = evaluate(&x, &nodes, &nbrs, 0.5, 1.8, &st, &mut mu, &mut n, &mut g, &mut s);
+        let first = evaluate(
+            &x, &nodes, &nbrs, 0.5, 1.8, &st, &mut mu, &mut n, &mut g, &mut s,
+        );
+        let second = evaluate(
+            &x, &nodes, &nbrs, 0.5, 1.8, &st, &mut mu, &mut n, &mut g, &mut s,
+        );
         assert!(first.converged && first.iterations > 0);
         assert!(second.converged);
         assert_eq!(second.iterations, 0);

@@ -58,7 +58,12 @@ pub fn ball_errors<const D: usize>(
                 initial[p]
             };
             let v_ex = masses[p] / exact.density(radii[p], t);
-            ((rho - rho_ex).abs(), (x - star).norm_squared(), v_ex, (x - c).norm_squared())
+            (
+                (rho - rho_ex).abs(),
+                (x - star).norm_squared(),
+                v_ex,
+                (x - c).norm_squared(),
+            )
         })
         .collect();
     let mut rms = 0.0;

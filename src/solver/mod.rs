@@ -8,8 +8,8 @@
 //! State layout (one array per field, index = identity of the node or MP):
 //!
 //! ```text
-//!   nodes:   [x_0, x_1, ..., x_{N-1}]        positions [m]
-//!   points:  [x_0, x_1, ..., x_{M-1}]        MP positions [m]
+//!   nodes:   [x_0, x_1, ..., x_{N-1}]        positions (m)
+//!   points:  [x_0, x_1, ..., x_{M-1}]        MP positions (m)
 //!   masses:  [m_0, ..., m_{M-1}]             constant (eq. 27)
 //!   volumes: [v_0, ..., v_{M-1}]             v_p *= det F_p every step; density = m_p / v_p
 //!   mu:      [mu_0, ..., mu_{M-1}]           LME multipliers (scaled), the Newton warm start
@@ -17,8 +17,8 @@
 //! ```
 
 pub mod advection;
-pub mod container;
 pub mod any;
+pub mod container;
 pub mod exact;
 pub mod max_ent;
 pub mod metrics;
@@ -36,7 +36,7 @@ pub use settings::{PRESETS, Scheme, Settings};
 use advection::Advection;
 use container::Container;
 
-/// A point or vector in `D` dimensions [m].
+/// A point or vector in `D` dimensions \[m\].
 pub type Vector<const D: usize> = SVector<f64, D>;
 /// A `D x D` matrix (deformation gradients, Jacobians).
 pub type Matrix<const D: usize> = SMatrix<f64, D, D>;
@@ -47,9 +47,9 @@ pub type Matrix<const D: usize> = SMatrix<f64, D, D>;
 /// MPs at the simplex barycentres with the simplex volume.
 #[derive(Clone, Debug, Default)]
 pub struct Discretisation<const D: usize> {
-    /// Node positions [m].
+    /// Node positions \[m\].
     pub nodes: Vec<Vector<D>>,
-    /// Material-point positions [m].
+    /// Material-point positions \[m\].
     pub points: Vec<Vector<D>>,
     /// Material-point volumes [m^D] (all > 0).
     pub volumes: Vec<f64>,
@@ -101,11 +101,11 @@ pub enum SolverError {
     StepFailed {
         /// Step index.
         step: u64,
-        /// Simulation time [s].
+        /// Simulation time \[s\].
         time: f64,
         /// Attempts made.
         attempts: u32,
-        /// Last dt tried [s].
+        /// Last dt tried \[s\].
         dt: f64,
         /// What went wrong on the last attempt.
         reason: String,
@@ -174,12 +174,20 @@ impl<const D: usize> Solver<D> {
                 D + 1
             )));
         }
-        if let Some(i) = d.nodes.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+        if let Some(i) = d
+            .nodes
+            .iter()
+            .position(|x| x.iter().any(|c| !c.is_finite()))
+        {
             return Err(SolverError::InvalidDiscretisation(format!(
                 "node {i} has a non-finite coordinate"
             )));
         }
-        if let Some(i) = d.points.iter().position(|x| x.iter().any(|c| !c.is_finite())) {
+        if let Some(i) = d
+            .points
+            .iter()
+            .position(|x| x.iter().any(|c| !c.is_finite()))
+        {
             return Err(SolverError::InvalidDiscretisation(format!(
                 "material point {i} has a non-finite coordinate"
             )));
@@ -223,19 +231,19 @@ impl<const D: usize> Solver<D> {
         Ok(s)
     }
 
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub fn time(&self) -> f64 {
         self.time
     }
-    /// Node positions [m].
+    /// Node positions \[m\].
     pub fn nodes(&self) -> &[Vector<D>] {
         &self.nodes
     }
-    /// MP positions [m].
+    /// MP positions \[m\].
     pub fn points(&self) -> &[Vector<D>] {
         &self.points
     }
-    /// MP masses [kg] (constant).
+    /// MP masses \[kg\] (constant).
     pub fn masses(&self) -> &[f64] {
         &self.masses
     }
@@ -327,7 +335,7 @@ impl<const D: usize> Solver<D> {
         self.refresh_report();
     }
 
-    /// Advances the simulation time by exactly `duration` [s] with as many steps as stability
+    /// Advances the simulation time by exactly `duration` \[s\] with as many steps as stability
     /// needs.
     pub fn advance(&mut self, duration: f64) -> Result<TickReport, SolverError> {
         if !(duration.is_finite() && duration >= 0.0) {

@@ -7,7 +7,7 @@
 //!   offsets: [0, k0, k0+k1, ...]           t_offsets: [0, n0, n0+n1, ...]
 //!   nodes:   [a, b, c | d, e | ...]        t_slots:   [s, s', ... | ...]   (ascending slot)
 //!            '-- MP 0 -' '- MP 1 -'         slot s indexes nodes[], and the per-slot
-//!                                           shape function arrays N[s], grad N[s]
+//!                                           shape function arrays N\[s\], grad N\[s\]
 //! ```
 //!
 //! The transpose turns the scatter sums of the lumped mass and the flux (eqs. 42, 45) into gathers,
@@ -193,7 +193,9 @@ mod tests {
         let mut nodes = Vec::new();
         let mut s = 12345u64;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
         for _ in 0..2000 {
@@ -208,7 +210,11 @@ mod tests {
             nodes.push(x + dir * (f * r));
         }
         let tree = NodeTree::new(&nodes);
-        for q in [x, Vector::<3>::new(-0.7, 0.4, 0.0), Vector::<3>::new(0.95, 0.95, 0.95)] {
+        for q in [
+            x,
+            Vector::<3>::new(-0.7, 0.4, 0.0),
+            Vector::<3>::new(0.95, 0.95, 0.95),
+        ] {
             assert_eq!(tree.within(&q, r), brute(&nodes, &q, r));
         }
         let got = tree.within(&x, r);

@@ -3,36 +3,36 @@
 /// Wall-clock seconds spent in each stage of the last step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
-    /// Advection by the exact flow map [s].
+    /// Advection by the exact flow map \[s\].
     pub advection: f64,
-    /// Neighbour-list rebuilds and nearest-node distances [s].
+    /// Neighbour-list rebuilds and nearest-node distances \[s\].
     pub neighbors: f64,
-    /// Max-ent shape functions at the MPs [s].
+    /// Max-ent shape functions at the MPs \[s\].
     pub shape_functions: f64,
-    /// Lumped mass, flux and nodal velocities [s].
+    /// Lumped mass, flux and nodal velocities \[s\].
     pub fluxes: f64,
-    /// Node move, projection, MP positions, deformation gradients and volumes [s].
+    /// Node move, projection, MP positions, deformation gradients and volumes \[s\].
     pub update: f64,
 }
 
 /// The state of the solver after a step. Counts are cumulative since construction.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepReport {
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub time: f64,
     /// Steps taken.
     pub step: u64,
-    /// Time step of the last step [s] (0 before the first).
+    /// Time step of the last step \[s\] (0 before the first).
     pub dt: f64,
-    /// Diffusive limit `c h_min^2 / kappa` [s] (infinite without diffusion).
+    /// Diffusive limit `c h_min^2 / kappa` \[s\] (infinite without diffusion).
     pub dt_limit_diffusive: f64,
-    /// Advective Courant limit [s] (infinite when it does not apply).
+    /// Advective Courant limit \[s\] (infinite when it does not apply).
     pub dt_limit_advective: f64,
-    /// Nodal displacement limit [s] (infinite without diffusion).
+    /// Nodal displacement limit \[s\] (infinite without diffusion).
     pub dt_limit_displacement: f64,
-    /// Smallest distance between two mass-carrying nodes [m] (eq. 46's Delta x).
+    /// Smallest distance between two mass-carrying nodes \[m\] (eq. 46's Delta x).
     pub h_min: f64,
-    /// Smallest max-ent support spacing h_p over the MPs [m] (the length of the diffusive limit).
+    /// Smallest max-ent support spacing h_p over the MPs \[m\] (the length of the diffusive limit).
     pub h_support_min: f64,
     /// Diffusivity [m^2/s].
     pub kappa: f64,
@@ -40,7 +40,7 @@ pub struct StepReport {
     pub node_count: usize,
     /// Material points.
     pub point_count: usize,
-    /// Total mass `sum m_p` [kg].
+    /// Total mass `sum m_p` \[kg\].
     pub total_mass: f64,
     /// `(M - M0) / M0` (exactly 0: masses are constant; kept as a check).
     pub mass_drift: f64,
@@ -48,9 +48,9 @@ pub struct StepReport {
     pub mean_density: f64,
     /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: FINDINGS trap 11).
     pub occupied_volume: f64,
-    /// Largest node distance from the container centre [m].
+    /// Largest node distance from the container centre \[m\].
     pub max_node_radius: f64,
-    /// Largest MP distance from the container centre [m].
+    /// Largest MP distance from the container centre \[m\].
     pub max_point_radius: f64,
     /// Second moment `sum m_p |x_p - c|^2` about the container centre [kg m^2].
     pub second_moment: f64,
@@ -87,6 +87,6 @@ pub struct StepReport {
 pub struct TickReport {
     /// Steps taken to cover the interval.
     pub substeps: u32,
-    /// Wall-clock time spent [s].
+    /// Wall-clock time spent \[s\].
     pub wall_seconds: f64,
 }

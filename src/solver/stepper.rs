@@ -183,7 +183,7 @@ fn check_finite<const D: usize>(nodes: &[Vector<D>], points: &[Vector<D>]) -> Re
     Ok(())
 }
 
-/// Nearest distinct-node distance of every node [m] (infinite for an isolated node).
+/// Nearest distinct-node distance of every node \[m\] (infinite for an isolated node).
 /// Coincident nodes (closer than 1e-12 of the spacing) are skipped: FINDINGS "coincident nodes":
 /// eq. 46 on twins gives dt = 0.
 fn node_spacing<const D: usize>(tree: &NodeTree<D>, nodes: &[Vector<D>]) -> Vec<f64> {
@@ -358,7 +358,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     let mut last_reason = String::new();
     loop {
         attempts += 1;
-        if attempts > MAX_ATTEMPTS || !(dt > 0.0) {
+        if attempts > MAX_ATTEMPTS || dt.is_nan() || dt <= 0.0 {
             return Err(SolverError::StepFailed {
                 step: s.report.step,
                 time: t0,
@@ -504,9 +504,9 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         times.update += started.elapsed().as_secs_f64();
 
         // 8. Accept or reject.
-        let bad = updated
-            .iter()
-            .position(|(x, _, det)| !(*det > 0.0) || x.iter().any(|c| !c.is_finite()));
+        let bad = updated.iter().position(|(x, _, det)| {
+            det.is_nan() || *det <= 0.0 || x.iter().any(|c| !c.is_finite())
+        });
         if let Some(p) = bad {
             last_reason = format!(
                 "material point {p} would invert (det F = {:e}) at dt = {dt:e} s",
@@ -519,7 +519,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
 
         // Commit.
         let mut min_det = f64::INFINITY;
-        let adv_f: Option<Vec<Matrix<D>>> = adv_jac.as_ref().map(|j| j.iter().map(|x| x.1).collect());
+        let adv_f: Option<Vec<Matrix<D>>> =
+            adv_jac.as_ref().map(|j| j.iter().map(|x| x.1).collect());
         for (p, (x, f, det)) in updated.into_iter().enumerate() {
             s.points[p] = x;
             let mut v = s.volumes[p] * det;
@@ -552,7 +553,12 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         r.h_support_min = h_lme;
         r.min_det_f = min_det;
         r.nodes_projected += projected;
-        r.newton_iterations_max = shape.outcomes.iter().map(|o| o.iterations).max().unwrap_or(0);
+        r.newton_iterations_max = shape
+            .outcomes
+            .iter()
+            .map(|o| o.iterations)
+            .max()
+            .unwrap_or(0);
         r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
         r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
         r.under_resolved = s
@@ -632,7 +638,16 @@ fn fallback<const D: usize>(
             let mut gr = vec![Vector::<D>::zeros(); list.len()];
             let mut mu = Vector::<D>::zeros();
             let out = max_ent::evaluate(
-                x, nodes, &list, h, gamma, &newton, &mut mu, &mut n, &mut gr, &mut scratch,
+                x,
+                nodes,
+                &list,
+                h,
+                gamma,
+                &newton,
+                &mut mu,
+                &mut n,
+                &mut gr,
+                &mut scratch,
             );
             if out.converged {
                 lists[p] = list;
@@ -675,7 +690,16 @@ fn fallback<const D: usize>(
             let mut gr = vec![Vector::<D>::zeros(); k];
             let mut mu = Vector::<D>::zeros();
             let out = max_ent::evaluate(
-                &xs, nodes, &nbrs, h, gamma, &newton, &mut mu, &mut n, &mut gr, &mut scratch,
+                &xs,
+                nodes,
+                &nbrs,
+                h,
+                gamma,
+                &newton,
+                &mut mu,
+                &mut n,
+                &mut gr,
+                &mut scratch,
             );
             if out.converged {
                 best = Some((n, gr, mu));

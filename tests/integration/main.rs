@@ -1,5 +1,4 @@
 //! One integration-test binary (each binary relinks rustdds): one module per area.
 
-mod support;
 mod solver;
-mod solver_smoke;
+mod support;

@@ -55,13 +55,19 @@ fn flux_identities() {
     let sum_m: f64 = m.iter().sum();
     // Round-off: sums of ~1e4 terms of magnitude `scale / N`; the Newton residual 1e-12 enters
     // the consistency of grad N at 1e-10 (see max_ent's tests).
-    assert!(sum_f.norm() <= 1e-12 * scale, "sum f = {sum_f:?}, scale {scale}");
+    assert!(
+        sum_f.norm() <= 1e-12 * scale,
+        "sum f = {sum_f:?}, scale {scale}"
+    );
     assert!(
         (virial - 3.0 * kappa * total).abs() <= 1e-9 * 3.0 * kappa * total,
         "sum x.f = {virial}, 3 kappa M = {}",
         3.0 * kappa * total
     );
-    assert!((sum_m - total).abs() <= 1e-12 * total, "sum M_a = {sum_m} vs M = {total}");
+    assert!(
+        (sum_m - total).abs() <= 1e-12 * total,
+        "sum M_a = {sum_m} vs M = {total}"
+    );
 }
 
 #[test]
@@ -87,7 +93,11 @@ fn results_do_not_depend_on_the_thread_count() {
         };
         let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
         s.advance(0.2).unwrap();
-        (s.nodes().to_vec(), s.points().to_vec(), s.volumes().to_vec())
+        (
+            s.nodes().to_vec(),
+            s.points().to_vec(),
+            s.volumes().to_vec(),
+        )
     };
     let one = run(1);
     assert_eq!(one, run(2));
@@ -155,7 +165,11 @@ fn coincident_nodes_do_not_stall_the_step() {
     let mut c = clean;
     c.step().unwrap();
     assert!(r.h_min > 0.0);
-    assert!(r.step < 4 * (0.05 / c.report().dt).ceil() as u64, "{} steps", r.step);
+    assert!(
+        r.step < 4 * (0.05 / c.report().dt).ceil() as u64,
+        "{} steps",
+        r.step
+    );
 }
 
 #[test]

@@ -1,0 +1,32 @@
+# State of the otm_sim solver after the last tick, published on ~/status.
+# Mirrors the solver's StepReport; cumulative counters count since the start (or the last reset).
+
+std_msgs/Header header          # stamp: simulation time of the report; frame_id: the node's frame
+
+float64 sim_time                # simulation time [s]
+uint64 step                     # adaptive steps taken so far [1]
+float64 dt                      # size of the last step [s]
+float64 dt_limit_diffusive      # diffusive stability limit c h_min^2 / kappa [s] (inf when kappa = 0)
+float64 dt_limit_advective      # advective Courant limit [s] (inf without advection)
+float64 dt_limit_displacement   # limit from the allowed nodal displacement per step [s]
+uint32 substeps                 # substeps taken in the last tick [1]
+float64 kappa                   # diffusivity [m^2/s]
+uint64 node_count               # number of nodes [1]
+uint64 point_count              # number of material points [1]
+float64 total_mass              # M = sum m_p [kg]
+float64 mass_drift              # (M - M0) / M0 [1]
+float64 mean_density            # M / sum v_p [kg/m^D]
+float64 occupied_volume         # sum v_p [m^D]
+float64 max_node_radius         # largest node distance from the container centre [m]
+float64 second_moment           # sum m_p |x_p - c|^2 [kg m^2]
+float64 min_det_f               # smallest det F_p of the last step [1]
+uint32 newton_iterations_max    # most Newton iterations of a max-ent solve in the last step [1]
+uint64 newton_fallbacks         # max-ent solves that fell back to the safeguarded method [1]
+uint64 neighbourhood_growths    # neighbourhoods enlarged to keep the shape functions solvable [1]
+uint64 rebuilds                 # neighbour-list rebuilds [1]
+uint64 rejected_steps           # steps rejected (det F <= 0) and redone smaller [1]
+bool under_resolved             # the resolution conditions (paper eqs. 47-48) are violated
+float64 step_wall_time          # wall-clock time of the last tick [s]
+float64 real_time_factor        # simulated time / wall-clock time over the last tick [1]
+bool paused                     # the simulation is paused
+string accuracy                 # name of the accuracy preset in use

@@ -209,9 +209,14 @@ pub trait RosMessage:
         &derived(Self::ROS_NAME).hash
     }
 
+    /// A guess of the encoded size [bytes], to size buffers (exact size not needed).
+    fn cdr_size_hint(&self) -> usize {
+        256
+    }
+
     /// The CDR encoding with the encapsulation header, as on the wire and in a rosbag2 bag.
     fn to_cdr(&self) -> Result<Vec<u8>, CdrError> {
-        let mut out = Vec::new();
+        let mut out = Vec::with_capacity(self.cdr_size_hint());
         self.write_cdr(&mut out)?;
         Ok(out)
     }
@@ -247,9 +252,10 @@ pub trait RosMessage:
 }
 
 macro_rules! ros_message {
-    ($($t:ty => $name:literal),* $(,)?) => {
+    ($($t:ty => $name:literal $({ $($body:tt)* })?),* $(,)?) => {
         $(impl RosMessage for $t {
             const ROS_NAME: &'static str = $name;
+            $($($body)*)?
         })*
     };
 }
@@ -258,7 +264,11 @@ ros_message! {
     Time => "builtin_interfaces/msg/Time",
     Header => "std_msgs/msg/Header",
     PointField => "sensor_msgs/msg/PointField",
-    PointCloud2 => "sensor_msgs/msg/PointCloud2",
+    PointCloud2 => "sensor_msgs/msg/PointCloud2" {
+        fn cdr_size_hint(&self) -> usize {
+            self.data.len() + 64 * (self.fields.len() + 2) + self.header.frame_id.len()
+        }
+    },
     KeyValue => "diagnostic_msgs/msg/KeyValue",
     DiagnosticStatus => "diagnostic_msgs/msg/DiagnosticStatus",
     DiagnosticArray => "diagnostic_msgs/msg/DiagnosticArray",

@@ -209,9 +209,12 @@ fn time_conversions() {
 
 // ---- Struct shape versus .msg field list ---------------------------------------------------
 
+/// A message type's name and a function recording the shape of a sample of it.
+type Sample = (&'static str, Box<dyn Fn(&ShapeRecorder) -> String>);
+
 /// Samples with one element in every sequence, so that element types show.
-fn samples() -> Vec<(&'static str, Box<dyn Fn(&ShapeRecorder) -> String>)> {
-    fn one<M: RosMessage>(m: M) -> (&'static str, Box<dyn Fn(&ShapeRecorder) -> String>) {
+fn samples() -> Vec<Sample> {
+    fn one<M: RosMessage>(m: M) -> Sample {
         (M::ROS_NAME, Box::new(move |r| m.serialize(r).unwrap()))
     }
     let kv = KeyValue::default();

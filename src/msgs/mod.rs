@@ -4,7 +4,7 @@
 //! DDS type name (`sensor_msgs::msg::dds_::PointCloud2_`), its `.msg` definition, the MCAP
 //! `ros2msg` schema text (root and dependencies, as rosbag2 writes it) and its RIHS01 hash (as
 //! Jazzy computes it). The structs are serde types whose field order is the `.msg` order, so that
-//! ros2-client (which serialises with the same `cdr-encoding` crate as [`to_cdr`]) publishes them
+//! ros2-client (which serialises with the same `cdr-encoding` crate as [`RosMessage::to_cdr`]) publishes them
 //! and the recorder encodes them byte for byte alike.
 //!
 //! Definitions: the standard types are field lists in `src/msgs/defs/<pkg>/msg/<Type>.msg` (copied
@@ -209,7 +209,7 @@ pub trait RosMessage:
         &derived(Self::ROS_NAME).hash
     }
 
-    /// A guess of the encoded size [bytes], to size buffers (exact size not needed).
+    /// A guess of the encoded size \[bytes\], to size buffers (exact size not needed).
     fn cdr_size_hint(&self) -> usize {
         256
     }

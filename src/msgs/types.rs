@@ -7,20 +7,20 @@ use serde::{Deserialize, Serialize};
 /// `builtin_interfaces/msg/Time`: a ROS time, seconds and nanoseconds.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Default, PartialOrd, Ord)]
 pub struct Time {
-    /// Whole seconds [s].
+    /// Whole seconds \[s\].
     pub sec: i32,
-    /// Nanoseconds, in [0, 1e9) [ns].
+    /// Nanoseconds, in [0, 1e9) \[ns\].
     pub nanosec: u32,
 }
 
 impl Time {
-    /// The time `seconds` [s], rounded to the nearest nanosecond; saturates outside the `i32`
+    /// The time `seconds` \[s\], rounded to the nearest nanosecond; saturates outside the `i32`
     /// range of seconds, NaN gives zero.
     pub fn from_seconds(seconds: f64) -> Self {
         Self::from_nanos((seconds * 1e9).round() as i64)
     }
 
-    /// The time `nanos` [ns] (saturating at the `i32` range of seconds).
+    /// The time `nanos` \[ns\] (saturating at the `i32` range of seconds).
     pub fn from_nanos(nanos: i64) -> Self {
         let sec = nanos.div_euclid(1_000_000_000);
         let nanosec = nanos.rem_euclid(1_000_000_000) as u32;
@@ -37,12 +37,12 @@ impl Time {
         }
     }
 
-    /// Nanoseconds since zero [ns].
+    /// Nanoseconds since zero \[ns\].
     pub fn as_nanos(&self) -> i64 {
         i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)
     }
 
-    /// Seconds since zero [s].
+    /// Seconds since zero \[s\].
     pub fn as_seconds(&self) -> f64 {
         f64::from(self.sec) + f64::from(self.nanosec) * 1e-9
     }
@@ -62,11 +62,11 @@ pub struct Header {
 pub struct PointField {
     /// Channel name (`x`, `density`, ...).
     pub name: String,
-    /// Byte offset inside a point [bytes].
+    /// Byte offset inside a point \[bytes\].
     pub offset: u32,
     /// One of the `point_field::*` datatype constants.
     pub datatype: u8,
-    /// Number of elements [1].
+    /// Number of elements \[1\].
     pub count: u32,
 }
 
@@ -103,9 +103,9 @@ pub struct PointCloud2 {
     pub fields: Vec<PointField>,
     /// Byte order of `data`.
     pub is_bigendian: bool,
-    /// Bytes per point [bytes].
+    /// Bytes per point \[bytes\].
     pub point_step: u32,
-    /// Bytes per row [bytes].
+    /// Bytes per row \[bytes\].
     pub row_step: u32,
     /// `height * row_step` bytes.
     #[serde(with = "serde_bytes")]
@@ -406,31 +406,31 @@ pub struct Log {
 pub struct SolverStatus {
     /// Stamp: simulation time of the report.
     pub header: Header,
-    /// [s]
+    /// \[s\]
     pub sim_time: f64,
     pub step: u64,
-    /// [s]
+    /// \[s\]
     pub dt: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_diffusive: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_advective: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_displacement: f64,
     pub substeps: u32,
     /// [m^2/s]
     pub kappa: f64,
     pub node_count: u64,
     pub point_count: u64,
-    /// [kg]
+    /// \[kg\]
     pub total_mass: f64,
-    /// (M - M0) / M0 [1]
+    /// (M - M0) / M0 \[1\]
     pub mass_drift: f64,
     /// [kg/m^D]
     pub mean_density: f64,
     /// [m^D]
     pub occupied_volume: f64,
-    /// [m]
+    /// \[m\]
     pub max_node_radius: f64,
     /// [kg m^2]
     pub second_moment: f64,
@@ -441,7 +441,7 @@ pub struct SolverStatus {
     pub rebuilds: u64,
     pub rejected_steps: u64,
     pub under_resolved: bool,
-    /// [s]
+    /// \[s\]
     pub step_wall_time: f64,
     pub real_time_factor: f64,
     pub paused: bool,

@@ -23,7 +23,7 @@ pub struct TopicInfo {
     pub qos: Vec<QosProfile>,
     /// RIHS01 hash of the type.
     pub type_hash: String,
-    /// Messages on this topic [1].
+    /// Messages on this topic \[1\].
     pub message_count: u64,
 }
 
@@ -32,22 +32,22 @@ pub struct TopicInfo {
 pub struct FileInfo {
     /// File name relative to the bag directory (`bag_0.mcap`).
     pub path: String,
-    /// Earliest log time [ns].
+    /// Earliest log time \[ns\].
     pub starting_time: u64,
-    /// Latest minus earliest log time [ns].
+    /// Latest minus earliest log time \[ns\].
     pub duration: u64,
-    /// Messages in the file [1].
+    /// Messages in the file \[1\].
     pub message_count: u64,
 }
 
 /// Everything `metadata.yaml` holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BagMetadata {
-    /// Earliest log time [ns].
+    /// Earliest log time \[ns\].
     pub starting_time: u64,
-    /// Latest minus earliest log time [ns].
+    /// Latest minus earliest log time \[ns\].
     pub duration: u64,
-    /// Messages in the bag [1].
+    /// Messages in the bag \[1\].
     pub message_count: u64,
     /// Topics in creation order.
     pub topics: Vec<TopicInfo>,

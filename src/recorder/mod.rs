@@ -183,11 +183,11 @@ pub struct StorageSettings {
     pub compression: Compression,
     /// Compression level, 0 = the library default.
     pub compression_level: u32,
-    /// Target uncompressed chunk size [bytes]; a chunk also closes at every flush.
+    /// Target uncompressed chunk size \[bytes\]; a chunk also closes at every flush.
     pub chunk_size: u64,
     /// Compute chunk and data-section CRCs.
     pub chunk_crc: bool,
-    /// Split into a new file once the current one has reached this size [bytes]
+    /// Split into a new file once the current one has reached this size \[bytes\]
     /// (`ros2 bag record --max-bag-size`); `None` = never.
     pub max_file_size: Option<u64>,
 }
@@ -199,7 +199,7 @@ pub struct BagConfig {
     pub dir: PathBuf,
     /// MCAP settings.
     pub storage: StorageSettings,
-    /// Longest time a written message may stay in an open chunk [s] (default 1 s).
+    /// Longest time a written message may stay in an open chunk \[s\] (default 1 s).
     pub flush_interval: Duration,
     /// Queue bound in messages (default 1024).
     pub queue_messages: usize,
@@ -230,19 +230,19 @@ impl BagConfig {
         self
     }
 
-    /// The same with a split size [bytes].
+    /// The same with a split size \[bytes\].
     pub fn max_file_size(mut self, bytes: Option<u64>) -> Self {
         self.storage.max_file_size = bytes;
         self
     }
 }
 
-/// The two times of a recorded message [ns] (see the module docs for the choice).
+/// The two times of a recorded message \[ns\] (see the module docs for the choice).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Stamps {
-    /// rosbag2's `recv_timestamp` / MCAP `log_time` [ns].
+    /// rosbag2's `recv_timestamp` / MCAP `log_time` \[ns\].
     pub log_time: u64,
-    /// rosbag2's `send_timestamp` / MCAP `publish_time` [ns].
+    /// rosbag2's `send_timestamp` / MCAP `publish_time` \[ns\].
     pub publish_time: u64,
 }
 
@@ -259,7 +259,7 @@ impl Stamps {
             .map_or(0, |d| d.as_nanos() as u64)
     }
 
-    /// The node: log time = wall clock now, publish time = simulation time `sim_time` [s].
+    /// The node: log time = wall clock now, publish time = simulation time `sim_time` \[s\].
     pub fn live(sim_time: f64) -> Self {
         Self {
             log_time: Self::wall_now(),
@@ -267,7 +267,7 @@ impl Stamps {
         }
     }
 
-    /// The headless runner: both times = simulation time `sim_time` [s].
+    /// The headless runner: both times = simulation time `sim_time` \[s\].
     pub fn simulated(sim_time: f64) -> Self {
         let t = seconds_to_nanos(sim_time);
         Self {
@@ -365,15 +365,15 @@ pub struct RecorderStatus {
     pub state: RecorderState,
     /// The bag directory.
     pub dir: PathBuf,
-    /// Messages handed to the writer [1].
+    /// Messages handed to the writer \[1\].
     pub messages_written: u64,
-    /// Bytes that reached the files [bytes].
+    /// Bytes that reached the files \[bytes\].
     pub bytes_written: u64,
-    /// Messages dropped: queue full, or after a failure [1].
+    /// Messages dropped: queue full, or after a failure \[1\].
     pub dropped: u64,
-    /// Messages waiting in the queue [1].
+    /// Messages waiting in the queue \[1\].
     pub queued_messages: u64,
-    /// Bytes waiting in the queue [bytes].
+    /// Bytes waiting in the queue \[bytes\].
     pub queued_bytes: u64,
 }
 

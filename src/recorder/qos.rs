@@ -50,7 +50,7 @@ pub enum Liveliness {
 pub struct QosProfile {
     /// History kind.
     pub history: History,
-    /// History depth [samples] (ignored for `KeepAll`).
+    /// History depth \[samples\] (ignored for `KeepAll`).
     pub depth: u32,
     /// Reliability.
     pub reliability: Reliability,

@@ -18,9 +18,9 @@ pub struct BagMessage {
     pub type_name: String,
     /// The channel's `offered_qos_profiles` metadata (YAML).
     pub offered_qos_profiles: String,
-    /// MCAP `log_time` [ns].
+    /// MCAP `log_time` \[ns\].
     pub log_time: u64,
-    /// MCAP `publish_time` [ns].
+    /// MCAP `publish_time` \[ns\].
     pub publish_time: u64,
     /// CDR with the encapsulation header.
     pub data: Vec<u8>,

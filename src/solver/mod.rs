@@ -9,7 +9,7 @@ pub mod container;
 
 use nalgebra::{SMatrix, SVector};
 
-/// A point or vector in `D` dimensions [m].
+/// A point or vector in `D` dimensions \[m\].
 pub type Vector<const D: usize> = SVector<f64, D>;
 /// A `D x D` matrix (deformation gradients, Jacobians).
 pub type Matrix<const D: usize> = SMatrix<f64, D, D>;
@@ -20,9 +20,9 @@ pub type Matrix<const D: usize> = SMatrix<f64, D, D>;
 /// MPs at the simplex barycentres with the simplex volume.
 #[derive(Clone, Debug, Default)]
 pub struct Discretisation<const D: usize> {
-    /// Node positions [m].
+    /// Node positions \[m\].
     pub nodes: Vec<Vector<D>>,
-    /// Material-point positions [m].
+    /// Material-point positions \[m\].
     pub points: Vec<Vector<D>>,
     /// Material-point volumes [m^D] (all > 0).
     pub volumes: Vec<f64>,

@@ -505,3 +505,57 @@ impl ser::SerializeStruct for Struct<'_> {
         Ok(self.name.to_owned())
     }
 }
+
+#[test]
+fn cdr_is_byte_identical_to_what_ros2_client_publishes() {
+    // ros2-client's Publisher writes through rustdds's DataWriterCdr, i.e.
+    // CDRSerializerAdapter<M, LittleEndian>, and sends the representation id CDR_LE in front.
+    use rustdds::no_key::SerializerAdapter;
+    fn check<M: RosMessage>(m: &M) {
+        let ours = m.to_cdr().unwrap();
+        let theirs = <rustdds::CDRSerializerAdapter<M> as SerializerAdapter<M>>::to_bytes(m)
+            .unwrap_or_else(|e| panic!("{}: {e}", M::ROS_NAME));
+        let header = <rustdds::CDRSerializerAdapter<M> as SerializerAdapter<M>>::output_encoding()
+            .to_bytes();
+        assert_eq!(&ours[..2], &header, "{}", M::ROS_NAME);
+        assert_eq!(&ours[4..], &theirs[..], "{}", M::ROS_NAME);
+    }
+    let x = [1.0, 2.0, -3.0];
+    check(
+        &PointCloud2::from_columns(
+            Header {
+                stamp: Time::from_seconds(2.5),
+                frame_id: "world".into(),
+            },
+            &[("x", &x), ("y", &x)],
+        )
+        .unwrap(),
+    );
+    check(&ParameterEvent {
+        node: "/otm_sim".into(),
+        changed_parameters: vec![Parameter {
+            name: "advection.angular_velocity".into(),
+            value: ParameterValue {
+                byte_array_value: vec![1, 2, 3],
+                ..ParameterValue::double_array(vec![0.0, 0.0, 4.0])
+            },
+        }],
+        ..ParameterEvent::default()
+    });
+    check(&SolverStatus {
+        accuracy: "fine".into(),
+        ..SolverStatus::default()
+    });
+    check(&Log {
+        msg: "x".into(),
+        ..Log::default()
+    });
+    check(&DiagnosticArray {
+        header: Header::default(),
+        status: vec![DiagnosticStatus {
+            values: vec![KeyValue::default()],
+            ..DiagnosticStatus::default()
+        }],
+    });
+    check(&Clock::default());
+}

@@ -30,7 +30,7 @@ fn cloud(seed: u64) -> PointCloud2 {
             .wrapping_add(1442695040888963407);
         ((state >> 11) as f64) / ((1u64 << 53) as f64)
     };
-    let mut cols: Vec<Vec<f64>> = vec![Vec::with_capacity(POINTS); 6];
+    let mut cols: Vec<Vec<f64>> = (0..6).map(|_| Vec::with_capacity(POINTS)).collect();
     for _ in 0..POINTS {
         let (x, y, z) = (2.0 * next() - 1.0, 2.0 * next() - 1.0, 2.0 * next() - 1.0);
         let density = 1.0 + 0.05 * (next() - 0.5);

@@ -30,8 +30,9 @@
 //! - the node: [`Stamps::live`]: `log_time` = wall clock at `record()` (as `ros2 bag record`
 //!   without `--use-sim-time`, so `ros2 bag play` replays at the pace it was recorded),
 //!   `publish_time` = the simulation time the message describes;
-//! - the headless runner: [`Stamps::simulated`]: both = simulation time (a headless run has no
-//!   meaningful wall pace; replay then runs at simulated pace).
+//! - the headless runner: [`Stamps::simulated_at`]: both = the wall clock at the start of the
+//!   run + simulation time (a headless run has no meaningful wall pace; replay then runs at
+//!   simulated pace), or [`Stamps::simulated`] without the offset (times from 0, used by tests).
 //!
 //! `starting_time` and `duration` in `metadata.yaml` come from `log_time`, as in rosbag2.
 //!
@@ -264,6 +265,17 @@ impl Stamps {
         Self {
             log_time: Self::wall_now(),
             publish_time: seconds_to_nanos(sim_time),
+        }
+    }
+
+    /// The headless runner with a real date: both times = `epoch` (e.g. [`Stamps::wall_now`] at
+    /// the start of the run) \[ns\] + simulation time `sim_time` \[s\], so that `ros2 bag info`
+    /// shows when the run was made and replay runs at simulated pace.
+    pub fn simulated_at(epoch: u64, sim_time: f64) -> Self {
+        let t = epoch.saturating_add(seconds_to_nanos(sim_time));
+        Self {
+            log_time: t,
+            publish_time: t,
         }
     }
 

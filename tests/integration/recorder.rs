@@ -483,6 +483,11 @@ fn killed_recorder_leaves_readable_chunks() {
     // Everything recorded more than ~1 s before the kill is there. Tolerance 1.5 s: the 1 s
     // flush interval plus scheduling slack on a loaded 2-core machine.
     let last = msgs.last().unwrap()["log_time"].as_u64().unwrap();
+    eprintln!(
+        "crash: {} messages recovered, the last {} ms before the kill",
+        msgs.len(),
+        kill_time.saturating_sub(last) / 1_000_000
+    );
     assert!(
         last + 1_500_000_000 >= kill_time,
         "last recovered message {} ms before the kill",

@@ -251,6 +251,34 @@ pub trait RosMessage:
     }
 }
 
+/// A message of any type that otm_sim publishes, decoded from a bag (for replay).
+#[derive(Debug, Clone, PartialEq)]
+#[allow(missing_docs)]
+pub enum AnyMessage {
+    PointCloud2(PointCloud2),
+    DiagnosticArray(DiagnosticArray),
+    Clock(Clock),
+    ParameterEvent(ParameterEvent),
+    Log(Log),
+    SolverStatus(SolverStatus),
+}
+
+impl AnyMessage {
+    /// Decodes CDR data (with the encapsulation header) of the type `pkg/msg/Type`; `Ok(None)`
+    /// for a type otm_sim does not publish.
+    pub fn from_cdr(type_name: &str, data: &[u8]) -> Result<Option<Self>, CdrError> {
+        Ok(Some(match type_name {
+            PointCloud2::ROS_NAME => Self::PointCloud2(PointCloud2::from_cdr(data)?),
+            DiagnosticArray::ROS_NAME => Self::DiagnosticArray(DiagnosticArray::from_cdr(data)?),
+            Clock::ROS_NAME => Self::Clock(Clock::from_cdr(data)?),
+            ParameterEvent::ROS_NAME => Self::ParameterEvent(ParameterEvent::from_cdr(data)?),
+            Log::ROS_NAME => Self::Log(Log::from_cdr(data)?),
+            SolverStatus::ROS_NAME => Self::SolverStatus(SolverStatus::from_cdr(data)?),
+            _ => return Ok(None),
+        }))
+    }
+}
+
 macro_rules! ros_message {
     ($($t:ty => $name:literal $({ $($body:tt)* })?),* $(,)?) => {
         $(impl RosMessage for $t {

@@ -559,3 +559,20 @@ fn cdr_is_byte_identical_to_what_ros2_client_publishes() {
     });
     check(&Clock::default());
 }
+
+#[test]
+fn any_message_dispatches_on_the_type_name() {
+    let clock = Clock {
+        clock: Time { sec: 3, nanosec: 4 },
+    };
+    let bytes = clock.to_cdr().unwrap();
+    assert_eq!(
+        AnyMessage::from_cdr("rosgraph_msgs/msg/Clock", &bytes).unwrap(),
+        Some(AnyMessage::Clock(clock))
+    );
+    assert_eq!(
+        AnyMessage::from_cdr("std_msgs/msg/String", &bytes).unwrap(),
+        None
+    );
+    assert!(AnyMessage::from_cdr("otm_msgs/msg/SolverStatus", &bytes).is_err());
+}

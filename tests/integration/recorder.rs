@@ -218,7 +218,18 @@ fn metadata_counts(meta: &Value) -> BTreeMap<String, u64> {
 fn every_type_reads_back_with_both_readers() {
     let root = scratch("every_type");
     let dir = root.join("bag");
-    let recorder = Recorder::start(BagConfig::new(&dir));
+    let mut config = BagConfig::new(&dir);
+    // Values that need YAML quoting: the hand-written metadata.yaml must escape them.
+    let custom = [
+        ("scene", "config/scenes/bucket.yaml"),
+        ("note", "kappa: 0.005 # m^2/s, \"quoted\""),
+        ("empty", ""),
+        ("yes", "true"),
+    ];
+    for (k, v) in custom {
+        config.custom_data.insert(k.into(), v.into());
+    }
+    let recorder = Recorder::start(config);
     let expected = write_every_type(&recorder);
     let total: u64 = expected.counts.values().sum();
     let summary = recorder.finish().expect("finish");
@@ -257,6 +268,9 @@ fn every_type_reads_back_with_both_readers() {
     assert_eq!(meta["version"], 9);
     assert_eq!(meta["storage_identifier"], "mcap");
     assert_eq!(meta["ros_distro"], "jazzy");
+    for (k, v) in custom {
+        assert_eq!(meta["custom_data"][k], v, "custom_data {k}");
+    }
     assert_eq!(meta["message_count"], total);
     assert_eq!(meta["relative_file_paths"][0], "bag_0.mcap");
     assert_eq!(meta["files"][0]["message_count"], total);

@@ -92,6 +92,9 @@ struct OpenFile {
     /// Messages written into the current (open) chunk, per topic.
     pending: Vec<Span>,
     pending_total: Span,
+    /// Uncompressed bytes of the messages since the last flush (an upper bound of what the open
+    /// chunk will add to the file, before compression).
+    pending_bytes: u64,
     /// Messages in closed chunks of this file.
     durable: Span,
 }
@@ -219,6 +222,7 @@ impl BagWriter {
             schemas: BTreeMap::new(),
             pending: Vec::new(),
             pending_total: Span::default(),
+            pending_bytes: 0,
             durable: Span::default(),
         };
         for topic in &self.topics {
@@ -295,8 +299,10 @@ impl BagWriter {
         publish_time: u64,
         data: &[u8],
     ) -> Result<(), RecorderError> {
+        // The file's size counts the open chunk at its uncompressed size, so that a file ends
+        // near the limit even when its chunks are large.
         if let (Some(max), Some(open)) = (self.settings.max_file_size, self.current.as_ref())
-            && open.len.load(Ordering::Relaxed) >= max
+            && open.len.load(Ordering::Relaxed) + open.pending_bytes >= max
             && open.pending_total.count + open.durable.count > 0
         {
             self.split()?;
@@ -316,6 +322,7 @@ impl BagWriter {
         // in the file buffer until then).
         open.pending[topic].add(log_time);
         open.pending_total.add(log_time);
+        open.pending_bytes += data.len() as u64;
         Ok(())
     }
 
@@ -336,6 +343,7 @@ impl BagWriter {
         open.durable.merge(&open.pending_total);
         self.bag_span.merge(&open.pending_total);
         open.pending_total = Span::default();
+        open.pending_bytes = 0;
         Ok(())
     }
 

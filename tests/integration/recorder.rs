@@ -379,7 +379,12 @@ fn split_by_size_reads_as_one_bag() {
         written.push(cols);
     }
     let summary = recorder.finish().expect("finish");
-    assert!(summary.files.len() >= 3, "{} files", summary.files.len());
+    // 480 kB of clouds (zstd takes little off random floats) in files of about 100 kB.
+    assert!(
+        (4..=8).contains(&summary.files.len()),
+        "{} files",
+        summary.files.len()
+    );
     let names: Vec<String> = (0..summary.files.len())
         .map(|i| format!("split_bag_{i}.mcap"))
         .collect();
@@ -387,6 +392,12 @@ fn split_by_size_reads_as_one_bag() {
         assert!(dir.join(name).is_file(), "{name}");
     }
     assert!(!dir.join(format!("split_bag_{}.mcap", names.len())).exists());
+    for name in &names[..names.len() - 1] {
+        // Split once the limit is reached: a file ends at most one message (24 kB) and the
+        // file's own records past 100 kB.
+        let len = std::fs::metadata(dir.join(name)).unwrap().len();
+        assert!((60_000..140_000).contains(&len), "{name}: {len} bytes");
+    }
 
     let rb = python_json("bag_rosbags.py", &[dir.to_str().unwrap()]);
     assert_eq!(rb["message_count"], 40);

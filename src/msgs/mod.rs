@@ -134,6 +134,16 @@ pub fn definitions() -> &'static Library {
     &library().0
 }
 
+/// The MCAP `ros2msg` schema text of a known type `pkg/msg/Type` (see [`RosMessage::schema_text`]).
+pub fn schema_text(ros_name: &str) -> Option<&'static str> {
+    library().1.get(ros_name).map(|d| d.schema.as_str())
+}
+
+/// The RIHS01 hash of a known type `pkg/msg/Type` (see [`RosMessage::type_hash`]).
+pub fn type_hash(ros_name: &str) -> Option<&'static str> {
+    library().1.get(ros_name).map(|d| d.hash.as_str())
+}
+
 fn derived(ros_name: &str) -> &'static Derived {
     library()
         .1

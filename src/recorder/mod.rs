@@ -208,6 +208,9 @@ pub struct BagConfig {
     pub queue_bytes: u64,
     /// `custom_data` of `metadata.yaml`.
     pub custom_data: BTreeMap<String, String>,
+    /// QoS of topics that [`Recorder::record_named`] meets for the first time (others get
+    /// [`QosProfile::default`]).
+    pub topic_qos: BTreeMap<String, QosProfile>,
 }
 
 impl BagConfig {
@@ -220,6 +223,7 @@ impl BagConfig {
             queue_messages: 1024,
             queue_bytes: 256 << 20,
             custom_data: BTreeMap::new(),
+            topic_qos: BTreeMap::new(),
         }
     }
 
@@ -333,6 +337,14 @@ pub enum RecorderError {
         existing: String,
         /// The other type.
         requested: String,
+    },
+    /// A type without a definition in [`crate::msgs::DEFINITIONS`] (no schema, no hash).
+    #[error("cannot record {topic}: no definition of type {type_name} in msgs::DEFINITIONS")]
+    UnknownType {
+        /// The topic.
+        topic: String,
+        /// The type.
+        type_name: String,
     },
     /// A preset name that does not exist.
     #[error("unknown storage preset '{name}' (none, fastwrite, zstd_fast, zstd_small, lz4)")]
@@ -471,6 +483,7 @@ struct Shared {
     dropped: AtomicU64,
     queued: AtomicU64,
     queued_bytes: AtomicU64,
+    topic_count: std::sync::atomic::AtomicUsize,
 }
 
 impl Shared {
@@ -489,7 +502,8 @@ pub struct Recorder {
     shared: Arc<Shared>,
     dir: PathBuf,
     queue_bytes: u64,
-    topics: Mutex<Vec<(String, &'static str)>>,
+    topic_qos: BTreeMap<String, QosProfile>,
+    topics: Mutex<Vec<(String, String)>>,
     thread: Mutex<Option<JoinHandle<()>>>,
     summary: Mutex<Option<Result<BagMetadata, String>>>,
 }
@@ -521,38 +535,103 @@ impl Recorder {
             shared,
             dir: config.dir,
             queue_bytes: config.queue_bytes,
+            topic_qos: config.topic_qos,
             topics: Mutex::new(Vec::new()),
             thread: Mutex::new(thread),
             summary: Mutex::new(None),
         }
     }
 
-    /// Adds a topic of type `M` with the QoS it is offered with. Adding the same name again with
-    /// the same type returns the same handle; with another type the handle refers to the first
-    /// type and the mismatch is logged on the thread (the topic keeps its first type).
+    /// Adds a topic of type `M` with the QoS it is offered with. Adding a name again returns
+    /// the first handle (whatever its type: a second type for one topic is a bug of the caller,
+    /// and its messages would be recorded under the first type's schema).
     pub fn add_topic<M: RosMessage>(&self, name: &str, qos: QosProfile) -> Topic<M> {
+        let index = self
+            .add_topic_named(name, M::ROS_NAME, qos)
+            .map_or_else(|(index, _)| index, |id| id.0);
+        Topic {
+            index,
+            _type: PhantomData,
+        }
+    }
+
+    /// Adds a topic by type name `pkg/msg/Type`, which must be in [`crate::msgs::DEFINITIONS`].
+    /// Adding a name again returns its id if the type is the same.
+    pub fn add_topic_dyn(
+        &self,
+        name: &str,
+        type_name: &str,
+        qos: QosProfile,
+    ) -> Result<TopicId, RecorderError> {
+        self.add_topic_named(name, type_name, qos)
+            .map_err(|(_, e)| e)
+    }
+
+    /// On error also the index of an existing topic of that name, if any.
+    fn add_topic_named(
+        &self,
+        name: &str,
+        type_name: &str,
+        qos: QosProfile,
+    ) -> Result<TopicId, (usize, RecorderError)> {
         let mut topics = self.topics.lock().unwrap_or_else(PoisonError::into_inner);
         if let Some(index) = topics.iter().position(|(n, _)| n == name) {
-            return Topic {
-                index,
-                _type: PhantomData,
+            return if topics[index].1 == type_name {
+                Ok(TopicId(index))
+            } else {
+                Err((
+                    index,
+                    RecorderError::TopicType {
+                        topic: name.to_owned(),
+                        existing: topics[index].1.clone(),
+                        requested: type_name.to_owned(),
+                    },
+                ))
             };
         }
-        topics.push((name.to_owned(), M::ROS_NAME));
+        let (Some(schema), Some(hash)) = (
+            crate::msgs::schema_text(type_name),
+            crate::msgs::type_hash(type_name),
+        ) else {
+            return Err((
+                usize::MAX,
+                RecorderError::UnknownType {
+                    topic: name.to_owned(),
+                    type_name: type_name.to_owned(),
+                },
+            ));
+        };
+        topics.push((name.to_owned(), type_name.to_owned()));
         let index = topics.len() - 1;
         let spec = TopicSpec {
             name: name.to_owned(),
-            type_name: M::ROS_NAME.to_owned(),
-            schema_text: M::schema_text().to_owned(),
-            type_hash: M::type_hash().to_owned(),
+            type_name: type_name.to_owned(),
+            schema_text: schema.to_owned(),
+            type_hash: hash.to_owned(),
             qos,
         };
         // Blocking send: the thread must see the topic before its messages. A stopped thread
         // makes this fail, which is fine (nothing will be written anyway).
         let _ = self.tx.send(Command::AddTopic(spec));
-        Topic {
-            index,
-            _type: PhantomData,
+        self.shared
+            .topic_count
+            .store(topics.len(), Ordering::SeqCst);
+        Ok(TopicId(index))
+    }
+
+    /// Records serialised CDR (with the encapsulation header) by topic name, adding the topic
+    /// on first use with the QoS from [`BagConfig::topic_qos`]: the shape of a tap on the
+    /// node's publishers. Never blocks (but the first message of a new topic may wait for the
+    /// queue); returns false if dropped, also for a type without a definition or a topic seen
+    /// before with another type.
+    pub fn record_named(&self, topic: &str, type_name: &str, cdr: &[u8], stamps: Stamps) -> bool {
+        let qos = self.topic_qos.get(topic).copied().unwrap_or_default();
+        match self.add_topic_named(topic, type_name, qos) {
+            Ok(id) => self.record_cdr(id, cdr.to_vec(), stamps),
+            Err(_) => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
         }
     }
 
@@ -583,6 +662,11 @@ impl Recorder {
     }
 
     fn enqueue(&self, topic: usize, stamps: Stamps, data: Vec<u8>) -> bool {
+        // A handle of a topic that could not be added (type without a definition).
+        if topic >= self.shared.topic_count.load(Ordering::SeqCst) {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
         let size = data.len() as u64;
         let queued = self.shared.queued_bytes.fetch_add(size, Ordering::SeqCst);
         // A message larger than the whole byte bound still goes through an empty queue.

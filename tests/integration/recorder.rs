@@ -680,3 +680,45 @@ fn full_disk_and_read_only_mount() {
     assert!(ro_state.contains("Read-only file system"), "{ro_state}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn record_named_adds_topics_on_first_use() {
+    let root = scratch("named");
+    let dir = root.join("bag");
+    let mut config = BagConfig::new(&dir);
+    config
+        .topic_qos
+        .insert("/clock".into(), QosProfile::best_effort(1));
+    let recorder = Recorder::start(config);
+    let clock = Clock {
+        clock: Time::from_seconds(1.0),
+    };
+    let cdr = clock.to_cdr().unwrap();
+    assert!(recorder.record_named("/clock", Clock::ROS_NAME, &cdr, Stamps::simulated(1.0)));
+    assert!(recorder.record_named("/clock", Clock::ROS_NAME, &cdr, Stamps::simulated(2.0)));
+    // Another type on the same topic, and a type without a definition: dropped and counted.
+    assert!(!recorder.record_named("/clock", Log::ROS_NAME, &cdr, Stamps::simulated(3.0)));
+    assert!(!recorder.record_named(
+        "/chatter",
+        "std_msgs/msg/String",
+        &cdr,
+        Stamps::simulated(3.0)
+    ));
+    assert!(
+        recorder
+            .add_topic_dyn("/chatter", "std_msgs/msg/String", QosProfile::default())
+            .is_err()
+    );
+    assert_eq!(recorder.status().dropped, 2);
+    let summary = recorder.finish().expect("finish");
+    assert_eq!(summary.message_count, 2);
+    assert_eq!(summary.topics.len(), 1);
+    assert_eq!(summary.topics[0].qos[0], QosProfile::best_effort(1));
+    let rb = python_json("bag_rosbags.py", &[dir.to_str().unwrap()]);
+    assert_eq!(rb["topics"]["/clock"]["count"], 2);
+    assert_eq!(
+        rb["topics"]["/clock"]["qos"][0]["reliability"],
+        "best_effort"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

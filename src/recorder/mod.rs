@@ -869,3 +869,9 @@ fn run(
         }
     }
 }
+
+// The node shares the recorder between its threads.
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Recorder>();
+};

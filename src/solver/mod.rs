@@ -29,7 +29,6 @@ mod stepper;
 
 use nalgebra::{SMatrix, SVector};
 
-<<<<<<< HEAD
 pub use any::{AnySolver, Snapshot};
 pub use report::{StageTimes, StepReport, TickReport};
 pub use settings::{PRESETS, Scheme, Settings};
@@ -37,8 +36,6 @@ pub use settings::{PRESETS, Scheme, Settings};
 use advection::Advection;
 use container::Container;
 
-=======
->>>>>>> recorder
 /// A point or vector in `D` dimensions \[m\].
 pub type Vector<const D: usize> = SVector<f64, D>;
 /// A `D x D` matrix (deformation gradients, Jacobians).

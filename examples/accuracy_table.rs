@@ -34,13 +34,26 @@ fn main() {
         ("u0.18", BallMesh::Uniform { spacing: 0.18 }),
         ("u0.12", BallMesh::Uniform { spacing: 0.12 }),
     ];
+    let only: Option<String> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("m=").map(String::from));
+    let meshes: Vec<(&str, BallMesh)> = meshes
+        .into_iter()
+        .filter(|(n, _)| only.as_ref().is_none_or(|o| o.split(',').any(|x| x == *n)))
+        .collect();
     println!("{scheme:?} c={c} gamma={gamma} rebuild={rebuild} tol={tol}");
     for (name, kind) in meshes {
         let disc = mesh::ball::<3>(Vector::<3>::zeros(), 1.0, &kind, 1).unwrap();
         let init = disc.points.clone();
         let (nn, nm) = (disc.nodes.len(), disc.points.len());
+        let volume_update = if args.iter().any(|a| a == "fbar") {
+            VolumeUpdate::NodalAverage
+        } else {
+            VolumeUpdate::PointJacobian
+        };
         let settings = Settings {
             scheme,
+            volume_update,
             dt_factor: c,
             gamma,
             rebuild_tolerance: rebuild,

@@ -26,7 +26,9 @@ use serde::Deserialize;
 use crate::mesh;
 use crate::solver::advection::Advection;
 use crate::solver::container::Container;
-use crate::solver::{AnySolver, Scheme, Settings, Setup, Solver, SolverError, Vector};
+use crate::solver::{
+    AnySolver, Scheme, Settings, Setup, Solver, SolverError, Vector, VolumeUpdate,
+};
 
 /// A scene file that could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -255,6 +257,8 @@ pub struct SolverOverrides {
     pub mass_floor: Option<f64>,
     /// Worker threads (0: one per core).
     pub threads: Option<usize>,
+    /// `point_jacobian` (the paper's) or `nodal_average`.
+    pub volume_update: Option<String>,
 }
 
 impl SolverOverrides {
@@ -278,6 +282,19 @@ impl SolverOverrides {
             Scheme::LumpedFloor { floor } => floor,
             Scheme::Lumped => 0.1,
         });
+        match self.volume_update.as_deref() {
+            None => {}
+            Some("point_jacobian") => s.volume_update = VolumeUpdate::PointJacobian,
+            Some("nodal_average") => s.volume_update = VolumeUpdate::NodalAverage,
+            Some(other) => {
+                return Err((
+                    "solver.volume_update".into(),
+                    format!(
+                        "unknown volume update '{other}' (expected point_jacobian | nodal_average)"
+                    ),
+                ));
+            }
+        }
         match self.scheme.as_deref() {
             None => {
                 if let (Some(f), Scheme::LumpedFloor { .. }) = (self.mass_floor, s.scheme) {

@@ -31,7 +31,7 @@ use nalgebra::{SMatrix, SVector};
 
 pub use any::{AnySolver, Snapshot};
 pub use report::{StageTimes, StepReport, TickReport};
-pub use settings::{PRESETS, Scheme, Settings};
+pub use settings::{PRESETS, Scheme, Settings, VolumeUpdate};
 
 use advection::Advection;
 use container::Container;

@@ -19,6 +19,17 @@ pub enum Scheme {
     },
 }
 
+/// How MP volumes follow the step map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VolumeUpdate {
+    /// The paper's `v_p *= det F_p` at the MP (Algorithm 1, step 6).
+    PointJacobian,
+    /// `v_p *= sum_a N_a(x_p) J_a` with `J_a` the volume-weighted average of `det F` over the MPs
+    /// that node `a` serves: same total volume change, without the point-to-point noise of a
+    /// one-point quadrature.
+    NodalAverage,
+}
+
 /// Solver settings. Every field has a default that the accuracy tables in `docs/` justify.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
@@ -47,6 +58,8 @@ pub struct Settings {
     pub rebuild_tolerance: f64,
     /// Mass matrix / velocity scheme. Default [`Scheme::Lumped`] (the paper's).
     pub scheme: Scheme,
+    /// MP volume update. Default [`VolumeUpdate::PointJacobian`] (the paper's).
+    pub volume_update: VolumeUpdate,
     /// Newton settings of the shape functions.
     pub newton: super::max_ent::NewtonSettings,
     /// Worker threads of the solver's own pool (0: one per core). Results do not depend on it.
@@ -64,6 +77,7 @@ impl Default for Settings {
             courant: 0.5,
             rebuild_tolerance: 0.05,
             scheme: Scheme::Lumped,
+            volume_update: VolumeUpdate::PointJacobian,
             newton: Default::default(),
             threads: 0,
         }

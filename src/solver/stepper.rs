@@ -28,7 +28,7 @@ use rayon::prelude::*;
 
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
-use super::{Matrix, Scheme, Solver, SolverError, Vector};
+use super::{Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
@@ -517,13 +517,34 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             continue;
         }
 
+        // Volume factors: det F_p at the point (Algorithm 1, step 6) or its nodal average.
+        let volume_factor: Vec<f64> = match s.settings.volume_update {
+            VolumeUpdate::PointJacobian => updated.iter().map(|u| u.2).collect(),
+            VolumeUpdate::NodalAverage => {
+                nodal_average_jacobian(&s.work.adjacency, &shape.n, &s.volumes, &updated)
+            }
+        };
+
+        if let Some(p) = (0..volume_factor.len())
+            .find(|&p| !(s.volumes[p] * volume_factor[p]).is_normal() || volume_factor[p] <= 0.0)
+        {
+            last_reason = format!(
+                "material point {p} would reach volume {:e} (factor {:e}) at dt = {dt:e} s",
+                s.volumes[p] * volume_factor[p],
+                volume_factor[p]
+            );
+            dt *= 0.5;
+            s.report.rejected_steps += 1;
+            continue;
+        }
+
         // Commit.
         let mut min_det = f64::INFINITY;
         let adv_f: Option<Vec<Matrix<D>>> =
             adv_jac.as_ref().map(|j| j.iter().map(|x| x.1).collect());
         for (p, (x, f, det)) in updated.into_iter().enumerate() {
             s.points[p] = x;
-            let mut v = s.volumes[p] * det;
+            let mut v = s.volumes[p] * volume_factor[p];
             let mut fa = Matrix::<D>::identity();
             if let Some(j) = &adv_jac {
                 v *= j[p].0;
@@ -731,4 +752,48 @@ fn fallback<const D: usize>(
         s.report.newton_fallbacks += 1;
     }
     Ok(shape)
+}
+
+/// Nodally averaged volume change (an F-bar-type update of `v_p`):
+///
+/// ```text
+///   J_a = sum_q v_q N_a(x_q) det F_q / sum_q v_q N_a(x_q)     (volume-weighted nodal average)
+///   v_p *= sum_a N_a(x_p) J_a
+/// ```
+///
+/// Why: `det F_p` at one point per MP is a one-point quadrature of the Jacobian over the MP's
+/// cell (FINDINGS trap 11), so the MP densities carry a point-to-point noise that never decays
+/// (std/mean 0.2-0.3 in the uniform limit). Averaging through the nodes removes that noise and
+/// keeps the total exactly: `sum_p v_p sum_a N_a J_a = sum_a J_a sum_p v_p N_a = sum_p v_p det F_p`
+/// by the partition of unity, so the occupied volume of a step is that of the paper's update.
+/// Affine maps (constant det F) are unchanged, and J_a > 0 as an average of positive values.
+fn nodal_average_jacobian<const D: usize>(
+    adj: &Adjacency,
+    n: &[f64],
+    volumes: &[f64],
+    updated: &[(Vector<D>, Matrix<D>, f64)],
+) -> Vec<f64> {
+    let node_count = adj.t_offsets.len() - 1;
+    let j_node: Vec<f64> = (0..node_count)
+        .into_par_iter()
+        .map(|a| {
+            let (mut num, mut den) = (0.0, 0.0);
+            for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                let slot = slot as usize;
+                let p = adj.slot_point[slot] as usize;
+                let w = volumes[p] * n[slot];
+                num += w * updated[p].2;
+                den += w;
+            }
+            if den > 0.0 { num / den } else { 1.0 }
+        })
+        .collect();
+    (0..updated.len())
+        .into_par_iter()
+        .map(|p| {
+            (adj.offsets[p]..adj.offsets[p + 1])
+                .map(|slot| n[slot] * j_node[adj.nodes[slot] as usize])
+                .sum()
+        })
+        .collect()
 }

@@ -244,3 +244,41 @@ fn scale_invariance() {
         assert!(err < 1e-11, "L = {l}: max deviation {err:e}");
     }
 }
+
+/// The long run of Sec. 3.1: the cloud fills the R = 7 container and the MP density becomes
+/// uniform, at a sane dt. With the paper's plain update the MP densities keep a point-to-point
+/// noise of std/mean 0.22 at kappa t = 20 (0.30 at t = 8 in the prototype, whose dt had
+/// collapsed 60x); with the mass floor and the nodally averaged volume update it is 0.06.
+#[test]
+fn long_run_reaches_the_uniform_state() {
+    let settings = Settings {
+        scheme: Scheme::LumpedFloor { floor: 0.1 },
+        volume_update: VolumeUpdate::NodalAverage,
+        ..Settings::default()
+    };
+    let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
+    let m0 = s.report().total_mass;
+    s.advance(20.0).unwrap();
+    let r = s.report().clone();
+    let container = Container::<3>::Ball {
+        center: Vector::<3>::zeros(),
+        radius: 7.0,
+    };
+    assert!(s.nodes().iter().all(|x| container.contains(x)));
+    assert!(s.points().iter().all(|x| container.contains(x)));
+    assert_eq!(r.total_mass, m0);
+    // A sane dt: the whole run in well under 200 steps (71 measured); the last step is not
+    // shorter than 1e-2 (0.16 measured; the prototype's had fallen to 6e-5 by t = 8).
+    assert!(r.step < 200, "{} steps", r.step);
+    let rho = s.densities();
+    let mean = rho.iter().sum::<f64>() / rho.len() as f64;
+    let std = (rho.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rho.len() as f64).sqrt();
+    assert!(std / mean < 0.1, "density std/mean {}", std / mean);
+    // The MP densities approach the uniform limit M / V_container (0.88 of it measured: sum v_p
+    // is a quadrature of the occupied volume and exceeds the container's by 13 %).
+    let uniform = m0 / (4.0 / 3.0 * std::f64::consts::PI * 343.0);
+    assert!(
+        (mean / uniform - 1.0).abs() < 0.2,
+        "mean {mean} vs uniform {uniform}"
+    );
+}

@@ -1,1 +1,3 @@
-//! (in progress)
+//! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
+
+pub mod params;

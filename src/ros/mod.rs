@@ -1,3 +1,4 @@
 //! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
 
 pub mod params;
+pub mod service;

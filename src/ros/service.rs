@@ -1,0 +1,500 @@
+//! A ROS 2 service server on raw RustDDS endpoints that answers both request/reply layouts in
+//! use, detected per request:
+//!
+//! - **Enhanced** (RPC over DDS "enhanced" mapping: Fast DDS / rmw_fastrtps, Jazzy's default RMW,
+//!   and ros2-client's `ServiceMapping::Enhanced`): the payload is the bare CDR request; the
+//!   request carries the `PID_RELATED_SAMPLE_IDENTITY` inline QoS (rmw_fastrtps puts its reply
+//!   reader's GUID there, ros2-client its request writer's GUID), and the reply must carry the
+//!   same identity (with the request's own sequence number where the client left it unknown) in
+//!   its inline QoS.
+//! - **Cyclone** (rmw_cyclonedds_cpp): no inline QoS; the payload starts with a 16-byte header
+//!   `{uint64 client_guid; int64 seq}` before the CDR request, and the client drops any reply
+//!   that does not start with the same 16 bytes.
+//!
+//! A request with the related-sample-identity inline QoS is answered in the Enhanced layout,
+//! one without it in the Cyclone layout. `RMW_IMPLEMENTATION` is not consulted: one node serves
+//! clients of either RMW in the same system.
+//!
+//! The first reply to a new client is held until the client's reply reader is matched (the
+//! reader named in the identity for Fast DDS, else any reply reader of the client's participant),
+//! for at most [`MATCH_WAIT`]: a reply sent before discovery completes is lost, and `ros2 param`
+//! waits for it forever.
+//!
+//! Malformed requests (short, wrong encapsulation, CDR that does not decode) are counted and
+//! dropped; they never panic and never reach the handler.
+
+use std::marker::PhantomData;
+use std::time::{Duration, Instant};
+
+use rustdds::{
+    GUID, QosPolicies, QosPolicyBuilder, RepresentationIdentifier, SequenceNumber, StatusEvented,
+    Timestamp, TopicKind,
+    dds::adapters::no_key as adapters,
+    no_key::{DataWriter, SimpleDataReader},
+    policy::{Durability, History, Reliability},
+    rpc::SampleIdentity,
+    serialization::{deserialize_from_cdr_with_rep_id, to_writer_with_rep_id},
+    *,
+};
+use serde::{Serialize, de::DeserializeOwned};
+
+/// The 12-byte GUID prefix: identifies a DDS participant.
+type GuidPrefix = [u8; 12];
+
+fn prefix(g: &GUID) -> GuidPrefix {
+    let b = g.to_bytes();
+    let mut p = [0u8; 12];
+    p.copy_from_slice(&b[..12]);
+    p
+}
+
+/// How long a reply waits for the client's reply reader to be matched [s].
+pub const MATCH_WAIT: Duration = Duration::from_secs(2);
+
+/// Serialized payload bytes (after the 4-byte encapsulation header) and their encoding.
+#[derive(Clone, Debug)]
+pub struct RawSample {
+    bytes: Vec<u8>,
+    encoding: RepresentationIdentifier,
+}
+
+/// Passes payload bytes through unchanged (for the raw reader and writer).
+pub struct RawAdapter;
+
+const ENCODINGS: [RepresentationIdentifier; 2] = [
+    RepresentationIdentifier::CDR_LE,
+    RepresentationIdentifier::CDR_BE,
+];
+
+impl adapters::DeserializerAdapter<RawSample> for RawAdapter {
+    type Error = std::convert::Infallible;
+    type Decoded = RawSample;
+    fn supported_encodings() -> &'static [RepresentationIdentifier] {
+        &ENCODINGS
+    }
+    fn transform_decoded(decoded: RawSample) -> RawSample {
+        decoded
+    }
+}
+
+/// Decoder for [`RawAdapter`].
+#[derive(Clone)]
+pub struct RawDecoder;
+
+impl<'de> adapters::Decode<'de, RawSample> for RawDecoder {
+    type Error = std::convert::Infallible;
+    fn decode_bytes(
+        self,
+        input_bytes: &'de [u8],
+        encoding: RepresentationIdentifier,
+    ) -> Result<RawSample, Self::Error> {
+        Ok(RawSample {
+            bytes: input_bytes.to_vec(),
+            encoding,
+        })
+    }
+}
+
+impl adapters::DefaultDecoder<RawSample> for RawAdapter {
+    type Decoder = RawDecoder;
+    const DECODER: RawDecoder = RawDecoder;
+}
+
+impl adapters::SerializerAdapter<RawSample> for RawAdapter {
+    type Error = std::convert::Infallible;
+    fn output_encoding() -> RepresentationIdentifier {
+        RepresentationIdentifier::CDR_LE
+    }
+    fn to_bytes(value: &RawSample) -> Result<bytes::Bytes, Self::Error> {
+        Ok(bytes::Bytes::copy_from_slice(&value.bytes))
+    }
+}
+
+/// The request/reply layout of one request.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// Fast DDS / ros2-client `ServiceMapping::Enhanced`.
+    Enhanced,
+    /// rmw_cyclonedds_cpp (`ServiceMapping::Cyclone`).
+    Cyclone,
+}
+
+/// What is needed to answer one request.
+#[derive(Clone, Debug)]
+pub struct RequestToken {
+    /// The layout the reply must use.
+    pub layout: Layout,
+    identity: SampleIdentity,
+    cyclone_header: (u64, i64),
+    client: GuidPrefix,
+    /// The client's reply reader, where the request names it (Fast DDS).
+    reply_reader: Option<GUID>,
+}
+
+/// A decoded request, or why it was dropped.
+pub enum Incoming<Req> {
+    /// A request to answer.
+    Request(RequestToken, Req),
+    /// A malformed request (counted, never answered).
+    Malformed(String),
+}
+
+struct Pending {
+    token: RequestToken,
+    payload: Vec<u8>,
+    deadline: Instant,
+}
+
+/// Counters of one server (for diagnostics and tests).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ServerStats {
+    /// Requests answered.
+    pub answered: u64,
+    /// Requests dropped as malformed.
+    pub malformed: u64,
+    /// Replies sent after [`MATCH_WAIT`] without a matched reply reader.
+    pub unmatched_replies: u64,
+}
+
+/// One service: a request reader and a reply writer on `rq/<name>Request` / `rr/<name>Reply`.
+pub struct Server<Req, Resp> {
+    name: String,
+    reader: SimpleDataReader<RawSample, RawAdapter>,
+    writer: DataWriter<RawSample, RawAdapter>,
+    pending: Vec<Pending>,
+    matched: Vec<GUID>,
+    stats: ServerStats,
+    _types: PhantomData<fn(Req) -> Resp>,
+}
+
+/// The QoS of ROS 2 services (`rmw_qos_profile_services_default`): reliable, volatile, keep
+/// last 10.
+pub fn service_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable {
+            max_blocking_time: rustdds::Duration::from_millis(100),
+        })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+        .build()
+}
+
+impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
+    /// Creates the endpoints for the service `service_name` (fully qualified, e.g.
+    /// `/otm_sim/get_parameters`) of type `package/srv/Type`.
+    pub fn new(
+        participant: &DomainParticipant,
+        publisher: &rustdds::Publisher,
+        subscriber: &rustdds::Subscriber,
+        service_name: &str,
+        package: &str,
+        type_name: &str,
+    ) -> rustdds::dds::CreateResult<Self> {
+        let qos = service_qos();
+        let trimmed = service_name.trim_start_matches('/');
+        let rq = participant.create_topic(
+            format!("rq/{trimmed}Request"),
+            format!("{package}::srv::dds_::{type_name}_Request_"),
+            &qos,
+            TopicKind::NoKey,
+        )?;
+        let rr = participant.create_topic(
+            format!("rr/{trimmed}Reply"),
+            format!("{package}::srv::dds_::{type_name}_Response_"),
+            &qos,
+            TopicKind::NoKey,
+        )?;
+        let reader = subscriber
+            .create_simple_datareader_no_key::<RawSample, RawAdapter>(&rq, Some(qos.clone()))?;
+        let writer = publisher.create_datawriter_no_key::<RawSample, RawAdapter>(&rr, Some(qos))?;
+        Ok(Self {
+            name: service_name.to_owned(),
+            reader,
+            writer,
+            pending: Vec::new(),
+            matched: Vec::new(),
+            stats: ServerStats::default(),
+            _types: PhantomData,
+        })
+    }
+
+    /// The service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// GUIDs of the request reader and the reply writer (for the ROS graph).
+    pub fn guids(&self) -> (GUID, GUID) {
+        (self.reader.guid(), self.writer.guid())
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> ServerStats {
+        self.stats
+    }
+
+    /// Takes the next request, if any (bounded: call in a loop until `None`).
+    pub fn take(&mut self) -> Option<Incoming<Req>> {
+        self.reader.drain_read_notifications();
+        let dcc = match self.reader.try_take_one() {
+            Ok(Some(dcc)) => dcc,
+            Ok(None) => return None,
+            Err(e) => {
+                self.stats.malformed += 1;
+                return Some(Incoming::Malformed(format!("{}: {e}", self.name)));
+            }
+        };
+        let writer_guid = dcc.writer_guid();
+        let seq = i64::from(dcc.sequence_number);
+        let related = dcc.related_sample_identity();
+        let sample = dcc.into_value();
+        match decode_request::<Req>(&sample, writer_guid, seq, related) {
+            Ok((token, req)) => Some(Incoming::Request(token, req)),
+            Err(problem) => {
+                self.stats.malformed += 1;
+                Some(Incoming::Malformed(format!("{}: {problem}", self.name)))
+            }
+        }
+    }
+
+    /// Queues the reply to a request; it is written as soon as the client's reply reader is
+    /// matched (or after [`MATCH_WAIT`]). Call [`Self::flush`] regularly.
+    pub fn reply(&mut self, token: RequestToken, response: &Resp) {
+        let payload = match encode_reply(&token, response) {
+            Ok(p) => p,
+            Err(e) => {
+                // Our own message types always serialise; a failure here is a bug, reported once.
+                eprintln!("{}: cannot serialise the reply: {e}", self.name);
+                return;
+            }
+        };
+        self.pending.push(Pending {
+            token,
+            payload,
+            deadline: Instant::now() + MATCH_WAIT,
+        });
+        self.flush();
+    }
+
+    /// Writes the held replies whose client reply reader is now matched (or whose wait ran out),
+    /// keeping the order per client. Returns how many are still held.
+    pub fn flush(&mut self) -> usize {
+        self.update_matches();
+        if self.pending.is_empty() {
+            return 0;
+        }
+        let matched = std::mem::take(&mut self.matched);
+        let now = Instant::now();
+        let mut blocked: Vec<GuidPrefix> = Vec::new();
+        let mut keep = Vec::new();
+        for p in std::mem::take(&mut self.pending) {
+            let is_matched = match p.token.reply_reader {
+                Some(r) if matched.contains(&r) => true,
+                _ => matched.iter().any(|g| prefix(g) == p.token.client),
+            };
+            let timed_out = now >= p.deadline;
+            if blocked.contains(&p.token.client) || !(is_matched || timed_out) {
+                blocked.push(p.token.client);
+                keep.push(p);
+                continue;
+            }
+            if !is_matched {
+                self.stats.unmatched_replies += 1;
+            }
+            self.write(p);
+        }
+        self.pending = keep;
+        self.matched = matched;
+        self.pending.len()
+    }
+
+    /// Follows the reply writer's publication-matched events (the set of matched reply readers).
+    fn update_matches(&mut self) {
+        // Bounded: the status channel holds what happened since the last call.
+        for _ in 0..10_000 {
+            let Some(status) = self.writer.try_recv_status() else {
+                break;
+            };
+            if let DataWriterStatus::PublicationMatched {
+                current, reader, ..
+            } = status
+            {
+                if current.count_change() > 0 {
+                    if !self.matched.contains(&reader) {
+                        self.matched.push(reader);
+                    }
+                } else if current.count_change() < 0 {
+                    self.matched.retain(|g| *g != reader);
+                }
+            }
+        }
+    }
+
+    fn write(&mut self, p: Pending) {
+        let options = WriteOptionsBuilder::new()
+            .source_timestamp(Timestamp::now())
+            .related_sample_identity(p.token.identity)
+            .build();
+        let sample = RawSample {
+            bytes: p.payload,
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        match self.writer.write_with_options(sample, options) {
+            Ok(_) => self.stats.answered += 1,
+            Err(e) => eprintln!("{}: reply not written: {e:?}", self.name),
+        }
+    }
+}
+
+fn decode_request<Req: DeserializeOwned>(
+    sample: &RawSample,
+    writer_guid: GUID,
+    seq: i64,
+    related: Option<SampleIdentity>,
+) -> Result<(RequestToken, Req), String> {
+    let enc = sample.encoding;
+    let bytes = &sample.bytes;
+    match related {
+        Some(mut identity) => {
+            if identity.sequence_number == SequenceNumber::UNKNOWN {
+                identity.sequence_number = SequenceNumber::from(seq);
+            }
+            // rmw_fastrtps names its reply reader here; ros2-client its request writer.
+            let reply_reader =
+                (identity.writer_guid != writer_guid).then_some(identity.writer_guid);
+            let (req, _) = deserialize_from_cdr_with_rep_id::<Req>(bytes, enc)
+                .map_err(|e| format!("Enhanced-layout request does not decode: {e}"))?;
+            Ok((
+                RequestToken {
+                    layout: Layout::Enhanced,
+                    identity,
+                    cyclone_header: (0, 0),
+                    client: prefix(&writer_guid),
+                    reply_reader,
+                },
+                req,
+            ))
+        }
+        None => {
+            if bytes.len() < 16 {
+                return Err(format!(
+                    "Cyclone-layout request of {} bytes is shorter than its 16-byte header",
+                    bytes.len()
+                ));
+            }
+            let (header, _) = deserialize_from_cdr_with_rep_id::<(u64, i64)>(&bytes[..16], enc)
+                .map_err(|e| format!("Cyclone request header does not decode: {e}"))?;
+            // The header is 8-aligned, so the body's CDR alignment is unchanged.
+            let (req, _) = deserialize_from_cdr_with_rep_id::<Req>(&bytes[16..], enc)
+                .map_err(|e| format!("Cyclone-layout request does not decode: {e}"))?;
+            Ok((
+                RequestToken {
+                    layout: Layout::Cyclone,
+                    identity: SampleIdentity {
+                        writer_guid,
+                        sequence_number: SequenceNumber::from(seq),
+                    },
+                    cyclone_header: header,
+                    client: prefix(&writer_guid),
+                    reply_reader: None,
+                },
+                req,
+            ))
+        }
+    }
+}
+
+fn encode_reply<Resp: Serialize>(token: &RequestToken, response: &Resp) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    if token.layout == Layout::Cyclone {
+        to_writer_with_rep_id(
+            &mut out,
+            &token.cyclone_header,
+            RepresentationIdentifier::CDR_LE,
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    to_writer_with_rep_id(&mut out, response, RepresentationIdentifier::CDR_LE)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn guid(last: u8) -> GUID {
+        let mut b = [7u8; 16];
+        b[15] = last;
+        GUID::from_bytes(b)
+    }
+
+    #[test]
+    fn cyclone_header_is_echoed_and_body_follows() {
+        let mut payload = Vec::new();
+        to_writer_with_rep_id(
+            &mut payload,
+            &(0x1122_3344_5566_7788u64, 5i64),
+            RepresentationIdentifier::CDR_LE,
+        )
+        .unwrap();
+        to_writer_with_rep_id(
+            &mut payload,
+            &vec!["kappa".to_string()],
+            RepresentationIdentifier::CDR_LE,
+        )
+        .unwrap();
+        let sample = RawSample {
+            bytes: payload,
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        let (token, req) = decode_request::<Vec<String>>(&sample, guid(1), 9, None).unwrap();
+        assert_eq!(token.layout, Layout::Cyclone);
+        assert_eq!(req, ["kappa"]);
+        let reply = encode_reply(&token, &7u8).unwrap();
+        assert_eq!(&reply[..16], &sample.bytes[..16]);
+        assert_eq!(reply[16], 7);
+    }
+
+    #[test]
+    fn enhanced_identity_with_unknown_sequence_number_is_patched() {
+        let mut payload = Vec::new();
+        to_writer_with_rep_id(&mut payload, &3u32, RepresentationIdentifier::CDR_LE).unwrap();
+        let sample = RawSample {
+            bytes: payload,
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        let related = SampleIdentity {
+            writer_guid: guid(2),
+            sequence_number: SequenceNumber::UNKNOWN,
+        };
+        let (token, req) = decode_request::<u32>(&sample, guid(1), 42, Some(related)).unwrap();
+        assert_eq!(req, 3);
+        assert_eq!(token.layout, Layout::Enhanced);
+        assert_eq!(token.identity.sequence_number, SequenceNumber::from(42i64));
+        assert_eq!(token.reply_reader, Some(guid(2)));
+        assert_eq!(encode_reply(&token, &1u8).unwrap(), [1]);
+    }
+
+    #[test]
+    fn malformed_requests_are_errors_not_panics() {
+        let short = RawSample {
+            bytes: vec![1, 2, 3],
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        assert!(decode_request::<u32>(&short, guid(1), 1, None).is_err());
+        // A string length that runs past the end.
+        let mut bad = vec![0u8; 16];
+        bad.extend_from_slice(&[0xff, 0xff, 0xff, 0x7f, b'a']);
+        let bad = RawSample {
+            bytes: bad,
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        assert!(decode_request::<Vec<String>>(&bad, guid(1), 1, None).is_err());
+        let garbage = RawSample {
+            bytes: (0..=255u8).collect(),
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
+        let _ = decode_request::<Vec<String>>(&garbage, guid(1), 1, None);
+    }
+}

@@ -28,6 +28,9 @@
 pub mod definition;
 mod types;
 
+pub mod rcl_srv;
+pub mod sim_srv;
+
 #[cfg(test)]
 mod tests;
 

@@ -1,4 +1,6 @@
 //! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
 
+pub mod param_services;
 pub mod params;
 pub mod service;
+pub mod sim;

@@ -328,9 +328,9 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
         ParamSpec::string(
             "accuracy",
             "balanced",
-            "Accuracy preset of the solver (time-step factor, gamma, tolerances): 'fast', 'balanced' or 'accurate'.",
+            "Accuracy preset of the solver (time-step factor, rebuild tolerance, scheme): 'draft', 'balanced' or 'precise'.",
         )
-        .choices(&["fast", "balanced", "accurate"]),
+        .choices(&["draft", "balanced", "precise"]),
         ParamSpec::string(
             "frame_id",
             "world",

@@ -1,5 +1,8 @@
 //! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
 
+pub mod control;
+pub mod diagnostics;
+pub mod node;
 pub mod param_services;
 pub mod params;
 pub mod service;

@@ -137,8 +137,8 @@ pub enum Command {
     Reset(Sender<SimResult>),
     /// `simulation_interfaces/StepSimulation` (only while paused).
     Step(u64, Sender<SimResult>),
-    /// Replace the simulation (LoadScene); the answer comes back at once.
-    Replace(Box<dyn Simulation>, Sender<SimResult>),
+    /// Replace the simulation and its physics parameters (LoadScene).
+    Replace(Box<dyn Simulation>, PhysicsParams, Sender<SimResult>),
     /// End the thread.
     Shutdown,
 }
@@ -371,10 +371,11 @@ impl LoopState {
                     let _ = reply.send(result);
                 }
             }
-            Command::Replace(mut sim, reply) => {
-                let r = match sim.apply(&self.physics) {
+            Command::Replace(mut sim, physics, reply) => {
+                let r = match sim.apply(&physics) {
                     Ok(()) => {
                         self.sim = sim;
+                        self.physics = physics;
                         self.emit(0, 0.0, None, true);
                         SimResult::ok()
                     }

@@ -1,0 +1,381 @@
+//! `/diagnostics` in the diagnostic_updater conventions: one `DiagnosticArray` per period with
+//! one status per task, named `<node>: <task>` (`otm_sim: solver`, `otm_sim: timing`,
+//! `otm_sim: publisher`, `otm_sim: parameters`, `otm_sim: recorder`), `hardware_id` the node's
+//! fully qualified name, a level with a reason in `message`, and values whose keys carry units.
+
+use crate::msgs::sim_srv::simulation_state;
+use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time, diagnostic_level};
+
+use super::service::ServerStats;
+use super::sim::TickOutput;
+
+/// The recorder's state as the node reports it (filled by whoever runs the recorder).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum RecorderState {
+    /// Not configured (`recording.enabled: false`).
+    #[default]
+    Disabled,
+    /// Recording into `path`.
+    Recording {
+        /// The bag directory.
+        path: String,
+        /// Messages written.
+        messages: u64,
+        /// Bytes written.
+        bytes: u64,
+    },
+    /// Stopped by a fault (full disk, unwritable path); the simulation goes on.
+    Failed(String),
+}
+
+/// Publisher-side counters.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PublisherStats {
+    /// Point clouds published.
+    pub clouds: u64,
+    /// Size of the last cloud [bytes].
+    pub last_cloud_bytes: usize,
+    /// Publish calls that failed (e.g. the reliable window stayed full).
+    pub failed: u64,
+    /// Matched subscribers of `~/material_points` (as last seen).
+    pub subscribers: usize,
+}
+
+/// Everything a diagnostics message is made from.
+pub struct DiagnosticsInput<'a> {
+    /// Node base name (status-name prefix).
+    pub node_name: &'a str,
+    /// Fully qualified node name (`hardware_id`).
+    pub node_fqn: &'a str,
+    /// The last tick, if any yet.
+    pub tick: Option<&'a TickOutput>,
+    /// Requested tick rate [Hz].
+    pub rate_hz: f64,
+    /// Requested real-time factor [1].
+    pub real_time_factor: f64,
+    /// Publisher counters.
+    pub publisher: &'a PublisherStats,
+    /// Parameter-service counters.
+    pub services: ServerStats,
+    /// Recorder state.
+    pub recorder: &'a RecorderState,
+    /// Stamp (simulation time).
+    pub stamp: Time,
+}
+
+fn kv(key: &str, value: impl ToString) -> KeyValue {
+    KeyValue {
+        key: key.to_owned(),
+        value: value.to_string(),
+    }
+}
+
+fn g(v: f64) -> String {
+    format!("{v:.6e}")
+}
+
+/// Builds the message.
+pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
+    let status = |task: &str, level: u8, message: String, values: Vec<KeyValue>| DiagnosticStatus {
+        level,
+        name: format!("{}: {task}", input.node_name),
+        message,
+        hardware_id: input.node_fqn.to_owned(),
+        values,
+    };
+    let mut out = Vec::new();
+    match input.tick {
+        None => {
+            out.push(status(
+                "solver",
+                diagnostic_level::STALE,
+                "no tick yet".into(),
+                vec![],
+            ));
+            out.push(status(
+                "timing",
+                diagnostic_level::STALE,
+                "no tick yet".into(),
+                vec![],
+            ));
+        }
+        Some(t) => {
+            let s = &t.summary;
+            let d = s.dimension.max(1);
+            let (mut level, mut reasons) = (diagnostic_level::OK, Vec::<String>::new());
+            let mut warn = |l: u8, r: String| {
+                level = level.max(l);
+                reasons.push(r);
+            };
+            if let Some(e) = &t.error {
+                warn(diagnostic_level::ERROR, format!("solver error: {e}"));
+            }
+            if s.under_resolved {
+                warn(
+                    diagnostic_level::WARN,
+                    "under-resolved (paper eqs. 47-48 violated)".into(),
+                );
+            }
+            if s.rejected_steps > 0 {
+                warn(
+                    diagnostic_level::WARN,
+                    format!(
+                        "{} inverted steps retried with a smaller dt",
+                        s.rejected_steps
+                    ),
+                );
+            }
+            if s.mass_drift.abs() > 1e-9 {
+                // Mass is conserved to round-off; 1e-9 relative is far above round-off for any
+                // size the node can run, so more is a bug worth an ERROR.
+                warn(
+                    diagnostic_level::ERROR,
+                    format!("mass drift {:.3e} exceeds 1e-9", s.mass_drift),
+                );
+            }
+            let limit = [
+                ("diffusive", s.dt_limit_diffusive),
+                ("advective", s.dt_limit_advective),
+                ("displacement", s.dt_limit_displacement),
+            ]
+            .into_iter()
+            .filter(|(_, v)| v.is_finite() && *v > 0.0)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+            let state = match t.state {
+                simulation_state::PLAYING => "playing",
+                simulation_state::PAUSED => "paused",
+                simulation_state::STOPPED => "stopped",
+                _ => "quitting",
+            };
+            let message = if reasons.is_empty() {
+                match limit {
+                    Some((name, _)) => format!("{state}; dt set by the {name} limit"),
+                    None => state.to_string(),
+                }
+            } else {
+                reasons.join("; ")
+            };
+            out.push(status(
+                "solver",
+                level,
+                message,
+                vec![
+                    kv("state", state),
+                    kv("sim time [s]", g(s.time)),
+                    kv("step", s.step),
+                    kv("dt [s]", g(s.dt)),
+                    kv("dt limit diffusive [s]", g(s.dt_limit_diffusive)),
+                    kv("dt limit advective [s]", g(s.dt_limit_advective)),
+                    kv("dt limit displacement [s]", g(s.dt_limit_displacement)),
+                    kv(
+                        "dt limited by",
+                        limit.map_or("none".to_string(), |(n, _)| n.to_string()),
+                    ),
+                    kv("substeps per tick", t.substeps),
+                    kv("kappa [m^2/s]", g(s.kappa)),
+                    kv("nodes", s.node_count),
+                    kv("material points", s.point_count),
+                    kv("total mass [kg]", g(s.total_mass)),
+                    kv("mass drift [1]", g(s.mass_drift)),
+                    kv(&format!("mean density [kg/m^{d}]"), g(s.mean_density)),
+                    kv(&format!("occupied volume [m^{d}]"), g(s.occupied_volume)),
+                    kv("max node radius [m]", g(s.max_node_radius)),
+                    kv("second moment [kg m^2]", g(s.second_moment)),
+                    kv("min det F [1]", g(s.min_det_f)),
+                    kv("newton iterations max", s.newton_iterations_max),
+                    kv("newton fallbacks", s.newton_fallbacks),
+                    kv("neighbourhood growths", s.neighbourhood_growths),
+                    kv("rebuilds", s.rebuilds),
+                    kv("rejected steps", s.rejected_steps),
+                    kv("nodes projected", s.nodes_projected),
+                    kv("under resolved", s.under_resolved),
+                ],
+            ));
+
+            let playing = t.state == simulation_state::PLAYING;
+            let period = 1.0 / input.rate_hz;
+            let (level, message) = if !playing {
+                (diagnostic_level::OK, format!("{state}: not ticking"))
+            } else if t.step_wall > period {
+                (
+                    diagnostic_level::WARN,
+                    format!(
+                        "solver behind: a tick takes {:.1} ms > period {:.1} ms; real-time factor {:.3} of {:.3}",
+                        t.step_wall * 1e3,
+                        period * 1e3,
+                        t.achieved_rtf,
+                        input.real_time_factor
+                    ),
+                )
+            } else if t.dropped_outputs > 0 {
+                (
+                    diagnostic_level::WARN,
+                    format!(
+                        "{} tick outputs dropped (publisher behind)",
+                        t.dropped_outputs
+                    ),
+                )
+            } else {
+                (diagnostic_level::OK, "keeping up".into())
+            };
+            out.push(status(
+                "timing",
+                level,
+                message,
+                vec![
+                    kv("tick", t.tick),
+                    kv("tick rate requested [Hz]", g(input.rate_hz)),
+                    kv("tick rate achieved [Hz]", g(t.achieved_rate_hz)),
+                    kv("real-time factor requested [1]", g(input.real_time_factor)),
+                    kv("real-time factor achieved [1]", g(t.achieved_rtf)),
+                    kv("step time [ms]", format!("{:.3}", t.step_wall * 1e3)),
+                    kv("late ticks", t.late_ticks),
+                    kv("dropped outputs", t.dropped_outputs),
+                ],
+            ));
+        }
+    }
+
+    let p = input.publisher;
+    let (level, message) = if p.failed > 0 {
+        (
+            diagnostic_level::WARN,
+            format!("{} point-cloud publishes failed", p.failed),
+        )
+    } else {
+        (
+            diagnostic_level::OK,
+            format!("{} clouds published", p.clouds),
+        )
+    };
+    out.push(status(
+        "publisher",
+        level,
+        message,
+        vec![
+            kv("clouds published", p.clouds),
+            kv("last cloud size [bytes]", p.last_cloud_bytes),
+            kv("failed publishes", p.failed),
+        ],
+    ));
+
+    let sv = input.services;
+    out.push(status(
+        "parameters",
+        if sv.malformed > 0 {
+            diagnostic_level::WARN
+        } else {
+            diagnostic_level::OK
+        },
+        if sv.malformed > 0 {
+            format!("{} malformed service requests dropped", sv.malformed)
+        } else {
+            "ok".into()
+        },
+        vec![
+            kv("requests answered", sv.answered),
+            kv("malformed requests", sv.malformed),
+            kv(
+                "replies sent before the client's reader matched",
+                sv.unmatched_replies,
+            ),
+        ],
+    ));
+
+    out.push(match input.recorder {
+        RecorderState::Disabled => status(
+            "recorder",
+            diagnostic_level::OK,
+            "disabled".into(),
+            vec![kv("state", "disabled")],
+        ),
+        RecorderState::Recording {
+            path,
+            messages,
+            bytes,
+        } => status(
+            "recorder",
+            diagnostic_level::OK,
+            format!("recording to {path}"),
+            vec![
+                kv("state", "recording"),
+                kv("bag", path),
+                kv("messages", messages),
+                kv("size [bytes]", bytes),
+            ],
+        ),
+        RecorderState::Failed(reason) => status(
+            "recorder",
+            diagnostic_level::ERROR,
+            format!("recorder stopped: {reason}"),
+            vec![kv("state", "failed")],
+        ),
+    });
+
+    DiagnosticArray {
+        header: Header {
+            stamp: input.stamp,
+            frame_id: String::new(),
+        },
+        status: out,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros::sim::Summary;
+
+    #[test]
+    fn names_levels_and_units() {
+        let tick = TickOutput {
+            tick: 10,
+            summary: Summary {
+                dt_limit_diffusive: 1e-3,
+                dt_limit_advective: f64::INFINITY,
+                dt_limit_displacement: 5e-3,
+                rejected_steps: 2,
+                dimension: 3,
+                ..Summary::default()
+            },
+            state: simulation_state::PLAYING,
+            step_wall: 0.5,
+            ..TickOutput::default()
+        };
+        let a = build(&DiagnosticsInput {
+            node_name: "otm_sim",
+            node_fqn: "/otm_sim",
+            tick: Some(&tick),
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publisher: &PublisherStats::default(),
+            services: ServerStats::default(),
+            recorder: &RecorderState::Failed("disk full".into()),
+            stamp: Time::default(),
+        });
+        let names: Vec<&str> = a.status.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "otm_sim: solver",
+                "otm_sim: timing",
+                "otm_sim: publisher",
+                "otm_sim: parameters",
+                "otm_sim: recorder"
+            ]
+        );
+        assert_eq!(a.status[0].level, diagnostic_level::WARN);
+        assert!(a.status[0].message.contains("2 inverted steps"));
+        assert!(
+            a.status[0]
+                .values
+                .iter()
+                .any(|k| k.key == "dt limited by" && k.value == "diffusive")
+        );
+        assert!(a.status[0].values.iter().any(|k| k.key == "kappa [m^2/s]"));
+        assert_eq!(a.status[1].level, diagnostic_level::WARN);
+        assert!(a.status[1].message.contains("behind"));
+        assert_eq!(a.status[4].level, diagnostic_level::ERROR);
+        assert!(a.status.iter().all(|s| s.hardware_id == "/otm_sim"));
+    }
+}

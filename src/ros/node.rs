@@ -1,0 +1,564 @@
+//! The ROS 2 node `otm_sim`: ros2-client/RustDDS (no rcl), publishers, parameter and control
+//! services, and the simulation thread it drives.
+//!
+//! Threads: the simulation thread (solver, own rayon pool) ticks at `rate_hz` and hands tick
+//! outputs over a bounded channel; this thread ("node") serves the services, publishes, and
+//! forwards parameter changes. Publishing never blocks the solver.
+//!
+//! QoS (so that `ros2 topic echo` and rclpy defaults match; a reliable writer matches both reliable
+//! and best-effort readers, and `ros2 topic echo` adapts to the publisher):
+//! - `~/material_points`, `~/nodes`: reliable, volatile, keep last 2;
+//! - `/diagnostics`, `~/status`: reliable, volatile, keep last 10;
+//! - `/clock`: best effort, volatile, keep last 1 (as `rclcpp::ClockQoS`);
+//! - `/parameter_events`: reliable, volatile, keep last 1000 (`rmw_qos_profile_parameter_events`);
+//! - `/rosout`: ros2-client's (reliable, transient local, keep last 1000).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, anyhow};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile,
+    qos::{Durability, History, Reliability, WhenFull},
+};
+use rustdds::TopicDescription as _;
+
+use super::control::ControlServices;
+use super::diagnostics::{self, DiagnosticsInput, PublisherStats, RecorderState};
+use super::param_services::{ParamServices, to_wire};
+use super::params::{Change, ParamStore};
+use super::sim::{
+    AdvectionParams, Command, LoopParams, PhysicsParams, SimThread, Simulation, Snapshot,
+    TickOutput,
+};
+use crate::msgs::sim_srv::simulation_state;
+use crate::msgs::{
+    Clock, DiagnosticArray, Header, Parameter, ParameterEvent, PointCloud2, RosMessage,
+    SolverStatus, Time,
+};
+
+/// Something that sees every message the node publishes (the recorder). `cdr` is the
+/// serialized message with its 4-byte encapsulation header; `time` the publish time [ns since
+/// the Unix epoch].
+pub trait Tap: Send {
+    /// One published message.
+    fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64);
+    /// The recorder's state for `/diagnostics`.
+    fn state(&self) -> RecorderState;
+}
+
+/// Builds a new simulation from a scene path (LoadScene); the physics parameters are the scene's.
+pub type SceneLoader =
+    Box<dyn FnMut(&str) -> Result<(Box<dyn Simulation>, SceneDefaults), String> + Send>;
+
+/// The parameter values a scene sets (kappa and the advection field).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneDefaults {
+    /// Diffusivity [m^2/s].
+    pub kappa: f64,
+    /// The advection field.
+    pub advection: AdvectionParams,
+}
+
+/// Everything the node needs to start.
+pub struct NodeSetup {
+    /// Base name after remapping (`otm_sim`).
+    pub name: String,
+    /// Namespace after remapping (`/`).
+    pub namespace: String,
+    /// DDS domain (`ROS_DOMAIN_ID`).
+    pub domain_id: u16,
+    /// The parameters, with start-up values applied.
+    pub params: ParamStore,
+    /// The simulation to drive.
+    pub sim: Box<dyn Simulation>,
+    /// For LoadScene (None: the service answers that it cannot load).
+    pub loader: Option<SceneLoader>,
+    /// The recorder, if any.
+    pub tap: Option<Box<dyn Tap>>,
+    /// Solver threads (0 = rayon's default).
+    pub threads: usize,
+}
+
+/// `ROS_DOMAIN_ID` as ROS 2 reads it (unset or empty = 0; 0..=232).
+pub fn domain_id_from_env() -> anyhow::Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(s) if s.trim().is_empty() => Ok(0),
+        Ok(s) => {
+            let id: u16 = s
+                .trim()
+                .parse()
+                .map_err(|_| anyhow!("ROS_DOMAIN_ID={s:?} is not an integer in 0..=232"))?;
+            if id > 232 {
+                return Err(anyhow!("ROS_DOMAIN_ID={id} is above 232"));
+            }
+            Ok(id)
+        }
+    }
+}
+
+/// The physics parameters in the store.
+pub fn physics_params(p: &ParamStore) -> PhysicsParams {
+    PhysicsParams {
+        kappa: p.double("kappa"),
+        advection: AdvectionParams {
+            kind: p.string("advection.type").to_owned(),
+            angular_velocity: p.vector3("advection.angular_velocity"),
+            center: p.vector3("advection.center"),
+            velocity: p.vector3("advection.velocity"),
+        },
+        accuracy: p.string("accuracy").to_owned(),
+    }
+}
+
+/// The loop parameters in the store.
+pub fn loop_params(p: &ParamStore) -> LoopParams {
+    LoopParams {
+        rate_hz: p.double("rate_hz"),
+        real_time_factor: p.double("real_time_factor"),
+        publish_every: p.integer("publish.every_n_ticks").max(1) as u64,
+    }
+}
+
+/// Sets the scene's values as start-up values of `kappa` and `advection.*`.
+pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(), String> {
+    use crate::config::params_file::ParamValue as V;
+    p.set_initial("kappa", V::Double(d.kappa))?;
+    p.set_initial("advection.type", V::String(d.advection.kind.clone()))?;
+    p.set_initial(
+        "advection.angular_velocity",
+        V::DoubleArray(d.advection.angular_velocity.to_vec()),
+    )?;
+    p.set_initial(
+        "advection.center",
+        V::DoubleArray(d.advection.center.to_vec()),
+    )?;
+    p.set_initial(
+        "advection.velocity",
+        V::DoubleArray(d.advection.velocity.to_vec()),
+    )?;
+    Ok(())
+}
+
+fn qos(reliable: bool, depth: usize) -> QosProfile {
+    let q = QosProfile::publisher_default()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth });
+    if reliable {
+        q.reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(Duration::from_millis(50).into()),
+        })
+    } else {
+        q.reliability(Reliability::BestEffort)
+    }
+}
+
+struct Pubs {
+    points: Publisher<PointCloud2>,
+    nodes: Option<Publisher<PointCloud2>>,
+    diagnostics: Publisher<DiagnosticArray>,
+    clock: Publisher<Clock>,
+    status: Publisher<SolverStatus>,
+    parameter_events: Publisher<ParameterEvent>,
+}
+
+fn mk<M: serde::Serialize>(
+    node: &mut Node,
+    topic: &ros2_client::dds::rustdds::Topic,
+) -> anyhow::Result<Publisher<M>> {
+    node.create_publisher(topic, None)
+        .map_err(|e| anyhow!("publisher on {}: {e:?}", topic.name()))
+}
+
+fn wall_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// Runs the node until `shutdown` is set (SIGINT/SIGTERM) or the simulation is told to quit.
+pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()> {
+    let node_name = NodeName::new(&setup.namespace, &setup.name)
+        .map_err(|e| anyhow!("node name {}/{}: {e:?}", setup.namespace, setup.name))?;
+    let fqn = node_name.fully_qualified_name();
+    let context = Context::with_options(ContextOptions::new().domain_id(setup.domain_id))
+        .context("creating the DDS participant")?;
+    let mut node = context
+        .new_node(
+            node_name,
+            NodeOptions::new()
+                .enable_rosout(true)
+                .start_parameter_services(false),
+        )
+        .map_err(|e| anyhow!("creating node {fqn}: {e:?}"))?;
+
+    let private =
+        |base: &str| Name::new(&fqn, base).map_err(|e| anyhow!("name {fqn}/{base}: {e:?}"));
+    let absolute = |base: &str| Name::new("/", base).map_err(|e| anyhow!("name /{base}: {e:?}"));
+    let publisher = |name: Name, pkg: &str, ty: &str, q: QosProfile| {
+        let topic = node
+            .create_topic(&name, MessageTypeName::new(pkg, ty), &q)
+            .map_err(|e| anyhow!("topic {ty}: {e:?}"))?;
+        anyhow::Ok(topic)
+    };
+    let t_points = publisher(
+        private("material_points")?,
+        "sensor_msgs",
+        "PointCloud2",
+        qos(true, 2),
+    )?;
+    let t_nodes = publisher(
+        private("nodes")?,
+        "sensor_msgs",
+        "PointCloud2",
+        qos(true, 2),
+    )?;
+    let t_diag = publisher(
+        absolute("diagnostics")?,
+        "diagnostic_msgs",
+        "DiagnosticArray",
+        qos(true, 10),
+    )?;
+    let t_clock = publisher(absolute("clock")?, "rosgraph_msgs", "Clock", qos(false, 1))?;
+    let t_status = publisher(
+        private("status")?,
+        "otm_msgs",
+        "SolverStatus",
+        qos(true, 10),
+    )?;
+    let t_events = publisher(
+        absolute("parameter_events")?,
+        "rcl_interfaces",
+        "ParameterEvent",
+        qos(true, 1000),
+    )?;
+    let pubs = Pubs {
+        points: mk(&mut node, &t_points)?,
+        nodes: if setup.params.boolean("publish.nodes") {
+            Some(mk(&mut node, &t_nodes)?)
+        } else {
+            None
+        },
+        diagnostics: mk(&mut node, &t_diag)?,
+        clock: mk(&mut node, &t_clock)?,
+        status: mk(&mut node, &t_status)?,
+        parameter_events: mk(&mut node, &t_events)?,
+    };
+    let mut pubs = pubs;
+
+    // The services, on raw RustDDS endpoints of the same participant.
+    let participant = context.domain_participant();
+    let dds_qos = rustdds::QosPolicyBuilder::new().build();
+    let dds_pub = participant
+        .create_publisher(&dds_qos)
+        .context("DDS publisher for services")?;
+    let dds_sub = participant
+        .create_subscriber(&dds_qos)
+        .context("DDS subscriber for services")?;
+    let mut param_services =
+        ParamServices::new(&participant, &dds_pub, &dds_sub, &fqn).context("parameter services")?;
+    let mut control =
+        ControlServices::new(&participant, &dds_pub, &dds_sub, &fqn).context("control services")?;
+
+    let mut physics = physics_params(&setup.params);
+    let mut looping = loop_params(&setup.params);
+    let mut sim = SimThread::spawn(
+        std::mem::replace(&mut setup.sim, Box::new(Idle)),
+        physics.clone(),
+        looping.clone(),
+        setup.threads,
+    )
+    .context("starting the simulation thread")?;
+
+    let logger = node.logging_handle();
+    ros2_client::rosout!(
+        logger,
+        ros2_client::ros2::LogLevel::Info,
+        "{fqn} started (domain {}): {} Hz, real-time factor {}",
+        setup.domain_id,
+        looping.rate_hz,
+        looping.real_time_factor
+    );
+
+    let mut last: Option<TickOutput> = None;
+    let mut stats = PublisherStats::default();
+    let mut next_diag = Instant::now();
+    let mut state = simulation_state::PLAYING;
+    let mut tap = setup.tap.take();
+    let mut loader = setup.loader.take();
+    let mut params = setup.params;
+
+    while !shutdown.load(Ordering::SeqCst) {
+        // 1. Services.
+        let (changes, malformed) = param_services.poll(&mut params);
+        for m in malformed {
+            ros2_client::rosout!(
+                logger,
+                ros2_client::ros2::LogLevel::Warn,
+                "dropped a malformed request: {m}"
+            );
+        }
+        if !changes.is_empty() {
+            publish_event(&pubs, &mut tap, &fqn, &changes);
+            let p = physics_params(&params);
+            if p != physics {
+                physics = p.clone();
+                let _ = sim.commands.send(Command::Physics(p));
+            }
+            let l = loop_params(&params);
+            if l != looping {
+                looping = l.clone();
+                let _ = sim.commands.send(Command::Loop(l));
+            }
+            if params.boolean("publish.nodes") && pubs.nodes.is_none() {
+                pubs.nodes = mk(&mut node, &t_nodes).ok();
+            }
+        }
+        let commands = sim.commands.clone();
+        let mut send = |c: Command| commands.send(c).is_ok();
+        let mut load = |path: &str| -> Result<(Box<dyn Simulation>, PhysicsParams), String> {
+            let loader = loader
+                .as_mut()
+                .ok_or_else(|| "this node cannot load scenes".to_string())?;
+            let (new_sim, defaults) = loader(path)?;
+            let mut trial = params.clone();
+            apply_scene_defaults(&mut trial, &defaults)?;
+            trial.set_initial(
+                "scene",
+                crate::config::params_file::ParamValue::String(path.to_owned()),
+            )?;
+            params = trial;
+            physics = physics_params(&params);
+            Ok((new_sim, physics.clone()))
+        };
+        for m in control.poll(state, &mut send, &mut load) {
+            ros2_client::rosout!(
+                logger,
+                ros2_client::ros2::LogLevel::Warn,
+                "dropped a malformed request: {m}"
+            );
+        }
+
+        // 2. Tick outputs (bounded wait: also paces this loop).
+        match sim.outputs.recv_timeout(Duration::from_millis(5)) {
+            Ok(out) => {
+                state = out.state;
+                publish_tick(&pubs, &mut tap, &params, &out, &mut stats);
+                if let Some(e) = &out.error {
+                    ros2_client::rosout!(
+                        logger,
+                        ros2_client::ros2::LogLevel::Error,
+                        "solver error (simulation paused): {e}"
+                    );
+                }
+                last = Some(out);
+                if state == simulation_state::QUITTING {
+                    break;
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                ros2_client::rosout!(
+                    logger,
+                    ros2_client::ros2::LogLevel::Error,
+                    "the simulation thread ended"
+                );
+                break;
+            }
+        }
+
+        // 3. Diagnostics at their period.
+        if Instant::now() >= next_diag {
+            let period = params.double("diagnostic_updater.period");
+            next_diag = Instant::now() + Duration::from_secs_f64(period);
+            let recorder = tap.as_ref().map_or(RecorderState::Disabled, |t| t.state());
+            let services = {
+                let a = param_services.stats();
+                let b = control.stats();
+                super::service::ServerStats {
+                    answered: a.answered + b.answered,
+                    malformed: a.malformed + b.malformed,
+                    unmatched_replies: a.unmatched_replies + b.unmatched_replies,
+                }
+            };
+            let msg = diagnostics::build(&DiagnosticsInput {
+                node_name: &setup.name,
+                node_fqn: &fqn,
+                tick: last.as_ref(),
+                rate_hz: looping.rate_hz,
+                real_time_factor: looping.real_time_factor,
+                publisher: &stats,
+                services,
+                recorder: &recorder,
+                stamp: Time::from_seconds(last.as_ref().map_or(0.0, |t| t.summary.time)),
+            });
+            record(&mut tap, "/diagnostics", &msg);
+            if let Err(e) = pubs.diagnostics.publish(msg) {
+                eprintln!("/diagnostics not published: {e:?}");
+            }
+        }
+    }
+    ros2_client::rosout!(
+        logger,
+        ros2_client::ros2::LogLevel::Info,
+        "{fqn} shutting down"
+    );
+    sim.shutdown();
+    Ok(())
+}
+
+fn record<M: RosMessage>(tap: &mut Option<Box<dyn Tap>>, topic: &str, msg: &M) {
+    if let Some(t) = tap.as_mut()
+        && let Ok(bytes) = msg.to_cdr()
+    {
+        t.message(topic, M::ROS_NAME, &bytes, wall_ns());
+    }
+}
+
+fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes: &[Change]) {
+    let event = ParameterEvent {
+        stamp: Time::from_nanos(wall_ns()),
+        node: fqn.to_owned(),
+        new_parameters: vec![],
+        changed_parameters: changes
+            .iter()
+            .map(|(name, _, new)| Parameter {
+                name: name.clone(),
+                value: to_wire(new),
+            })
+            .collect(),
+        deleted_parameters: vec![],
+    };
+    record(tap, "/parameter_events", &event);
+    if let Err(e) = pubs.parameter_events.publish(event) {
+        eprintln!("/parameter_events not published: {e:?}");
+    }
+}
+
+/// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
+pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+    let col = |k: usize| snapshot.points.iter().map(|p| p[k]).collect::<Vec<f64>>();
+    let (x, y, z) = (col(0), col(1), col(2));
+    PointCloud2::from_columns(
+        Header {
+            stamp: Time::from_seconds(snapshot.time),
+            frame_id: frame_id.to_owned(),
+        },
+        &[
+            ("x", &x),
+            ("y", &y),
+            ("z", &z),
+            ("density", &snapshot.densities),
+            ("volume", &snapshot.volumes),
+            ("mass", &snapshot.masses),
+        ],
+    )
+    .unwrap_or_else(|e| {
+        // Columns come from one solver state: equal lengths; only an absurd size fails.
+        eprintln!("point cloud not built: {e}");
+        PointCloud2::default()
+    })
+}
+
+fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+    let col = |k: usize| snapshot.nodes.iter().map(|p| p[k]).collect::<Vec<f64>>();
+    let (x, y, z) = (col(0), col(1), col(2));
+    PointCloud2::from_columns(
+        Header {
+            stamp: Time::from_seconds(snapshot.time),
+            frame_id: frame_id.to_owned(),
+        },
+        &[("x", &x), ("y", &y), ("z", &z)],
+    )
+    .unwrap_or_default()
+}
+
+fn publish_tick(
+    pubs: &Pubs,
+    tap: &mut Option<Box<dyn Tap>>,
+    params: &ParamStore,
+    out: &TickOutput,
+    stats: &mut PublisherStats,
+) {
+    let stamp = Time::from_seconds(out.summary.time);
+    let clock = Clock { clock: stamp };
+    record(tap, "/clock", &clock);
+    let _ = pubs.clock.publish(clock);
+
+    let s = &out.summary;
+    let status = SolverStatus {
+        header: Header {
+            stamp,
+            frame_id: params.string("frame_id").to_owned(),
+        },
+        sim_time: s.time,
+        step: s.step,
+        dt: s.dt,
+        dt_limit_diffusive: s.dt_limit_diffusive,
+        dt_limit_advective: s.dt_limit_advective,
+        dt_limit_displacement: s.dt_limit_displacement,
+        substeps: out.substeps,
+        kappa: s.kappa,
+        node_count: s.node_count as u64,
+        point_count: s.point_count as u64,
+        total_mass: s.total_mass,
+        mass_drift: s.mass_drift,
+        mean_density: s.mean_density,
+        occupied_volume: s.occupied_volume,
+        max_node_radius: s.max_node_radius,
+        second_moment: s.second_moment,
+        min_det_f: s.min_det_f,
+        newton_iterations_max: s.newton_iterations_max,
+        newton_fallbacks: s.newton_fallbacks,
+        neighbourhood_growths: s.neighbourhood_growths,
+        rebuilds: s.rebuilds,
+        rejected_steps: s.rejected_steps,
+        under_resolved: s.under_resolved,
+        step_wall_time: out.step_wall,
+        real_time_factor: out.achieved_rtf,
+        paused: out.state != simulation_state::PLAYING,
+        accuracy: params.string("accuracy").to_owned(),
+    };
+    record(tap, &format!("{}/status", ""), &status);
+    let _ = pubs.status.publish(status);
+
+    if let Some(snap) = &out.snapshot {
+        let frame = params.string("frame_id");
+        let cloud = points_cloud(snap, frame);
+        stats.last_cloud_bytes = cloud.data.len();
+        record(tap, "~/material_points", &cloud);
+        match pubs.points.publish(cloud) {
+            Ok(()) => stats.clouds += 1,
+            Err(_) => stats.failed += 1,
+        }
+        if let Some(p) = &pubs.nodes
+            && params.boolean("publish.nodes")
+        {
+            let cloud = nodes_cloud(snap, frame);
+            record(tap, "~/nodes", &cloud);
+            let _ = p.publish(cloud);
+        }
+    }
+}
+
+/// A placeholder left in [`NodeSetup::sim`] after the real one moved to its thread.
+struct Idle;
+
+impl Simulation for Idle {
+    fn advance(&mut self, _: f64) -> Result<u32, String> {
+        Err("no simulation".into())
+    }
+    fn summary(&self) -> super::sim::Summary {
+        super::sim::Summary::default()
+    }
+    fn snapshot(&self) -> Snapshot {
+        Snapshot::default()
+    }
+    fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+        Ok(())
+    }
+    fn reset(&mut self) {}
+}

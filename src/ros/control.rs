@@ -20,8 +20,8 @@ struct Waiting {
     rx: Receiver<SimResult>,
 }
 
-/// What a LoadScene request asks of the node (it builds the new simulation).
-pub type SceneRequest = (RequestToken, String);
+/// Builds a new simulation and its physics parameters from a scene path (LoadScene).
+pub type LoadFn<'a> = dyn FnMut(&str) -> Result<(Box<dyn Simulation>, PhysicsParams), String> + 'a;
 
 /// The control servers.
 pub struct ControlServices {
@@ -120,7 +120,7 @@ impl ControlServices {
         &mut self,
         state: u8,
         send: &mut dyn FnMut(Command) -> bool,
-        load: &mut dyn FnMut(&str) -> Result<(Box<dyn Simulation>, PhysicsParams), String>,
+        load: &mut LoadFn,
     ) -> Vec<String> {
         let mut malformed = Vec::new();
         for _ in 0..MAX_PER_POLL {

@@ -149,7 +149,7 @@ fn qos(reliable: bool, depth: usize) -> QosProfile {
         .history(History::KeepLast { depth });
     if reliable {
         q.reliability(Reliability::Reliable {
-            when_full: WhenFull::Wait(Duration::from_millis(50).into()),
+            when_full: WhenFull::Wait(Duration::from_millis(50)),
         })
     } else {
         q.reliability(Reliability::BestEffort)
@@ -286,7 +286,6 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let mut last: Option<TickOutput> = None;
     let mut stats = PublisherStats::default();
     let mut next_diag = Instant::now();
-    let mut state = simulation_state::PLAYING;
     let mut tap = setup.tap.take();
     let mut loader = setup.loader.take();
     let mut params = setup.params;
@@ -334,7 +333,8 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             physics = physics_params(&params);
             Ok((new_sim, physics.clone()))
         };
-        for m in control.poll(state, &mut send, &mut load) {
+        let current = sim.state.load(Ordering::SeqCst);
+        for m in control.poll(current, &mut send, &mut load) {
             ros2_client::rosout!(
                 logger,
                 ros2_client::ros2::LogLevel::Warn,
@@ -345,7 +345,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         // 2. Tick outputs (bounded wait: also paces this loop).
         match sim.outputs.recv_timeout(Duration::from_millis(5)) {
             Ok(out) => {
-                state = out.state;
+                let quitting = out.state == simulation_state::QUITTING;
                 publish_tick(&pubs, &mut tap, &params, &out, &mut stats);
                 if let Some(e) = &out.error {
                     ros2_client::rosout!(
@@ -355,7 +355,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                     );
                 }
                 last = Some(out);
-                if state == simulation_state::QUITTING {
+                if quitting {
                     break;
                 }
             }

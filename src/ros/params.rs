@@ -212,7 +212,7 @@ impl ParamSpec {
                             "parameter '{name}': {v} is outside the range [{from}, {to}]"
                         ));
                     }
-                    if step > 0 && ((*v - from) as u64) % step != 0 && *v != to {
+                    if step > 0 && !((*v - from) as u64).is_multiple_of(step) && *v != to {
                         return Err(format!(
                             "parameter '{name}': {v} is not on the step {step} from {from}"
                         ));

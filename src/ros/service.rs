@@ -11,9 +11,12 @@
 //!   `{uint64 client_guid; int64 seq}` before the CDR request, and the client drops any reply
 //!   that does not start with the same 16 bytes.
 //!
-//! A request with the related-sample-identity inline QoS is answered in the Enhanced layout,
-//! one without it in the Cyclone layout. `RMW_IMPLEMENTATION` is not consulted: one node serves
-//! clients of either RMW in the same system.
+//! The layout is detected per request (see [`decode_request`]): a request whose
+//! related-sample-identity names another GUID than its writer is rmw_fastrtps's (Enhanced);
+//! otherwise the payload decides (a 16-byte header plus exactly one body is Cyclone's, exactly
+//! one body is Enhanced: ros2-client 0.12.1's Enhanced client sends no inline QoS at all).
+//! `RMW_IMPLEMENTATION=rmw_cyclonedds_cpp` only breaks a tie that real requests never produce.
+//! One node thus serves clients of either RMW in the same system.
 //!
 //! The first reply to a new client is held until the client's reply reader is matched (the
 //! reader named in the identity for Fast DDS, else any reply reader of the client's participant),
@@ -346,6 +349,32 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
     }
 }
 
+/// Decodes `bytes` as a whole `T`: every byte used except up to 3 bytes of final CDR padding.
+fn decode_exact<T: DeserializeOwned>(
+    bytes: &[u8],
+    enc: RepresentationIdentifier,
+) -> Result<T, String> {
+    let (v, used) = deserialize_from_cdr_with_rep_id::<T>(bytes, enc).map_err(|e| e.to_string())?;
+    if bytes.len() - used.min(bytes.len()) > 3 {
+        return Err(format!(
+            "{} bytes left over after the body ({used} of {})",
+            bytes.len() - used,
+            bytes.len()
+        ));
+    }
+    Ok(v)
+}
+
+/// Detects the layout of one request and decodes it.
+///
+/// - The request names a GUID other than its writer's in the related-sample-identity inline
+///   QoS: rmw_fastrtps (it names its reply reader there) -> Enhanced.
+/// - Otherwise the payload decides: Cyclone if it is a 16-byte header followed by exactly one
+///   request body, Enhanced if it is exactly one request body (ros2-client's Enhanced client
+///   sends no inline QoS at all). Both shapes cannot hold for one payload of a real request
+///   (the lengths differ by the 16 header bytes and every body here fixes its own length);
+///   should both decode, the Cyclone layout wins when `RMW_IMPLEMENTATION` names
+///   rmw_cyclonedds_cpp, else Enhanced.
 fn decode_request<Req: DeserializeOwned>(
     sample: &RawSample,
     writer_guid: GUID,
@@ -354,54 +383,75 @@ fn decode_request<Req: DeserializeOwned>(
 ) -> Result<(RequestToken, Req), String> {
     let enc = sample.encoding;
     let bytes = &sample.bytes;
-    match related {
-        Some(mut identity) => {
-            if identity.sequence_number == SequenceNumber::UNKNOWN {
-                identity.sequence_number = SequenceNumber::from(seq);
-            }
-            // rmw_fastrtps names its reply reader here; ros2-client its request writer.
-            let reply_reader =
-                (identity.writer_guid != writer_guid).then_some(identity.writer_guid);
-            let (req, _) = deserialize_from_cdr_with_rep_id::<Req>(bytes, enc)
-                .map_err(|e| format!("Enhanced-layout request does not decode: {e}"))?;
-            Ok((
-                RequestToken {
-                    layout: Layout::Enhanced,
-                    identity,
-                    cyclone_header: (0, 0),
-                    client: prefix(&writer_guid),
-                    reply_reader,
-                },
-                req,
-            ))
+    let own = SampleIdentity {
+        writer_guid,
+        sequence_number: SequenceNumber::from(seq),
+    };
+    let enhanced = |identity: SampleIdentity, reply_reader: Option<GUID>, req: Req| {
+        (
+            RequestToken {
+                layout: Layout::Enhanced,
+                identity,
+                cyclone_header: (0, 0),
+                client: prefix(&writer_guid),
+                reply_reader,
+            },
+            req,
+        )
+    };
+    if let Some(mut identity) = related
+        && identity.writer_guid != writer_guid
+    {
+        if identity.sequence_number == SequenceNumber::UNKNOWN {
+            identity.sequence_number = SequenceNumber::from(seq);
         }
-        None => {
-            if bytes.len() < 16 {
-                return Err(format!(
-                    "Cyclone-layout request of {} bytes is shorter than its 16-byte header",
-                    bytes.len()
-                ));
-            }
-            let (header, _) = deserialize_from_cdr_with_rep_id::<(u64, i64)>(&bytes[..16], enc)
-                .map_err(|e| format!("Cyclone request header does not decode: {e}"))?;
-            // The header is 8-aligned, so the body's CDR alignment is unchanged.
-            let (req, _) = deserialize_from_cdr_with_rep_id::<Req>(&bytes[16..], enc)
-                .map_err(|e| format!("Cyclone-layout request does not decode: {e}"))?;
-            Ok((
-                RequestToken {
-                    layout: Layout::Cyclone,
-                    identity: SampleIdentity {
-                        writer_guid,
-                        sequence_number: SequenceNumber::from(seq),
-                    },
-                    cyclone_header: header,
-                    client: prefix(&writer_guid),
-                    reply_reader: None,
-                },
-                req,
-            ))
-        }
+        let req = decode_exact::<Req>(bytes, enc)
+            .map_err(|e| format!("Enhanced-layout request does not decode: {e}"))?;
+        return Ok(enhanced(identity, Some(identity.writer_guid), req));
     }
+    let cyclone = if bytes.len() >= 16 {
+        deserialize_from_cdr_with_rep_id::<(u64, i64)>(&bytes[..16], enc)
+            .map_err(|e| e.to_string())
+            // The header is 8-aligned, so the body's CDR alignment is unchanged.
+            .and_then(|(h, _)| decode_exact::<Req>(&bytes[16..], enc).map(|r| (h, r)))
+    } else {
+        Err(format!(
+            "{} bytes, shorter than the 16-byte header",
+            bytes.len()
+        ))
+    };
+    let plain = decode_exact::<Req>(bytes, enc);
+    let prefer_cyclone =
+        std::env::var("RMW_IMPLEMENTATION").is_ok_and(|v| v.trim() == "rmw_cyclonedds_cpp");
+    let identity = related.unwrap_or(own);
+    match (cyclone, plain) {
+        (Ok((header, req)), Err(_)) => Ok(cyclone_token(header, writer_guid, own, req)),
+        (Ok((header, req)), Ok(_)) if prefer_cyclone => {
+            Ok(cyclone_token(header, writer_guid, own, req))
+        }
+        (_, Ok(req)) => Ok(enhanced(identity, None, req)),
+        (Err(c), Err(e)) => Err(format!(
+            "neither layout decodes: as Cyclone ({c}); as Enhanced ({e})"
+        )),
+    }
+}
+
+fn cyclone_token<Req>(
+    header: (u64, i64),
+    writer_guid: GUID,
+    own: SampleIdentity,
+    req: Req,
+) -> (RequestToken, Req) {
+    (
+        RequestToken {
+            layout: Layout::Cyclone,
+            identity: own,
+            cyclone_header: header,
+            client: prefix(&writer_guid),
+            reply_reader: None,
+        },
+        req,
+    )
 }
 
 fn encode_reply<Resp: Serialize>(token: &RequestToken, response: &Resp) -> Result<Vec<u8>, String> {

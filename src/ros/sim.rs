@@ -10,6 +10,8 @@
 //! The output channel is bounded: when the publisher side is behind, a tick's output is dropped
 //! (counted in [`TickOutput::dropped_outputs`]) rather than blocking the solver.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -176,6 +178,8 @@ pub struct SimThread {
     pub commands: Sender<Command>,
     /// Tick outputs out.
     pub outputs: Receiver<TickOutput>,
+    /// The current `SimulationState` value, updated as soon as it changes.
+    pub state: Arc<AtomicU8>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -190,6 +194,8 @@ impl SimThread {
         let (ctx, crx) = mpsc::channel();
         // Two outputs in flight at most: the publisher is never more than a tick behind.
         let (otx, orx) = mpsc::sync_channel(2);
+        let state = Arc::new(AtomicU8::new(simulation_state::PLAYING));
+        let shared = state.clone();
         let handle = std::thread::Builder::new()
             .name("otm-sim".into())
             .spawn(move || {
@@ -197,18 +203,19 @@ impl SimThread {
                     .num_threads(threads)
                     .thread_name(|i| format!("otm-solver-{i}"))
                     .build();
-                let mut state = LoopState::new(sim, physics, looping, otx);
+                let mut looper = LoopState::new(sim, physics, looping, otx, shared);
                 match pool {
-                    Ok(pool) => pool.install(|| state.run(crx)),
+                    Ok(pool) => pool.install(|| looper.run(crx)),
                     Err(e) => {
                         eprintln!("otm-sim: no rayon pool ({e}); running on the global pool");
-                        state.run(crx)
+                        looper.run(crx)
                     }
                 }
             })?;
         Ok(Self {
             commands: ctx,
             outputs: orx,
+            state,
             handle: Some(handle),
         })
     }
@@ -234,6 +241,7 @@ struct LoopState {
     looping: LoopParams,
     out: SyncSender<TickOutput>,
     state: u8,
+    shared_state: Arc<AtomicU8>,
     tick: u64,
     late_ticks: u64,
     dropped: u64,
@@ -246,6 +254,7 @@ impl LoopState {
         physics: PhysicsParams,
         looping: LoopParams,
         out: SyncSender<TickOutput>,
+        shared_state: Arc<AtomicU8>,
     ) -> Self {
         if let Err(e) = sim.apply(&physics) {
             eprintln!("otm-sim: initial parameters rejected by the solver: {e}");
@@ -256,11 +265,17 @@ impl LoopState {
             looping,
             out,
             state: simulation_state::PLAYING,
+            shared_state,
             tick: 0,
             late_ticks: 0,
             dropped: 0,
             window: Vec::new(),
         }
+    }
+
+    fn set_state(&mut self, state: u8) {
+        self.state = state;
+        self.shared_state.store(state, Ordering::SeqCst);
     }
 
     fn period(&self) -> Duration {
@@ -323,21 +338,21 @@ impl LoopState {
                         "already in the target state",
                     ),
                     (_, PLAYING) | (PLAYING, PAUSED) => {
-                        self.state = target;
+                        self.set_state(target);
                         SimResult::ok()
                     }
                     (STOPPED, PAUSED) => {
-                        self.state = PAUSED;
+                        self.set_state(PAUSED);
                         SimResult::ok()
                     }
                     (_, STOPPED) => {
                         self.sim.reset();
-                        self.state = STOPPED;
+                        self.set_state(STOPPED);
                         self.emit(0, 0.0, None, true);
                         SimResult::ok()
                     }
                     (_, QUITTING) => {
-                        self.state = QUITTING;
+                        self.set_state(QUITTING);
                         let _ = reply.send(SimResult::ok());
                         self.emit(0, 0.0, None, false);
                         return true;
@@ -399,7 +414,7 @@ impl LoopState {
         self.window.push((now, duration));
         self.window
             .retain(|(t, _)| now.duration_since(*t) <= Duration::from_secs(1));
-        let snapshot = self.tick % self.looping.publish_every.max(1) == 0;
+        let snapshot = self.tick.is_multiple_of(self.looping.publish_every.max(1));
         match result {
             Ok(substeps) => {
                 self.emit(substeps, wall, None, snapshot);
@@ -407,7 +422,7 @@ impl LoopState {
             }
             Err(e) => {
                 // A failed tick pauses the simulation: nothing half-done is published.
-                self.state = simulation_state::PAUSED;
+                self.set_state(simulation_state::PAUSED);
                 self.emit(0, wall, Some(e.clone()), false);
                 Some(e)
             }

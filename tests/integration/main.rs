@@ -1,3 +1,4 @@
 //! One integration-test binary (each binary relinks rustdds): one module per area.
 
+mod ros;
 mod support;

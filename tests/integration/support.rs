@@ -27,10 +27,16 @@ pub fn otm_sim_bin() -> PathBuf {
 /// Panics unless this process runs in a network namespace that holds only loopback.
 /// Every test that opens DDS calls this first: discovery multicasts, and it must never reach a
 /// real interface.
+///
+/// Reads `/proc/self/net/dev` (per network namespace); `/sys/class/net` is not: inside
+/// `unshare -rn` without a fresh sysfs mount it still lists the host's interfaces.
 pub fn require_isolated_netns() {
-    let ifaces: Vec<String> = std::fs::read_dir("/sys/class/net")
-        .expect("read /sys/class/net")
-        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+    let dev = std::fs::read_to_string("/proc/self/net/dev").expect("read /proc/self/net/dev");
+    let ifaces: Vec<String> = dev
+        .lines()
+        .skip(2)
+        .filter_map(|l| l.split(':').next().map(|n| n.trim().to_owned()))
+        .filter(|n| !n.is_empty())
         .collect();
     assert!(
         ifaces.iter().all(|i| i == "lo"),

@@ -1,0 +1,705 @@
+//! The ROS 2 node against independent peers: Eclipse Cyclone DDS's Python binding speaking the
+//! rmw_cyclonedds conventions (tests/python/ros_peer.py) and a ros2-client client with
+//! `ServiceMapping::Enhanced` (the Fast DDS layout). Every test opens DDS, so each first calls
+//! `require_isolated_netns()` and uses its own ROS domain (tests run in parallel).
+//!
+//! The node runs in-process here, driving a test double with a known closed-form state (points on
+//! a circle rotating at `advection.angular_velocity[2]` and spreading as sqrt(1 + 2 kappa t)), so
+//! that the published values can be checked exactly; the end-to-end run with the real solver
+//! (`ros::solver_run_*`) uses the binary.
+
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use otm_sim::ros::node::{self, NodeSetup};
+use otm_sim::ros::params::{ParamStore, otm_sim_specs};
+use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use serde_json::Value;
+
+use crate::support::{self, require_isolated_netns};
+
+/// Points on a circle: x_i = r (cos a_i, sin a_i, 0.1 i), a_i = i pi/4 + omega t,
+/// r = sqrt(1 + 2 kappa t); density 1 + i, volume 0.5, mass density * volume.
+struct Circle {
+    t: f64,
+    kappa: f64,
+    omega: f64,
+    steps: u64,
+    /// Angle accumulated so far (omega may change while running).
+    angle: f64,
+    /// Spread accumulated: r^2 - 1 = 2 * integral of kappa dt.
+    spread: f64,
+}
+
+impl Circle {
+    fn new() -> Self {
+        Self {
+            t: 0.0,
+            kappa: 0.0,
+            omega: 0.0,
+            steps: 0,
+            angle: 0.0,
+            spread: 0.0,
+        }
+    }
+}
+
+impl Simulation for Circle {
+    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+        self.t += duration;
+        self.angle += self.omega * duration;
+        self.spread += 2.0 * self.kappa * duration;
+        self.steps += 1;
+        Ok(1)
+    }
+    fn summary(&self) -> Summary {
+        Summary {
+            time: self.t,
+            step: self.steps,
+            kappa: self.kappa,
+            point_count: 8,
+            node_count: 8,
+            total_mass: 18.0,
+            dt_limit_diffusive: 0.01,
+            dt_limit_advective: f64::INFINITY,
+            dt_limit_displacement: 0.02,
+            dimension: 3,
+            ..Summary::default()
+        }
+    }
+    fn snapshot(&self) -> Snapshot {
+        let r = (1.0 + self.spread).sqrt();
+        let points: Vec<[f64; 3]> = (0..8)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::FRAC_PI_4 + self.angle;
+                [r * a.cos(), r * a.sin(), 0.1 * i as f64]
+            })
+            .collect();
+        let densities: Vec<f64> = (0..8).map(|i| 1.0 + i as f64).collect();
+        Snapshot {
+            time: self.t,
+            masses: densities.iter().map(|d| d * 0.5).collect(),
+            volumes: vec![0.5; 8],
+            densities,
+            nodes: points.clone(),
+            points,
+        }
+    }
+    fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+        self.kappa = p.kappa;
+        self.omega = p.advection.angular_velocity[2];
+        Ok(())
+    }
+    fn reset(&mut self) {
+        *self = Self {
+            kappa: self.kappa,
+            omega: self.omega,
+            ..Self::new()
+        };
+    }
+}
+
+/// An in-process node; stopped (SIGINT path: the shutdown flag) when dropped.
+struct RunningNode {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<anyhow::Result<()>>>,
+}
+
+impl RunningNode {
+    fn start(name: &str, namespace: &str, domain: u16, rate_hz: f64) -> Self {
+        let mut params = ParamStore::new(otm_sim_specs());
+        params
+            .set_initial(
+                "rate_hz",
+                otm_sim::config::params_file::ParamValue::Double(rate_hz),
+            )
+            .unwrap();
+        params
+            .set_initial(
+                "diagnostic_updater.period",
+                otm_sim::config::params_file::ParamValue::Double(0.2),
+            )
+            .unwrap();
+        let setup = NodeSetup {
+            name: name.into(),
+            namespace: namespace.into(),
+            domain_id: domain,
+            params,
+            sim: Box::new(Circle::new()),
+            loader: None,
+            tap: None,
+            threads: 1,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let handle = std::thread::spawn(move || node::run(setup, s));
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+}
+
+impl Drop for RunningNode {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let r = h.join().expect("node thread panicked");
+            if !std::thread::panicking() {
+                r.expect("node returned an error");
+            }
+        }
+    }
+}
+
+/// Runs `ros_peer.py` in `domain` and parses its JSON output.
+fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/ros_peer.py"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", domain.to_string());
+    let out = support::run_bounded(&mut cmd, limit);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "ros_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+}
+
+fn params(domain: u16, node: &str, ops: Value) -> Vec<Value> {
+    let ops = ops.to_string();
+    let v = peer(
+        domain,
+        &["params", "--node", node, "--ops", &ops, "--timeout", "40"],
+        Duration::from_secs(60),
+    );
+    v.as_array().expect("a list of results").clone()
+}
+
+#[test]
+fn parameter_services_from_a_cyclone_client() {
+    require_isolated_netns();
+    let domain = 41;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["list", [], 0],
+            ["list", ["advection"], 0],
+            [
+                "get",
+                ["kappa", "frame_id", "advection.angular_velocity", "nope"]
+            ],
+            [
+                "types",
+                ["kappa", "frame_id", "publish.every_n_ticks", "nope"]
+            ],
+            ["describe", ["kappa", "scene"]],
+            [
+                "set",
+                [
+                    ["kappa", 0.01],
+                    ["kappa", -1.0],
+                    ["kappa", 1],
+                    ["advection.angular_velocity", [0.0, 4.0]],
+                    ["rate_hz", f64::NAN.to_string()],
+                    ["scene", "x.yaml"],
+                    ["nope", 1.0]
+                ]
+            ],
+            [
+                "set_atomically",
+                [["kappa", 0.02], ["advection.center", [1.0, 2.0]]]
+            ],
+            ["get", ["kappa", "advection.center"]],
+            [
+                "set_atomically",
+                [["kappa", 0.03], ["advection.center", [1.0, 2.0, 3.0]]]
+            ],
+            ["get", ["kappa", "advection.center"]],
+        ]),
+    );
+    // list: every declared name, prefixes of the dotted ones.
+    let names: Vec<&str> = r[0]["names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for n in [
+        "kappa",
+        "advection.type",
+        "rate_hz",
+        "diagnostic_updater.period",
+        "scene",
+    ] {
+        assert!(names.contains(&n), "{n} missing from {names:?}");
+    }
+    assert!(
+        r[0]["prefixes"]
+            .as_array()
+            .unwrap()
+            .contains(&"advection".into())
+    );
+    assert_eq!(r[1]["names"].as_array().unwrap().len(), 4);
+    // get: values, NOT_SET (null) for an unknown name.
+    assert_eq!(
+        r[2],
+        serde_json::json!([0.0, "world", [0.0, 0.0, 0.0], null])
+    );
+    // types: double 3, string 4, integer 2, not set 0.
+    assert_eq!(r[3], serde_json::json!([3, 4, 2, 0]));
+    // describe: units, range, read-only.
+    assert!(r[4][0]["description"].as_str().unwrap().contains("m^2/s"));
+    assert_eq!(r[4][0]["floating_point_range"][0][0], 0.0);
+    assert_eq!(r[4][1]["read_only"], true);
+    // set: per parameter, each rejection names its limit.
+    let set = r[5].as_array().unwrap();
+    assert_eq!(set[0]["successful"], true);
+    let reason = |i: usize| set[i]["reason"].as_str().unwrap().to_owned();
+    assert_eq!(set[1]["successful"], false);
+    assert!(reason(1).contains("[0, 1000]"), "{}", reason(1));
+    assert!(
+        reason(2).contains("{double}") && reason(2).contains("{integer}"),
+        "{}",
+        reason(2)
+    );
+    assert!(reason(3).contains("exactly 3"), "{}", reason(3));
+    assert!(
+        reason(4).contains("{double}"),
+        "a string for rate_hz: {}",
+        reason(4)
+    );
+    assert!(reason(5).contains("read-only"), "{}", reason(5));
+    assert!(reason(6).contains("not declared"), "{}", reason(6));
+    // set_atomically: all or nothing.
+    assert_eq!(r[6]["successful"], false);
+    assert!(r[6]["reason"].as_str().unwrap().contains("exactly 3"));
+    assert_eq!(r[7], serde_json::json!([0.01, [0.0, 0.0, 0.0]]));
+    assert_eq!(r[8]["successful"], true);
+    assert_eq!(r[9], serde_json::json!([0.03, [1.0, 2.0, 3.0]]));
+}
+
+#[test]
+fn nan_is_rejected() {
+    require_isolated_netns();
+    let domain = 42;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    // JSON has no NaN: send the double through a raw ParameterValue with type 3.
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["set", [["kappa", {"type": 3, "double_value": "nan"}]]],
+            ["get", ["kappa"]],
+        ]),
+    );
+    // The Python peer turns the string "nan" into float('nan') for double_value.
+    assert_eq!(r[0][0]["successful"], false, "{r:?}");
+    assert!(r[0][0]["reason"].as_str().unwrap().contains("finite"));
+    assert_eq!(r[1], serde_json::json!([0.0]));
+}
+
+#[test]
+fn diagnostics_like_ros2_topic_echo() {
+    require_isolated_netns();
+    let domain = 43;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--require",
+            "otm_sim: solver",
+            "otm_sim: timing",
+            "otm_sim: publisher",
+            "otm_sim: parameters",
+            "otm_sim: recorder",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    let solver = &d["otm_sim: solver"];
+    assert_eq!(solver["hardware_id"], "/otm_sim");
+    assert_eq!(solver["level"], 0, "{solver}");
+    assert!(
+        solver["message"].as_str().unwrap().contains("diffusive"),
+        "{solver}"
+    );
+    for key in [
+        "sim time [s]",
+        "dt [s]",
+        "dt limit diffusive [s]",
+        "kappa [m^2/s]",
+        "total mass [kg]",
+        "mass drift [1]",
+        "mean density [kg/m^3]",
+        "occupied volume [m^3]",
+        "max node radius [m]",
+        "min det F [1]",
+        "material points",
+    ] {
+        assert!(
+            solver["values"].get(key).is_some(),
+            "{key} missing: {solver}"
+        );
+    }
+    assert_eq!(solver["values"]["material points"], "8");
+    let timing = &d["otm_sim: timing"];
+    for key in [
+        "tick rate requested [Hz]",
+        "tick rate achieved [Hz]",
+        "real-time factor achieved [1]",
+        "step time [ms]",
+    ] {
+        assert!(
+            timing["values"].get(key).is_some(),
+            "{key} missing: {timing}"
+        );
+    }
+}
+
+#[test]
+fn point_cloud_layout_and_values() {
+    require_isolated_netns();
+    let domain = 44;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let clouds = peer(
+        domain,
+        &[
+            "cloud",
+            "--topic",
+            "/otm_sim/material_points",
+            "--count",
+            "3",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    let mut last_stamp = -1.0;
+    for c in clouds.as_array().unwrap() {
+        assert_eq!(c["height"], 1);
+        assert_eq!(c["width"], 8);
+        assert_eq!(c["is_bigendian"], false);
+        assert_eq!(c["point_step"], 24);
+        assert_eq!(c["row_step"], 24 * 8);
+        assert_eq!(c["data_len"], 24 * 8);
+        assert_eq!(c["frame_id"], "world");
+        let fields: Vec<(String, u64, u64, u64)> = c["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| {
+                (
+                    f[0].as_str().unwrap().to_owned(),
+                    f[1].as_u64().unwrap(),
+                    f[2].as_u64().unwrap(),
+                    f[3].as_u64().unwrap(),
+                )
+            })
+            .collect();
+        let want: Vec<(String, u64, u64, u64)> = ["x", "y", "z", "density", "volume", "mass"]
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.to_string(), 4 * i as u64, 7, 1))
+            .collect();
+        assert_eq!(fields, want);
+        // kappa = 0 and omega = 0: the circle of radius 1 at angles i pi/4.
+        let stamp = c["stamp"].as_f64().unwrap();
+        assert!(stamp > last_stamp, "stamps increase with simulation time");
+        last_stamp = stamp;
+        let col = |n: &str| -> Vec<f64> {
+            c["columns"][n]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        };
+        for i in 0..8 {
+            let a = i as f64 * std::f64::consts::FRAC_PI_4;
+            // FLOAT32 on the wire: compare to f32 round-off (relative 6e-8, values <= 8).
+            let tol = 1e-6;
+            assert!((col("x")[i] - a.cos()).abs() < tol);
+            assert!((col("y")[i] - a.sin()).abs() < tol);
+            assert!((col("z")[i] - 0.1 * i as f64).abs() < tol);
+            assert!((col("density")[i] - (1.0 + i as f64)).abs() < tol);
+            assert!((col("volume")[i] - 0.5).abs() < tol);
+            assert!((col("mass")[i] - 0.5 * (1.0 + i as f64)).abs() < tol);
+        }
+    }
+}
+
+#[test]
+fn changing_kappa_and_angular_velocity_while_running_shows_in_the_cloud() {
+    require_isolated_netns();
+    let domain = 45;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([[
+            "set_atomically",
+            [
+                ["kappa", 0.5],
+                ["advection.angular_velocity", [0.0, 0.0, 2.0]]
+            ]
+        ]]),
+    );
+    assert_eq!(r[0]["successful"], true, "{r:?}");
+    let clouds = peer(
+        domain,
+        &["cloud", "--count", "2", "--timeout", "30"],
+        Duration::from_secs(45),
+    );
+    let c = &clouds[1];
+    let x: Vec<f64> = c["columns"]["x"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let y: Vec<f64> = c["columns"]["y"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    // The radius grew (kappa > 0) and the point 0 left the x axis (rotation).
+    let r0 = (x[0] * x[0] + y[0] * y[0]).sqrt();
+    assert!(
+        r0 > 1.0 + 1e-3,
+        "radius {r0} did not grow after kappa was set"
+    );
+    assert!(
+        y[0].abs() > 1e-3,
+        "point 0 did not rotate: ({}, {})",
+        x[0],
+        y[0]
+    );
+}
+
+#[test]
+fn control_services() {
+    require_isolated_netns();
+    let domain = 46;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["get_state"],
+            ["step", 3],
+            ["set_state", 2],
+            ["get_state"],
+            ["set_state", 2],
+            ["step", 3],
+            ["reset", 0],
+            ["set_state", 1],
+            ["get_state"],
+        ]),
+    );
+    assert_eq!(r[0], serde_json::json!({"state": 1, "result": 1}));
+    assert_eq!(
+        r[1]["result"], 3,
+        "stepping while playing is INCORRECT_STATE: {r:?}"
+    );
+    assert_eq!(r[2]["result"], 1);
+    assert_eq!(r[3]["state"], 2);
+    assert_eq!(r[4]["result"], 101, "ALREADY_IN_TARGET_STATE");
+    assert_eq!(r[5]["result"], 1);
+    assert_eq!(r[6]["result"], 1);
+    assert_eq!(r[7]["result"], 1);
+    assert_eq!(r[8]["state"], 1);
+}
+
+#[test]
+fn two_nodes_in_one_domain_do_not_cross_talk() {
+    require_isolated_netns();
+    let domain = 47;
+    let _a = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let _b = RunningNode::start("sim2", "/lab", domain, 50.0);
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([["set", [["kappa", 0.25]]], ["get", ["kappa"]]]),
+    );
+    assert_eq!(r[1], serde_json::json!([0.25]));
+    let r = params(domain, "/lab/sim2", serde_json::json!([["get", ["kappa"]]]));
+    assert_eq!(
+        r[0],
+        serde_json::json!([0.0]),
+        "the other node's kappa changed"
+    );
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--require",
+            "sim2: solver",
+            "--hardware-id",
+            "/lab/sim2",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    assert_eq!(d["sim2: solver"]["values"]["kappa [m^2/s]"], "0.000000e0");
+    let c = peer(
+        domain,
+        &[
+            "cloud",
+            "--topic",
+            "/lab/sim2/material_points",
+            "--count",
+            "1",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    assert_eq!(c[0]["width"], 8);
+}
+
+#[test]
+fn malformed_requests_never_crash_the_node_or_change_it() {
+    require_isolated_netns();
+    let domain = 48;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let r = peer(
+        domain,
+        &["malformed", "--timeout", "60"],
+        Duration::from_secs(90),
+    );
+    assert!(r["sent"].as_u64().unwrap() >= 20);
+    assert_eq!(r["after"], serde_json::json!([0.0, "world"]));
+}
+
+#[test]
+fn parameter_events_on_change() {
+    require_isolated_netns();
+    let domain = 49;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/ros_peer.py"))
+        .args(["events", "--count", "1", "--timeout", "40"])
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut events = support::Guarded(cmd.spawn().expect("spawn events peer"));
+    // Wait (bounded) for the peer's reader to match the node's writers: events are volatile.
+    let stderr = events.0.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let ready_by = Instant::now() + Duration::from_secs(30);
+    loop {
+        let left = ready_by.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) if line.trim() == "ready" => break,
+            Ok(_) => {}
+            Err(_) => panic!("events peer not ready within 30 s"),
+        }
+    }
+    // Several changes, spread over the time the events reader needs to match.
+    let mut ops = Vec::new();
+    for i in 1..=10 {
+        ops.push(serde_json::json!(["set", [["kappa", 0.001 * i as f64]]]));
+        ops.push(serde_json::json!(["get", ["kappa"]]));
+    }
+    params(domain, "/otm_sim", Value::Array(ops));
+    let deadline = Instant::now() + Duration::from_secs(45);
+    let status = loop {
+        if let Some(s) = events.0.try_wait().expect("try_wait") {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "events peer did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut out = String::new();
+    use std::io::Read;
+    events
+        .0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    assert!(status.success(), "events peer: {out}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert!(v[0]["kappa"].as_f64().unwrap() > 0.0, "{v}");
+}
+
+#[test]
+fn fast_dds_layout_from_a_ros2_client_enhanced_client() {
+    use ros2_client::rcl_interfaces::{GetParametersRequest, GetParametersResponse};
+    use ros2_client::{
+        Context, ContextOptions, Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName,
+    };
+    require_isolated_netns();
+    let domain = 50;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let mut client_node = ctx
+        .new_node(
+            NodeName::new("/", "enhanced_client").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
+    let qos = ros2_client::QosProfile::publisher_default()
+        .history(ros2_client::qos::History::KeepLast { depth: 10 });
+    let client = client_node
+        .create_client::<GetParametersRequest, GetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new("/otm_sim", "get_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "GetParameters"),
+            qos.clone(),
+            qos,
+        )
+        .unwrap();
+    // Volatile requests sent before discovery are lost: resend until answered (bounded).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let values = 'outer: loop {
+        assert!(
+            Instant::now() < deadline,
+            "no Enhanced-layout reply within 30 s"
+        );
+        let id = client
+            .send_request(GetParametersRequest {
+                names: vec!["frame_id".into(), "rate_hz".into()],
+            })
+            .unwrap();
+        let wait = Instant::now() + Duration::from_secs(1);
+        while Instant::now() < wait {
+            if let Ok(Some((rid, resp))) = client.receive_response()
+                && rid == id
+            {
+                break 'outer resp.values;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    let values: Vec<ros2_client::ParameterValue> = values.into_iter().map(Into::into).collect();
+    assert_eq!(
+        values,
+        [
+            ros2_client::ParameterValue::String("world".into()),
+            ros2_client::ParameterValue::Double(50.0)
+        ]
+    );
+}

@@ -1,0 +1,539 @@
+"""An independent ROS 2 peer on Eclipse Cyclone DDS's Python binding, speaking the ROS 2 wire
+conventions as rmw_cyclonedds_cpp does: topics `rt/<name>`, types `pkg::msg::dds_::Type_`,
+services `rq/<name>Request` / `rr/<name>Reply` with the 16-byte `{uint64 client_guid; int64 seq}`
+header in front of the CDR body (replies are matched on that header, as rmw_cyclonedds does).
+
+Every command prints one JSON document on stdout and exits non-zero on timeout. Run only inside a
+loopback-only network namespace (tests/run_all.sh).
+
+    ros_peer.py diagnostics --timeout 20
+    ros_peer.py cloud --topic /otm_sim/material_points --count 3 --timeout 20
+    ros_peer.py params --node /otm_sim --ops '[["list", [], 0], ["get", ["kappa"]]]'
+    ros_peer.py malformed --node /otm_sim
+"""
+
+import argparse
+import json
+import os
+import struct
+import sys
+import time
+import types
+from dataclasses import dataclass, field
+
+from cyclonedds.core import Qos, Policy
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import array, float64, int32, int64, sequence, uint8, uint32, uint64
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+# ---------------------------------------------------------------- messages (ROS 2 Jazzy layouts)
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class PointField(IdlStruct, typename="sensor_msgs::msg::dds_::PointField_"):
+    name: str
+    offset: uint32
+    datatype: uint8
+    count: uint32
+
+
+@dataclass
+class PointCloud2(IdlStruct, typename="sensor_msgs::msg::dds_::PointCloud2_"):
+    header: Header
+    height: uint32
+    width: uint32
+    fields: sequence[PointField]
+    is_bigendian: bool
+    point_step: uint32
+    row_step: uint32
+    data: sequence[uint8]
+    is_dense: bool
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: sequence[KeyValue]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header
+    status: sequence[DiagnosticStatus]
+
+
+@dataclass
+class ParameterValue(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterValue_"):
+    type: uint8 = 0
+    bool_value: bool = False
+    integer_value: int64 = 0
+    double_value: float64 = 0.0
+    string_value: str = ""
+    byte_array_value: sequence[uint8] = field(default_factory=list)
+    bool_array_value: sequence[bool] = field(default_factory=list)
+    integer_array_value: sequence[int64] = field(default_factory=list)
+    double_array_value: sequence[float64] = field(default_factory=list)
+    string_array_value: sequence[str] = field(default_factory=list)
+
+
+@dataclass
+class Parameter(IdlStruct, typename="rcl_interfaces::msg::dds_::Parameter_"):
+    name: str
+    value: ParameterValue
+
+
+@dataclass
+class ParameterEvent(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterEvent_"):
+    stamp: Time
+    node: str
+    new_parameters: sequence[Parameter]
+    changed_parameters: sequence[Parameter]
+    deleted_parameters: sequence[Parameter]
+
+
+@dataclass
+class FloatingPointRange(IdlStruct, typename="rcl_interfaces::msg::dds_::FloatingPointRange_"):
+    from_value: float64
+    to_value: float64
+    step: float64
+
+
+@dataclass
+class IntegerRange(IdlStruct, typename="rcl_interfaces::msg::dds_::IntegerRange_"):
+    from_value: int64
+    to_value: int64
+    step: uint64
+
+
+@dataclass
+class ParameterDescriptor(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterDescriptor_"):
+    name: str
+    type: uint8
+    description: str
+    additional_constraints: str
+    read_only: bool
+    dynamic_typing: bool
+    floating_point_range: sequence[FloatingPointRange, 1]
+    integer_range: sequence[IntegerRange, 1]
+
+
+@dataclass
+class SetParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::SetParametersResult_"):
+    successful: bool
+    reason: str
+
+
+@dataclass
+class ListParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::ListParametersResult_"):
+    names: sequence[str]
+    prefixes: sequence[str]
+
+
+@dataclass
+class SimResult(IdlStruct, typename="simulation_interfaces::msg::dds_::Result_"):
+    result: uint8
+    error_message: str
+
+
+@dataclass
+class SimulationState(IdlStruct, typename="simulation_interfaces::msg::dds_::SimulationState_"):
+    state: uint8
+
+
+# Service requests and replies as rmw_cyclonedds puts them on the wire: the header first.
+def idl_struct(class_name, typename, fields):
+    """An IdlStruct class built at run time with an explicit DDS type name."""
+
+    def body(ns):
+        ns["__annotations__"] = dict(fields)
+
+    return dataclass(types.new_class(class_name, (IdlStruct,), {"typename": typename}, body))
+
+
+def srv(pkg, name, req_fields, resp_fields):
+    header = {"client_guid": uint64, "seq": int64}
+    req = idl_struct(f"{name}_Request", f"{pkg}::srv::dds_::{name}_Request_", {**header, **req_fields})
+    resp = idl_struct(f"{name}_Response", f"{pkg}::srv::dds_::{name}_Response_", {**header, **resp_fields})
+    return req, resp
+
+
+RCL = "rcl_interfaces"
+SERVICES = {
+    "list_parameters": srv(
+        RCL, "ListParameters", {"prefixes": sequence[str], "depth": uint64}, {"result": ListParametersResult}
+    ),
+    "get_parameters": srv(RCL, "GetParameters", {"names": sequence[str]}, {"values": sequence[ParameterValue]}),
+    "get_parameter_types": srv(RCL, "GetParameterTypes", {"names": sequence[str]}, {"types": sequence[uint8]}),
+    "describe_parameters": srv(
+        RCL, "DescribeParameters", {"names": sequence[str]}, {"descriptors": sequence[ParameterDescriptor]}
+    ),
+    "set_parameters": srv(
+        RCL, "SetParameters", {"parameters": sequence[Parameter]}, {"results": sequence[SetParametersResult]}
+    ),
+    "set_parameters_atomically": srv(
+        RCL, "SetParametersAtomically", {"parameters": sequence[Parameter]}, {"result": SetParametersResult}
+    ),
+    "get_simulation_state": srv(
+        "simulation_interfaces",
+        "GetSimulationState",
+        {"structure_needs_at_least_one_member": uint8},
+        {"state": SimulationState, "result": SimResult},
+    ),
+    "set_simulation_state": srv(
+        "simulation_interfaces", "SetSimulationState", {"state": SimulationState}, {"result": SimResult}
+    ),
+    "reset_simulation": srv("simulation_interfaces", "ResetSimulation", {"scope": uint8}, {"result": SimResult}),
+    "step_simulation": srv("simulation_interfaces", "StepSimulation", {"steps": uint64}, {"result": SimResult}),
+    "load_scene": srv("otm_msgs", "LoadScene", {"scene": str}, {"success": bool, "message": str}),
+}
+
+RELIABLE = Qos(
+    Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(10),
+    # XCDR1, as rmw_cyclonedds writes: a Cyclone writer offering XCDR2 does not match a reader that
+    # (like RustDDS's, and like every ROS 2 RMW's) does not list XCDR2.
+    Policy.DataRepresentation(use_cdrv0_representation=True),
+)
+
+
+def fail(message):
+    print(json.dumps({"error": message}))
+    sys.exit(1)
+
+
+def dds_name(ros_name):
+    return ros_name.lstrip("/")
+
+
+def value_to_wire(v):
+    """A JSON value typed as ROS 2 types it: bool, int, float, str, or a list of one of them."""
+    if isinstance(v, dict):  # {"type": n, ...} passes through (wrong types, NaN)
+        v = dict(v)
+        if isinstance(v.get("double_value"), str):
+            v["double_value"] = float(v["double_value"])
+        return ParameterValue(**v)
+    if isinstance(v, bool):
+        return ParameterValue(type=1, bool_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=2, integer_value=v)
+    if isinstance(v, float):
+        return ParameterValue(type=3, double_value=v)
+    if isinstance(v, str):
+        return ParameterValue(type=4, string_value=v)
+    if isinstance(v, list) and v and isinstance(v[0], float):
+        return ParameterValue(type=8, double_array_value=v)
+    if isinstance(v, list) and v and isinstance(v[0], int):
+        return ParameterValue(type=7, integer_array_value=v)
+    if isinstance(v, list) and v and isinstance(v[0], str):
+        return ParameterValue(type=9, string_array_value=v)
+    raise ValueError(f"cannot type {v!r}")
+
+
+def value_from_wire(v):
+    return {
+        0: None,
+        1: v.bool_value,
+        2: v.integer_value,
+        3: v.double_value,
+        4: v.string_value,
+        5: list(v.byte_array_value),
+        6: list(v.bool_array_value),
+        7: list(v.integer_array_value),
+        8: list(v.double_array_value),
+        9: list(v.string_array_value),
+    }.get(v.type, f"<type {v.type}>")
+
+
+class Client:
+    """One service client: a reply reader, then a request writer, then wait for the match."""
+
+    def __init__(self, dp, service, kind, deadline):
+        req_t, resp_t = SERVICES[kind]
+        self.req_t, self.resp_t = req_t, resp_t
+        name = dds_name(service)
+        self.reader = DataReader(dp, Topic(dp, f"rr/{name}Reply", resp_t, qos=RELIABLE), qos=RELIABLE)
+        self.writer = DataWriter(dp, Topic(dp, f"rq/{name}Request", req_t, qos=RELIABLE), qos=RELIABLE)
+        # The client_guid: any 64-bit value unique to this client (rmw_cyclonedds uses the
+        # writer's instance handle).
+        self.guid = int.from_bytes(os.urandom(8), "little")
+        self.seq = 0
+        self.deadline = deadline
+        while len(self.writer.get_matched_subscriptions()) == 0:
+            if time.monotonic() > deadline:
+                fail(f"no server for {service}")
+            time.sleep(0.02)
+
+    def call(self, **body):
+        self.seq += 1
+        self.writer.write(self.req_t(client_guid=self.guid, seq=self.seq, **body))
+        while time.monotonic() < self.deadline:
+            for s in self.reader.take(N=10):
+                if getattr(s, "client_guid", None) == self.guid and s.seq == self.seq:
+                    return s
+            time.sleep(0.005)
+        fail(f"no reply to seq {self.seq}")
+
+
+def cmd_params(args):
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = args.node
+    clients = {}
+
+    def client(kind):
+        if kind not in clients:
+            clients[kind] = Client(dp, f"{node}/{kind}", kind, deadline)
+        return clients[kind]
+
+    out = []
+    for op in json.loads(args.ops):
+        kind = op[0]
+        if kind == "list":
+            r = client("list_parameters").call(prefixes=op[1], depth=op[2])
+            out.append({"names": list(r.result.names), "prefixes": list(r.result.prefixes)})
+        elif kind == "get":
+            r = client("get_parameters").call(names=op[1])
+            out.append([value_from_wire(v) for v in r.values])
+        elif kind == "types":
+            r = client("get_parameter_types").call(names=op[1])
+            out.append(list(r.types))
+        elif kind == "describe":
+            r = client("describe_parameters").call(names=op[1])
+            out.append(
+                [
+                    {
+                        "name": d.name,
+                        "type": d.type,
+                        "description": d.description,
+                        "additional_constraints": d.additional_constraints,
+                        "read_only": d.read_only,
+                        "floating_point_range": [[x.from_value, x.to_value, x.step] for x in d.floating_point_range],
+                        "integer_range": [[x.from_value, x.to_value, x.step] for x in d.integer_range],
+                    }
+                    for d in r.descriptors
+                ]
+            )
+        elif kind in ("set", "set_atomically"):
+            params = [Parameter(name=n, value=value_to_wire(v)) for n, v in op[1]]
+            if kind == "set":
+                r = client("set_parameters").call(parameters=params)
+                out.append([{"successful": x.successful, "reason": x.reason} for x in r.results])
+            else:
+                r = client("set_parameters_atomically").call(parameters=params)
+                out.append({"successful": r.result.successful, "reason": r.result.reason})
+        elif kind == "get_state":
+            r = client("get_simulation_state").call(structure_needs_at_least_one_member=0)
+            out.append({"state": r.state.state, "result": r.result.result})
+        elif kind == "set_state":
+            r = client("set_simulation_state").call(state=SimulationState(state=op[1]))
+            out.append({"result": r.result.result, "message": r.result.error_message})
+        elif kind == "reset":
+            r = client("reset_simulation").call(scope=op[1] if len(op) > 1 else 0)
+            out.append({"result": r.result.result, "message": r.result.error_message})
+        elif kind == "step":
+            r = client("step_simulation").call(steps=op[1])
+            out.append({"result": r.result.result, "message": r.result.error_message})
+        elif kind == "sleep_until_changed":
+            # Poll get_parameters until the value differs from op[2] (bounded by the deadline).
+            while True:
+                r = client("get_parameters").call(names=[op[1]])
+                v = value_from_wire(r.values[0])
+                if v != op[2]:
+                    out.append(v)
+                    break
+                time.sleep(0.05)
+        else:
+            fail(f"unknown op {kind}")
+    print(json.dumps(out))
+
+
+def cmd_diagnostics(args):
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    # `ros2 topic echo /diagnostics` with the publisher's (reliable, volatile) QoS.
+    reader = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray, qos=RELIABLE), qos=RELIABLE)
+    want = set(args.require or [])
+    seen = {}
+    while time.monotonic() < deadline:
+        for msg in reader.take(N=10):
+            for s in msg.status:
+                if args.hardware_id and s.hardware_id != args.hardware_id:
+                    continue
+                seen[s.name] = {
+                    "level": s.level,
+                    "message": s.message,
+                    "hardware_id": s.hardware_id,
+                    "values": {kv.key: kv.value for kv in s.values},
+                    "stamp": msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                }
+        if want and want.issubset(seen):
+            print(json.dumps(seen))
+            return
+        if not want and seen:
+            print(json.dumps(seen))
+            return
+        time.sleep(0.02)
+    fail(f"diagnostics seen: {sorted(seen)}; wanted {sorted(want)}")
+
+
+def decode_cloud(msg):
+    fields = [(f.name, f.offset, f.datatype, f.count) for f in msg.fields]
+    data = bytes(msg.data)
+    cols = {}
+    for name, offset, datatype, _count in fields:
+        if datatype != 7:
+            continue
+        cols[name] = [
+            struct.unpack_from("<f", data, i * msg.point_step + offset)[0] for i in range(msg.width * msg.height)
+        ]
+    return fields, cols
+
+
+def cmd_cloud(args):
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    qos = RELIABLE if not args.best_effort else Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(2))
+    reader = DataReader(dp, Topic(dp, f"rt/{dds_name(args.topic)}", PointCloud2, qos=qos), qos=qos)
+    clouds = []
+    while time.monotonic() < deadline and len(clouds) < args.count:
+        for msg in reader.take(N=5):
+            fields, cols = decode_cloud(msg)
+            clouds.append(
+                {
+                    "stamp": msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                    "frame_id": msg.header.frame_id,
+                    "height": msg.height,
+                    "width": msg.width,
+                    "is_bigendian": msg.is_bigendian,
+                    "point_step": msg.point_step,
+                    "row_step": msg.row_step,
+                    "data_len": len(msg.data),
+                    "fields": fields,
+                    "columns": cols,
+                }
+            )
+        time.sleep(0.005)
+    if len(clouds) < args.count:
+        fail(f"received {len(clouds)} of {args.count} clouds")
+    print(json.dumps(clouds))
+
+
+def cmd_events(args):
+    """Collect /parameter_events for a node until `count` events arrived."""
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent, qos=RELIABLE), qos=RELIABLE)
+    # Signal readiness once the node's writers are matched (ros2-client's own and the node's);
+    # the caller then makes the changes.
+    settle = time.monotonic() + 10
+    while len(reader.get_matched_publications()) < (2 if time.monotonic() < settle else 1):
+        if time.monotonic() > deadline:
+            fail("no /parameter_events writer")
+        time.sleep(0.02)
+    print("ready", file=sys.stderr, flush=True)
+    events = []
+    while time.monotonic() < deadline and len(events) < args.count:
+        for e in reader.take(N=10):
+            if e.node == args.node:
+                events.append({p.name: value_from_wire(p.value) for p in e.changed_parameters})
+        time.sleep(0.01)
+    if len(events) < args.count:
+        fail(f"received {len(events)} of {args.count} events: {events}")
+    print(json.dumps(events))
+
+
+def cmd_malformed(args):
+    """Sends garbage to every parameter service, then checks the node still answers."""
+    deadline = time.monotonic() + args.timeout
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    payloads = [
+        b"\x01\x02\x03",  # shorter than the Cyclone header
+        struct.pack("<Qq", 7, 1),  # header only, no body
+        struct.pack("<QqI", 7, 2, 0x7FFFFFFF) + b"ab",  # string count far past the end
+        struct.pack("<QqI", 7, 3, 5) + b"ab",  # sequence of 5 names, 2 bytes follow
+        os.urandom(64),
+        b"\xff" * 40,
+    ]
+    sent = 0
+    for i, p in enumerate(payloads):
+        # One participant per shape: each raw shape is its own IDL type of the same type name.
+        dp = DomainParticipant(domain)
+        n = len(p)
+        for kind in ("get_parameters", "set_parameters", "set_parameters_atomically", "list_parameters"):
+            req_t, _ = SERVICES[kind]
+            fields = {"raw": array[uint8, n]}
+            raw_t = idl_struct(f"Raw{i}{kind}", req_t.__idl_typename__, fields)
+            w = DataWriter(dp, Topic(dp, f"rq/{dds_name(args.node)}/{kind}Request", raw_t, qos=RELIABLE), qos=RELIABLE)
+            while len(w.get_matched_subscriptions()) == 0:
+                if time.monotonic() > deadline:
+                    fail(f"no server for {kind}")
+                time.sleep(0.02)
+            w.write(raw_t(raw=list(p)))
+            sent += 1
+    # The node must still answer correctly.
+    dp = DomainParticipant(domain)
+    c = Client(dp, f"{args.node}/get_parameters", "get_parameters", deadline)
+    r = c.call(names=["kappa", "frame_id"])
+    print(json.dumps({"sent": sent, "after": [value_from_wire(v) for v in r.values]}))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("params")
+    p.add_argument("--node", default="/otm_sim")
+    p.add_argument("--ops", required=True)
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("diagnostics")
+    p.add_argument("--require", nargs="*")
+    p.add_argument("--hardware-id")
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("cloud")
+    p.add_argument("--topic", default="/otm_sim/material_points")
+    p.add_argument("--count", type=int, default=1)
+    p.add_argument("--best-effort", action="store_true")
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("events")
+    p.add_argument("--node", default="/otm_sim")
+    p.add_argument("--count", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("malformed")
+    p.add_argument("--node", default="/otm_sim")
+    p.add_argument("--timeout", type=float, default=60)
+    args = ap.parse_args()
+    {
+        "params": cmd_params,
+        "diagnostics": cmd_diagnostics,
+        "cloud": cmd_cloud,
+        "events": cmd_events,
+        "malformed": cmd_malformed,
+    }[args.cmd](args)
+
+
+if __name__ == "__main__":
+    main()

@@ -170,15 +170,17 @@ pub struct Server<Req, Resp> {
     _types: PhantomData<fn(Req) -> Resp>,
 }
 
-/// The QoS of ROS 2 services (`rmw_qos_profile_services_default`): reliable, volatile, keep
-/// last 10.
+/// The QoS of the service endpoints: reliable and volatile as `rmw_qos_profile_services_default`,
+/// but keep last 1000 rather than 10: every client's reply reader sees every reply on the topic,
+/// and with a depth of 10 a reader that acknowledges late (8 clients hammering) lost replies
+/// that had been overwritten in the writer's history before it received them.
 pub fn service_qos() -> QosPolicies {
     QosPolicyBuilder::new()
         .reliability(Reliability::Reliable {
             max_blocking_time: rustdds::Duration::from_millis(100),
         })
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 10 })
+        .history(History::KeepLast { depth: 1000 })
         .build()
 }
 
@@ -304,7 +306,7 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
             if !is_matched {
                 self.stats.unmatched_replies += 1;
             }
-            self.write(p);
+            self.write(p, &matched);
         }
         self.pending = keep;
         self.matched = matched;
@@ -333,11 +335,28 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
         }
     }
 
-    fn write(&mut self, p: Pending) {
-        let options = WriteOptionsBuilder::new()
+    /// Writes one reply. It goes to the client's reply reader alone when that reader is known
+    /// (named by Fast DDS, or the only matched reply reader of the client's participant): every
+    /// client's reader is on the same reply topic, and broadcasting each reply to all of them
+    /// makes a busy client's keep-last reader history overflow with other clients' replies.
+    fn write(&mut self, p: Pending, matched: &[GUID]) {
+        let target = match p.token.reply_reader {
+            Some(r) if matched.contains(&r) => Some(r),
+            _ => {
+                let mut same = matched.iter().filter(|g| prefix(g) == p.token.client);
+                match (same.next(), same.next()) {
+                    (Some(g), None) => Some(*g),
+                    _ => None,
+                }
+            }
+        };
+        let mut options = WriteOptionsBuilder::new()
             .source_timestamp(Timestamp::now())
-            .related_sample_identity(p.token.identity)
-            .build();
+            .related_sample_identity(p.token.identity);
+        if let Some(reader) = target {
+            options = options.to_single_reader(reader);
+        }
+        let options = options.build();
         let sample = RawSample {
             bytes: p.payload,
             encoding: RepresentationIdentifier::CDR_LE,

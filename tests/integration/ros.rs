@@ -703,3 +703,69 @@ fn fast_dds_layout_from_a_ros2_client_enhanced_client() {
         ]
     );
 }
+
+/// 8 parameter clients setting and getting concurrently for 30 s get every reply, and the tick
+/// rate holds (long: run by the full test command).
+#[test]
+#[ignore]
+fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
+    require_isolated_netns();
+    let domain = 51;
+    let _node = RunningNode::start("otm_sim", "/", domain, 30.0);
+    let ops = serde_json::json!([["hammer", 30.0]]).to_string();
+    let handles: Vec<_> = (0..8)
+        .map(|_| {
+            let ops = ops.clone();
+            std::thread::spawn(move || {
+                peer(
+                    domain,
+                    &["params", "--ops", &ops, "--timeout", "60"],
+                    Duration::from_secs(90),
+                )
+            })
+        })
+        .collect();
+    let counts: Vec<u64> = handles
+        .into_iter()
+        .map(|h| h.join().expect("peer thread")[0].as_u64().unwrap())
+        .collect();
+    assert!(
+        counts.iter().all(|&n| n > 10),
+        "round trips per client: {counts:?}"
+    );
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--require",
+            "otm_sim: timing",
+            "otm_sim: solver",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+    let rate: f64 = d["otm_sim: timing"]["values"]["tick rate achieved [Hz]"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // Within 10 % of 30 Hz: the tick schedule has no slack for drift, only for jitter on 2 shared
+    // cores.
+    assert!(
+        (rate - 30.0).abs() < 3.0,
+        "tick rate {rate} Hz under load; counts {counts:?}"
+    );
+    // Ticks are never skipped: each advanced exactly 1/30 s, so sim time = ticks / 30.
+    let v = &d["otm_sim: timing"]["values"];
+    let ticks: f64 = v["tick"].as_str().unwrap().parse().unwrap();
+    let sim_time: f64 = d["otm_sim: solver"]["values"]["sim time [s]"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (sim_time - ticks / 30.0).abs() < 1e-6,
+        "sim time {sim_time} after {ticks} ticks"
+    );
+}

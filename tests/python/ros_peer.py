@@ -296,7 +296,7 @@ class Client:
                 if getattr(s, "client_guid", None) == self.guid and s.seq == self.seq:
                     return s
             time.sleep(0.005)
-        fail(f"no reply to seq {self.seq}")
+        fail(f"no reply to seq {self.seq} guid {self.guid:x}")
 
 
 def cmd_params(args):
@@ -358,6 +358,19 @@ def cmd_params(args):
         elif kind == "step":
             r = client("step_simulation").call(steps=op[1])
             out.append({"result": r.result.result, "message": r.result.error_message})
+        elif kind == "hammer":
+            # Set and get for op[1] seconds; every call must be answered (Client.call fails on a
+            # missing reply). Returns the number of round trips.
+            end = time.monotonic() + op[1]
+            n = 0
+            while time.monotonic() < end:
+                v = 0.001 * (n % 100)
+                r = client("set_parameters").call(parameters=[Parameter(name="kappa", value=value_to_wire(v))])
+                if not r.results[0].successful:
+                    fail(f"set kappa {v} rejected: {r.results[0].reason}")
+                client("get_parameters").call(names=["kappa", "rate_hz"])
+                n += 2
+            out.append(n)
         elif kind == "sleep_until_changed":
             # Poll get_parameters until the value differs from op[2] (bounded by the deadline).
             while True:

@@ -764,8 +764,9 @@ fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
         .unwrap()
         .parse()
         .unwrap();
+    // The diagnostic prints 7 significant digits: relative 1e-6 covers its rounding.
     assert!(
-        (sim_time - ticks / 30.0).abs() < 1e-6,
+        (sim_time - ticks / 30.0).abs() < 1e-6 * sim_time.max(1.0),
         "sim time {sim_time} after {ticks} ticks"
     );
 }

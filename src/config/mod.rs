@@ -1,4 +1,6 @@
-//! Configuration: scene files and ROS 2 parameter files (the only YAML parser in the crate).
+//! The configuration layer: scene files and ROS 2 arguments / parameter files. The only module that
+//! parses YAML.
 
 pub mod params_file;
 pub mod ros_args;
+pub mod scene;

@@ -1,1 +1,9 @@
-//! (in progress)
+//! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
+
+pub mod control;
+pub mod diagnostics;
+pub mod node;
+pub mod param_services;
+pub mod params;
+pub mod service;
+pub mod sim;

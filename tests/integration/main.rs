@@ -2,5 +2,6 @@
 
 mod accuracy;
 mod recorder;
+mod ros;
 mod solver;
 mod support;

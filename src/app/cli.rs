@@ -45,16 +45,30 @@ pub struct HeadlessArgs {
     /// Print a step report line every N steps (0: only the last).
     #[arg(long, default_value_t = 0)]
     pub report_every: u64,
+    /// Record a rosbag2 MCAP bag into this directory (as `ros2 bag record -o DIR`).
+    #[arg(long)]
+    pub bag: Option<PathBuf>,
+    /// Simulated time between two recorded snapshots \[s\] (default: end time / 100).
+    #[arg(long)]
+    pub snapshot_every: Option<f64>,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Parameter overrides after `--ros-args` (`-p name:=value`, `--params-file F`), as for the
+    /// node (filled from the command line, not by clap).
+    #[arg(skip)]
+    pub overrides: Vec<crate::config::params_file::ParamOverride>,
 }
 
 /// Entry point.
 pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let cli = Cli::parse_from(&args);
+    let (ros, rest) = crate::config::ros_args::RosArgs::split(args.iter().skip(1).cloned())?;
+    let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));
     match cli.command {
-        Command::Headless(a) => super::headless::run(&a),
+        Command::Headless(mut a) => {
+            a.overrides = crate::config::scene::overrides_for("otm_sim", &ros)?;
+            super::headless::run(&a)
+        }
     }
 }

@@ -119,7 +119,10 @@ pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()>
 
 /// Runs `otm_sim headless`.
 pub fn run(args: &HeadlessArgs) -> Result<()> {
-    let scene = Scene::load(&args.scene)?;
+    let mut scene = Scene::load(&args.scene)?;
+    for o in &args.overrides {
+        scene.apply_override(o)?;
+    }
     let until = match args.until.or(scene.file.end_time) {
         Some(t) if t.is_finite() && t >= 0.0 => t,
         Some(t) => bail!("--until must be finite and >= 0 [s], got {t}"),
@@ -153,8 +156,32 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     };
     let start = std::time::Instant::now();
     let mut out = std::io::stdout().lock();
+    let every = match args.snapshot_every {
+        Some(e) if e.is_finite() && e > 0.0 => e,
+        Some(e) => bail!("--snapshot-every must be finite and > 0 [s], got {e}"),
+        None => (until / 100.0).max(f64::MIN_POSITIVE),
+    };
+    let bag = match &args.bag {
+        Some(dir) => Some(super::bag_output::HeadlessBag::open(
+            dir,
+            scene.file.accuracy.as_deref().unwrap_or("balanced"),
+        )?),
+        None => None,
+    };
+    if let Some(b) = &bag {
+        b.snapshot(&solver, 0.0);
+    }
+    let mut next_snapshot = every;
     while solver.time() < until {
-        let r = solver.step_until(until)?.clone();
+        // Steps end exactly on the snapshot times so that the bag holds the state at them.
+        let target = until.min(next_snapshot);
+        let r = solver.step_until(target)?.clone();
+        if solver.time() >= target {
+            if let Some(b) = &bag {
+                b.snapshot(&solver, start.elapsed().as_secs_f64());
+            }
+            next_snapshot += every;
+        }
         let wall = start.elapsed().as_secs_f64();
         if let Some(w) = csv.as_mut() {
             w.write_record(diagnostics_row(&r, wall))?;
@@ -172,6 +199,9 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     }
     if let Some(p) = &args.final_csv {
         write_state_csv(p, &solver)?;
+    }
+    if let Some(b) = bag {
+        b.finish()?;
     }
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! The applications behind the `otm_sim` binary: the command line, the headless runner (and, in
 //! [`crate::ros`], the node).
 
+pub mod bag_output;
 pub mod cli;
 pub mod headless;

@@ -591,3 +591,118 @@ impl Scene {
         })
     }
 }
+
+/// The `-p` overrides (and `--params-file` entries) that apply to node `node_name`, in order:
+/// files first, then `-p`, as rcl applies them.
+pub fn overrides_for(
+    node_name: &str,
+    ros: &super::ros_args::RosArgs,
+) -> anyhow::Result<Vec<super::params_file::ParamOverride>> {
+    let mut out = Vec::new();
+    let fqn = format!("/{node_name}");
+    for f in &ros.params_files {
+        let file = super::params_file::ParamsFile::load(f)?;
+        out.extend(file.params_for(&fqn));
+    }
+    for (node, o) in &ros.overrides {
+        if node.as_deref().is_none_or(|n| n == node_name || n == fqn) {
+            out.push(o.clone());
+        }
+    }
+    Ok(out)
+}
+
+impl Scene {
+    /// Applies a node parameter to the scene (`kappa`, `advection.*`, `accuracy`, `solver.*`),
+    /// as `-p name:=value` does for the headless runner. Errors name the parameter and the
+    /// expected type; the scene is validated again afterwards.
+    pub fn apply_override(
+        &mut self,
+        o: &super::params_file::ParamOverride,
+    ) -> Result<(), SceneError> {
+        use super::params_file::ParamValue as V;
+        let name = o.name.as_str();
+        let bad = |want: &str| SceneError::Invalid {
+            path: self.path.clone(),
+            key: format!("-p {name}"),
+            problem: format!("expects {want}, got {} {}", o.value.type_name(), o.value),
+        };
+        let double = || match &o.value {
+            V::Double(v) => Ok(*v),
+            _ => Err(bad("a double (write 1.0, not 1)")),
+        };
+        let vec3 = || match &o.value {
+            V::DoubleArray(v) if v.len() == 3 => Ok(v.clone()),
+            _ => Err(bad("a double array of length 3")),
+        };
+        let string = || match &o.value {
+            V::String(v) => Ok(v.clone()),
+            _ => Err(bad("a string")),
+        };
+        let f = &mut self.file;
+        let rigid = |a: &mut AdvectionSpec| {
+            if !matches!(a, AdvectionSpec::Rigid { .. }) {
+                *a = AdvectionSpec::Rigid {
+                    angular_velocity: zero3(),
+                    center: zero3(),
+                    velocity: zero3(),
+                };
+            }
+        };
+        match name {
+            "kappa" => f.kappa = double()?,
+            "accuracy" => f.accuracy = Some(string()?),
+            "advection.type" => match string()?.as_str() {
+                "none" => f.advection = AdvectionSpec::None,
+                "rigid" => rigid(&mut f.advection),
+                other => {
+                    return Err(bad(&format!(
+                        "none | rigid (swirl needs its scene keys), not '{other}'"
+                    )));
+                }
+            },
+            "advection.angular_velocity" | "advection.center" | "advection.velocity" => {
+                let v = vec3()?;
+                rigid(&mut f.advection);
+                if let AdvectionSpec::Rigid {
+                    angular_velocity,
+                    center,
+                    velocity,
+                } = &mut f.advection
+                {
+                    match name {
+                        "advection.angular_velocity" => *angular_velocity = v,
+                        "advection.center" => *center = v,
+                        _ => *velocity = v,
+                    }
+                }
+            }
+            "solver.gamma" => f.solver.gamma = Some(double()?),
+            "solver.dt_factor" => f.solver.dt_factor = Some(double()?),
+            "solver.max_displacement" => f.solver.max_displacement = Some(double()?),
+            "solver.courant" => f.solver.courant = Some(double()?),
+            "solver.neighbor_tolerance" => f.solver.neighbor_tolerance = Some(double()?),
+            "solver.rebuild_tolerance" => f.solver.rebuild_tolerance = Some(double()?),
+            "solver.mass_floor" => f.solver.mass_floor = Some(double()?),
+            "solver.scheme" => f.solver.scheme = Some(string()?),
+            "solver.volume_update" => f.solver.volume_update = Some(string()?),
+            "solver.threads" => match &o.value {
+                V::Integer(v) if *v >= 0 => f.solver.threads = Some(*v as usize),
+                _ => return Err(bad("an integer >= 0")),
+            },
+            // Node-only parameters have no effect on a headless run.
+            "rate_hz" | "real_time_factor" | "frame_id" | "use_sim_time" => {}
+            n if n.starts_with("publish.")
+                || n.starts_with("recording.")
+                || n.starts_with("diagnostic_updater.") => {}
+            _ => {
+                return Err(SceneError::Invalid {
+                    path: self.path.clone(),
+                    key: format!("-p {name}"),
+                    problem: "unknown parameter".into(),
+                });
+            }
+        }
+        self.validate()
+    }
+}

@@ -1,6 +1,7 @@
 //! One integration-test binary (each binary relinks rustdds): one module per area.
 
 mod accuracy;
+mod headless;
 mod recorder;
 mod ros;
 mod solver;

@@ -1,0 +1,203 @@
+//! What the headless runner records: the node's topics, built from the solver's state the same way
+//! (the same PointCloud2 layout), so studies and CI read results through the
+//! format users replay.
+
+use crate::msgs::{
+    Clock, DiagnosticArray, DiagnosticStatus, Header, KeyValue, PointCloud2, SolverStatus, Time,
+    diagnostic_level,
+};
+use crate::recorder::{BagConfig, QosProfile, Recorder, Stamps, Topic};
+use crate::solver::{AnySolver, StepReport};
+
+/// Topic names of a node named `otm_sim` in the root namespace.
+pub const POINTS_TOPIC: &str = "/otm_sim/material_points";
+/// See [`POINTS_TOPIC`].
+pub const STATUS_TOPIC: &str = "/otm_sim/status";
+
+/// The `otm_msgs/SolverStatus` of a step report.
+pub fn solver_status(
+    r: &StepReport,
+    frame_id: &str,
+    substeps: u32,
+    step_wall_time: f64,
+    real_time_factor: f64,
+    paused: bool,
+    accuracy: &str,
+) -> SolverStatus {
+    SolverStatus {
+        header: Header {
+            stamp: Time::from_seconds(r.time),
+            frame_id: frame_id.to_owned(),
+        },
+        sim_time: r.time,
+        step: r.step,
+        dt: r.dt,
+        dt_limit_diffusive: r.dt_limit_diffusive,
+        dt_limit_advective: r.dt_limit_advective,
+        dt_limit_displacement: r.dt_limit_displacement,
+        substeps,
+        kappa: r.kappa,
+        node_count: r.node_count as u64,
+        point_count: r.point_count as u64,
+        total_mass: r.total_mass,
+        mass_drift: r.mass_drift,
+        mean_density: r.mean_density,
+        occupied_volume: r.occupied_volume,
+        max_node_radius: r.max_node_radius,
+        second_moment: r.second_moment,
+        min_det_f: r.min_det_f,
+        newton_iterations_max: r.newton_iterations_max,
+        newton_fallbacks: r.newton_fallbacks,
+        neighbourhood_growths: r.neighborhood_growths,
+        rebuilds: r.rebuilds,
+        rejected_steps: r.rejected_steps,
+        under_resolved: r.under_resolved,
+        step_wall_time,
+        real_time_factor,
+        paused,
+        accuracy: accuracy.to_owned(),
+    }
+}
+
+/// The solver's diagnostic status (`otm_sim: solver`) of a step report: OK, or WARN with the
+/// reason (under-resolution, rejected steps, shape-function fallbacks).
+pub fn solver_diagnostic(r: &StepReport, hardware_id: &str) -> DiagnosticStatus {
+    let mut reasons = Vec::new();
+    if r.under_resolved {
+        reasons.push("concave wall under-resolved (eqs. 47-48)".to_owned());
+    }
+    if r.rejected_steps > 0 {
+        reasons.push(format!(
+            "{} steps rejected and retried smaller",
+            r.rejected_steps
+        ));
+    }
+    if r.newton_fallbacks > 0 {
+        reasons.push(format!("{} shape-function fallbacks", r.newton_fallbacks));
+    }
+    let kv = |k: &str, v: String| KeyValue {
+        key: k.to_owned(),
+        value: v,
+    };
+    DiagnosticStatus {
+        level: if reasons.is_empty() {
+            diagnostic_level::OK
+        } else {
+            diagnostic_level::WARN
+        },
+        name: "otm_sim: solver".to_owned(),
+        message: if reasons.is_empty() {
+            "running".to_owned()
+        } else {
+            reasons.join("; ")
+        },
+        hardware_id: hardware_id.to_owned(),
+        values: vec![
+            kv("sim time [s]", format!("{}", r.time)),
+            kv("step", r.step.to_string()),
+            kv("dt [s]", format!("{:e}", r.dt)),
+            kv(
+                "dt limit diffusive [s]",
+                format!("{:e}", r.dt_limit_diffusive),
+            ),
+            kv(
+                "dt limit displacement [s]",
+                format!("{:e}", r.dt_limit_displacement),
+            ),
+            kv(
+                "dt limit advective [s]",
+                format!("{:e}", r.dt_limit_advective),
+            ),
+            kv("kappa [m^2/s]", format!("{}", r.kappa)),
+            kv("material points", r.point_count.to_string()),
+            kv("nodes", r.node_count.to_string()),
+            kv("total mass [kg]", format!("{:e}", r.total_mass)),
+            kv("mass drift", format!("{:e}", r.mass_drift)),
+            kv("mean density [kg/m^D]", format!("{:e}", r.mean_density)),
+            kv("occupied volume [m^D]", format!("{:e}", r.occupied_volume)),
+            kv("max node radius [m]", format!("{}", r.max_node_radius)),
+            kv("min det F", format!("{}", r.min_det_f)),
+            kv("rejected steps", r.rejected_steps.to_string()),
+            kv("shape-function fallbacks", r.newton_fallbacks.to_string()),
+        ],
+    }
+}
+
+/// The PointCloud2 of the MPs: x y z density volume mass as FLOAT32, stamped with sim time.
+pub fn points_cloud(snap: &crate::solver::Snapshot, frame_id: &str) -> PointCloud2 {
+    let col = |k: usize| snap.points.iter().map(|p| p[k]).collect::<Vec<f64>>();
+    let (x, y, z) = (col(0), col(1), col(2));
+    PointCloud2::from_columns(
+        Header {
+            stamp: Time::from_seconds(snap.time),
+            frame_id: frame_id.to_owned(),
+        },
+        &[
+            ("x", &x),
+            ("y", &y),
+            ("z", &z),
+            ("density", &snap.densities),
+            ("volume", &snap.volumes),
+            ("mass", &snap.masses),
+        ],
+    )
+    // Columns of one solver state have equal lengths: only an absurd size could fail.
+    .unwrap_or_default()
+}
+
+/// A bag written by the headless runner.
+pub struct HeadlessBag {
+    recorder: Recorder,
+    points: Topic<PointCloud2>,
+    status: Topic<SolverStatus>,
+    clock: Topic<Clock>,
+    diagnostics: Topic<DiagnosticArray>,
+    epoch: u64,
+    accuracy: String,
+}
+
+impl HeadlessBag {
+    /// Opens the bag directory (as `ros2 bag record -o DIR`).
+    pub fn open(dir: &std::path::Path, accuracy: &str) -> anyhow::Result<Self> {
+        let recorder = Recorder::start(BagConfig::new(dir));
+        if let crate::recorder::RecorderState::Failed(reason) = recorder.status().state {
+            anyhow::bail!("cannot record to {}: {reason}", dir.display());
+        }
+        Ok(Self {
+            points: recorder.add_topic(POINTS_TOPIC, QosProfile::reliable(1)),
+            status: recorder.add_topic(STATUS_TOPIC, QosProfile::reliable(10)),
+            clock: recorder.add_topic("/clock", QosProfile::best_effort(1)),
+            diagnostics: recorder.add_topic("/diagnostics", QosProfile::reliable(10)),
+            recorder,
+            epoch: Stamps::wall_now(),
+            accuracy: accuracy.to_owned(),
+        })
+    }
+
+    /// Records the current state (clock, status, diagnostics, material points).
+    pub fn snapshot(&self, solver: &AnySolver, wall_seconds: f64) {
+        let r = solver.report();
+        let stamps = Stamps::simulated_at(self.epoch, r.time);
+        let stamp = Time::from_seconds(r.time);
+        self.recorder
+            .record(&self.clock, &Clock { clock: stamp }, stamps);
+        let status = solver_status(r, "world", 1, wall_seconds, 0.0, false, &self.accuracy);
+        self.recorder.record(&self.status, &status, stamps);
+        let diag = DiagnosticArray {
+            header: Header {
+                stamp,
+                frame_id: String::new(),
+            },
+            status: vec![solver_diagnostic(r, "otm_sim")],
+        };
+        self.recorder.record(&self.diagnostics, &diag, stamps);
+        let cloud = points_cloud(&solver.snapshot(), "world");
+        self.recorder.record(&self.points, &cloud, stamps);
+    }
+
+    /// Completes the MCAP and writes metadata.yaml.
+    pub fn finish(self) -> anyhow::Result<()> {
+        self.recorder.finish()?;
+        Ok(())
+    }
+}

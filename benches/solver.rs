@@ -74,6 +74,17 @@ struct Row {
 
 static ROWS: Mutex<Vec<Row>> = Mutex::new(Vec::new());
 
+/// CPU time of the process \[s\] (all threads).
+fn cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -163,11 +174,50 @@ fn bench_shape(c: &mut Criterion) {
         iters_step as f64 / points.len() as f64,
     );
 
+    type Start<'a> = &'a dyn Fn(usize) -> (Vector<3>, Vector<3>);
+    if std::env::var_os("OTM_BENCH_CPU").is_some() {
+        // Load-robust A/B numbers: process CPU time (this loop is single-threaded), median of 9.
+        for (name, start) in [
+            (
+                "cold",
+                &(|p: usize| (points[p], Vector::<3>::zeros())) as Start,
+            ),
+            ("warm_exact", &|p: usize| (points[p], solved[p])),
+            ("warm_step", &|p: usize| (displaced[p], solved[p])),
+        ] {
+            let runs: Vec<f64> = (0..9)
+                .map(|_| {
+                    let t = cpu_seconds();
+                    for p in 0..points.len() {
+                        let l = &lists[p];
+                        let (x, mut mu) = start(p);
+                        max_ent::evaluate(
+                            &x,
+                            &nodes,
+                            l,
+                            hs[p],
+                            settings.gamma,
+                            &newton,
+                            &mut mu,
+                            &mut n[..l.len()],
+                            &mut g[..l.len()],
+                            &mut scratch,
+                        );
+                        std::hint::black_box(&g);
+                    }
+                    cpu_seconds() - t
+                })
+                .collect();
+            println!(
+                "shape/{name}: {:.0} ns CPU per MP (median of 9)",
+                median(runs) * 1e9 / points.len() as f64
+            );
+        }
+    }
     let mut group = c.benchmark_group("shape");
     group.throughput(Throughput::Elements(points.len() as u64));
     group.measurement_time(Duration::from_secs(4));
     group.sample_size(20);
-    type Start<'a> = &'a dyn Fn(usize) -> (Vector<3>, Vector<3>);
     let cases: [(&str, Start); 3] = [
         ("cold", &|p| (points[p], Vector::<3>::zeros())),
         ("warm_exact", &|p| (points[p], solved[p])),

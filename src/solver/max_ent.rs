@@ -58,12 +58,15 @@ pub struct Outcome {
     pub residual: f64,
 }
 
-/// Reusable per-thread buffers.
+/// Reusable per-thread buffers (structure of arrays: the kernel streams over neighbours).
 #[derive(Default)]
 pub struct Scratch<const D: usize> {
-    d: Vec<Vector<D>>,
+    /// `d_a` component by component: component `c` of neighbour `i` at `c * k + i`.
+    d: Vec<f64>,
+    /// `-gamma |d_a|^2`.
     w: Vec<f64>,
-    p: Vec<f64>,
+    /// The unnormalised weights `exp(w_a + mu . d_a - e_max)` of the last evaluation.
+    q: Vec<f64>,
 }
 
 /// Residual below which a point whose line search can make no more progress is accepted as
@@ -79,8 +82,65 @@ const ROUND_OFF_FLOOR: f64 = 1e-9;
 /// * `n_out[k]`, `grad_out[k]` - `N_a` and `grad N_a` [1/m] of node `nbrs[k]`.
 ///
 /// On failure (`converged == false`) the outputs hold the last iterate and must not be used.
+///
+/// Cost: one pass over the neighbours per evaluation of `log Z` (the initial one, one per
+/// Newton iteration when the full step is accepted, more when the line search backtracks) plus
+/// one for the outputs; the shape functions of the accepted iterate are those of its `log Z`
+/// evaluation, never recomputed.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    h: f64,
+    gamma: f64,
+    settings: &NewtonSettings,
+    mu: &mut Vector<D>,
+    n_out: &mut [f64],
+    grad_out: &mut [Vector<D>],
+    scratch: &mut Scratch<D>,
+) -> Outcome {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe {
+                evaluate_avx2(
+                    x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
+                )
+            };
+        }
+    }
+    evaluate_impl(
+        x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
+    )
+}
+
+/// [`evaluate_impl`] compiled for AVX2 (the same operations, no fused multiply-add: results are
+/// bitwise those of the portable build; tested).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn evaluate_avx2<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    h: f64,
+    gamma: f64,
+    settings: &NewtonSettings,
+    mu: &mut Vector<D>,
+    n_out: &mut [f64],
+    grad_out: &mut [Vector<D>],
+    scratch: &mut Scratch<D>,
+) -> Outcome {
+    evaluate_impl(
+        x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
+    )
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn evaluate_impl<const D: usize>(
     x: &Vector<D>,
     nodes: &[Vector<D>],
     nbrs: &[u32],
@@ -96,16 +156,25 @@ pub fn evaluate<const D: usize>(
     debug_assert_eq!(n_out.len(), k);
     debug_assert_eq!(grad_out.len(), k);
     let inv_h = 1.0 / h;
+    // Padded to whole lanes: the padding has d = 0 and w = -inf, hence weight 0.
+    let kp = k.div_ceil(LANES) * LANES;
     scratch.d.clear();
+    scratch.d.resize(D * kp, 0.0);
     scratch.w.clear();
-    for &a in nbrs {
+    scratch.w.resize(kp, f64::NEG_INFINITY);
+    scratch.q.clear();
+    scratch.q.resize(kp, 0.0);
+    for (i, &a) in nbrs.iter().enumerate() {
         let d = (x - nodes[a as usize]) * inv_h;
-        scratch.w.push(-gamma * d.norm_squared());
-        scratch.d.push(d);
+        for c in 0..D {
+            scratch.d[c * kp + i] = d[c];
+        }
+        scratch.w[i] = -gamma * d.norm_squared();
     }
-    scratch.p.resize(k, 0.0);
+    let Scratch { d, w, q } = scratch;
+    let (d, w) = (&d[..], &w[..]);
 
-    let mut state = eval_log_z(&scratch.d, &scratch.w, mu, &mut scratch.p);
+    let mut state = eval_log_z::<D>(d, w, mu, q);
     let mut iterations = 0;
     let mut converged = false;
     loop {
@@ -127,7 +196,7 @@ pub fn evaluate<const D: usize>(
         let mut accepted = None;
         for _ in 0..40 {
             let trial = *mu + step * t;
-            let s = eval_log_z(&scratch.d, &scratch.w, &trial, &mut scratch.p);
+            let s = eval_log_z::<D>(d, w, &trial, q);
             if s.log_z.is_finite() && s.log_z <= state.log_z + 1e-4 * t * slope + slack {
                 accepted = Some((trial, s));
                 break;
@@ -137,29 +206,31 @@ pub fn evaluate<const D: usize>(
         iterations += 1;
         match accepted {
             Some((trial, s)) => {
+                // `q` holds the weights of this, the last, evaluation.
                 *mu = trial;
                 state = s;
             }
             None => {
                 // No progress possible: at the round-off floor, or a genuine failure.
-                state = eval_log_z(&scratch.d, &scratch.w, mu, &mut scratch.p);
+                state = eval_log_z::<D>(d, w, mu, q);
                 converged = state.r.norm() <= ROUND_OFF_FLOOR;
                 break;
             }
         }
     }
     let residual = state.r.norm();
-    // Final shape functions and gradients at the accepted mu (scratch.p holds them).
-    eval_log_z(&scratch.d, &scratch.w, mu, &mut scratch.p);
+    // `q` holds the weights at the accepted mu: every exit above leaves the evaluation of
+    // `state` as the last one.
     if converged {
         match state.j.cholesky() {
             Some(chol) => {
                 let j_inv = chol.inverse();
                 for i in 0..k {
-                    let p = scratch.p[i];
+                    let p = q[i] * state.inv_z;
                     n_out[i] = p;
                     // grad N_a = -N_a J_x^-1 (x - x_a) with J_x = h^2 J and x - x_a = h d_a.
-                    grad_out[i] = -(j_inv * scratch.d[i]) * (p * inv_h);
+                    let di = Vector::<D>::from_fn(|c, _| d[c * kp + i]);
+                    grad_out[i] = -(j_inv * di) * (p * inv_h);
                 }
             }
             None => converged = false,
@@ -174,46 +245,143 @@ pub fn evaluate<const D: usize>(
 
 struct LogZ<const D: usize> {
     log_z: f64,
+    /// `1 / Z` relative to the stored weights: `N_a = q_a * inv_z`.
+    inv_z: f64,
     r: Vector<D>,
     j: Matrix<D>,
 }
 
-/// log Z, its gradient r and Hessian J at `mu`; writes the shape functions into `p`.
-fn eval_log_z<const D: usize>(
-    d: &[Vector<D>],
-    w: &[f64],
-    mu: &Vector<D>,
-    p: &mut [f64],
-) -> LogZ<D> {
-    let mut emax = f64::NEG_INFINITY;
-    for (i, di) in d.iter().enumerate() {
-        let e = w[i] + mu.dot(di);
-        p[i] = e;
-        if e > emax {
-            emax = e;
+/// log Z, its gradient r and Hessian J at `mu`; writes the unnormalised weights into `q`.
+///
+/// Two passes over the neighbours: the exponents and their maximum, then the weights with the
+/// sums `Z`, `sum q d`, `sum q d d^T` (upper triangle) accumulated unnormalised and scaled once.
+#[inline(always)]
+fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64]) -> LogZ<D> {
+    // Padded length (multiple of LANES); padding has d = 0, w = -inf and gets q = 0 below.
+    let kp = w.len();
+    debug_assert_eq!(kp % LANES, 0);
+    let dc: [&[f64]; D] = std::array::from_fn(|c| &d[c * kp..(c + 1) * kp]);
+    let q = &mut q[..kp];
+    // Exponents and their maximum, LANES partial maxima (the loop vectorises).
+    let mut emax_l = [f64::NEG_INFINITY; LANES];
+    for (i0, (qc, wc)) in (0..kp)
+        .step_by(LANES)
+        .zip(q.chunks_exact_mut(LANES).zip(w.chunks_exact(LANES)))
+    {
+        let dl: [&[f64; LANES]; D] = std::array::from_fn(|c| lanes(dc[c], i0));
+        for l in 0..LANES {
+            let mut e = wc[l];
+            for c in 0..D {
+                e += mu[c] * dl[c][l];
+            }
+            qc[l] = e;
+            emax_l[l] = emax_l[l].max(e);
         }
     }
-    let mut z = 0.0;
-    for pi in p.iter_mut() {
-        *pi = (*pi - emax).exp();
-        z += *pi;
+    let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    exp_shifted(q, emax);
+    for v in &mut q[..] {
+        // The padding's -inf exponents came out as exp(-708); make them exactly 0.
+        if *v <= f64::MIN_POSITIVE {
+            *v = 0.0;
+        }
     }
+    // Unnormalised sums, LANES partial sums each, added in a fixed order at the end.
+    let mut z_l = [0.0; LANES];
+    let mut r_l = [[0.0; LANES]; D];
+    let mut j_l = [[[0.0; LANES]; D]; D];
+    for (i0, qc) in (0..kp).step_by(LANES).zip(q.chunks_exact(LANES)) {
+        let dl: [&[f64; LANES]; D] = std::array::from_fn(|c| lanes(dc[c], i0));
+        for c in 0..D {
+            for l in 0..LANES {
+                let qd = qc[l] * dl[c][l];
+                r_l[c][l] += qd;
+                for e in c..D {
+                    j_l[c][e][l] += qd * dl[e][l];
+                }
+            }
+        }
+        for l in 0..LANES {
+            z_l[l] += qc[l];
+        }
+    }
+    let lane_sum = |v: &[f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
+    let z = lane_sum(&z_l);
     let inv_z = 1.0 / z;
-    let mut r = Vector::<D>::zeros();
-    let mut j = Matrix::<D>::zeros();
-    for (i, di) in d.iter().enumerate() {
-        let pi = p[i] * inv_z;
-        p[i] = pi;
-        r += di * pi;
-        // Symmetric rank-one update; the full matrix is cheap at D <= 3.
-        j += (di * pi) * di.transpose();
-    }
-    j -= r * r.transpose();
+    let r = Vector::<D>::from_fn(|c, _| lane_sum(&r_l[c]) * inv_z);
+    // J = sum N d d^T - r r^T, symmetric: the upper triangle mirrored.
+    let j = Matrix::<D>::from_fn(|a, b| {
+        let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+        lane_sum(&j_l[lo][hi]) * inv_z - r[lo] * r[hi]
+    });
     LogZ {
         log_z: emax + z.ln(),
+        inv_z,
         r,
         j,
     }
+}
+
+/// Lanes of the kernel's loops (4 doubles: one AVX2 register).
+const LANES: usize = 4;
+
+/// The `LANES` values of `v` from `i0`.
+#[inline(always)]
+fn lanes(v: &[f64], i0: usize) -> &[f64; LANES] {
+    v[i0..i0 + LANES].try_into().expect("whole lanes")
+}
+
+/// `v <- exp(v - shift)` for `v <= shift` (the kernel's weights); vectorises.
+#[inline(always)]
+fn exp_shifted(v: &mut [f64], shift: f64) {
+    for x in v.iter_mut() {
+        *x = exp_nonpositive(*x - shift);
+    }
+}
+
+/// `exp(x)` for `x <= 0`, branch-free so that loops over it vectorise; relative error below
+/// 1e-15 (tested against `f64::exp`) for `x >= -708`; inputs below -708 give `exp(-708)`
+/// ~ 3e-308 instead of a smaller number or 0 (weights that small vanish against the largest
+/// weight, 1, in every sum); NaN stays NaN.
+///
+/// `x = n ln 2 + r` with `n = round(x / ln 2)` (the 1.5 * 2^52 rounding trick, whose bit
+/// pattern also carries `n` as an integer), `|r| <= ln 2 / 2` (Cody-Waite: `ln 2` split so
+/// that `n ln2_hi` is exact), `exp(r)` by its Taylor polynomial of degree 13 (truncation
+/// `0.347^14 / 14! ~ 4e-18`), and `2^n` built in the exponent bits.
+#[inline(always)]
+fn exp_nonpositive(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1; // fdlibm: low 32 bits zero
+    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    let x = if x < -708.0 { -708.0 } else { x };
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    // 1/k!, k = 13 down to 2.
+    const C: [f64; 12] = [
+        1.0 / 6_227_020_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+    ];
+    let mut p = C[0];
+    for c in &C[1..] {
+        p = p * r + c;
+    }
+    let p = (p * r + 1.0) * r + 1.0;
+    // t's low mantissa bits hold n (two's complement): 2^n = (n + 1023) << 52.
+    let n_int = t.to_bits().wrapping_sub(MAGIC.to_bits());
+    let scale = f64::from_bits(n_int.wrapping_add(1023) << 52);
+    p * scale
 }
 
 #[cfg(test)]
@@ -328,6 +496,99 @@ mod tests {
             prop_assert!((lin - x).norm() <= 1e-10, "linear reproduction {}", (lin - x).norm());
             prop_assert!(sum_g.norm() <= 1e-10, "sum grad N {}", sum_g.norm());
             prop_assert!((xg - Matrix::<3>::identity()).norm() <= 1e-10, "sum x (x) grad N {}", (xg - Matrix::<3>::identity()).norm());
+        }
+    }
+
+    /// The kernel's exp against the standard library's: 1e-15 relative is ~5 ulp, the budget
+    /// for a 13-term polynomial plus range reduction (f64::exp itself is within 1 ulp).
+    #[test]
+    fn exp_matches_std_to_1e_15() {
+        let mut worst = 0.0f64;
+        let mut s = 987654321u64;
+        let mut xs: Vec<f64> = (0..200_000)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                -((s >> 11) as f64 / (1u64 << 53) as f64) * 708.0
+            })
+            .collect();
+        // Near the range-reduction boundaries and the ends.
+        for n in 0..1021 {
+            let b = -(n as f64 + 0.5) * std::f64::consts::LN_2;
+            xs.extend([b, b.next_up(), b.next_down()]);
+        }
+        xs.extend([0.0, -0.0, -1e-300, -1e-17, -708.0, -707.999]);
+        for &x in &xs {
+            let got = exp_nonpositive(x);
+            let want = x.exp();
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst <= 1e-15, "worst relative error {worst:e}");
+        assert!(exp_nonpositive(f64::NAN).is_nan());
+        assert_eq!(exp_nonpositive(-1e6), exp_nonpositive(-708.0));
+    }
+
+    /// The AVX2 build of the kernel gives bitwise the portable build's results (no fused
+    /// multiply-add, same order), so results do not depend on the machine's instruction set.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_and_portable_kernels_agree_bitwise() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let nodes = lattice_nodes();
+        // 343 nodes, not a multiple of the lane count: the padding is exercised.
+        let nbrs: Vec<u32> = (0..nodes.len() as u32).collect();
+        let st = NewtonSettings::default();
+        for x in [
+            Vector::<3>::new(0.13, -0.21, 0.07),
+            Vector::<3>::new(-1.2, 0.9, 1.1),
+        ] {
+            let run = |avx: bool| {
+                let mut n = vec![0.0; nodes.len()];
+                let mut g = vec![Vector::<3>::zeros(); nodes.len()];
+                let mut mu = Vector::<3>::zeros();
+                let mut s = Scratch::default();
+                // SAFETY: AVX2 is available (checked above).
+                let out = if avx {
+                    unsafe {
+                        evaluate_avx2(
+                            &x,
+                            &nodes,
+                            &nbrs[..339],
+                            0.5,
+                            1.8,
+                            &st,
+                            &mut mu,
+                            &mut n[..339],
+                            &mut g[..339],
+                            &mut s,
+                        )
+                    }
+                } else {
+                    evaluate_impl(
+                        &x,
+                        &nodes,
+                        &nbrs[..339],
+                        0.5,
+                        1.8,
+                        &st,
+                        &mut mu,
+                        &mut n[..339],
+                        &mut g[..339],
+                        &mut s,
+                    )
+                };
+                (out, n, g, mu)
+            };
+            let (oa, na, ga, ma) = run(true);
+            let (op, np, gp, mp) = run(false);
+            assert!(oa.converged);
+            assert_eq!(oa, op);
+            assert_eq!(ma, mp);
+            assert!(na.iter().zip(&np).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(ga.iter().zip(&gp).all(|(a, b)| a == b));
         }
     }
 

@@ -294,6 +294,27 @@ fn bench_step(c: &mut Criterion) {
             .expect("valid setup");
             // The first step after construction or reset: list build, cold Newton (untimed).
             s.step().expect("first step");
+            if std::env::var_os("OTM_BENCH_CPU").is_some() {
+                // Load-robust A/B numbers: process CPU time over all threads, median of 9 steps.
+                let runs: Vec<f64> = (0..9)
+                    .map(|_| {
+                        let t = cpu_seconds();
+                        s.step().expect("step");
+                        cpu_seconds() - t
+                    })
+                    .collect();
+                let st = s.report().stage_seconds;
+                println!(
+                    "step/{name}/{points}: {:.0} ns CPU per MP-step (median of 9); last step's \
+                     stages [s]: neighbors {:.4} shape {:.4} fluxes {:.4} update {:.4}",
+                    median(runs) * 1e9 / points as f64,
+                    st.neighbors,
+                    st.shape_functions,
+                    st.fluxes,
+                    st.update
+                );
+                continue;
+            }
             let mut samples = Vec::new();
             let mut neighbors_mean = 0.0;
             group.bench_function(BenchmarkId::new(name, points), |b| {

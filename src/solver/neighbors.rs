@@ -38,19 +38,24 @@ impl<const D: usize> NodeTree<D> {
 
     /// Indices of the nodes within `radius` of `x` (closed ball), ascending.
     pub fn within(&self, x: &Vector<D>, radius: f64) -> Vec<u32> {
+        let mut v = Vec::new();
+        self.within_into(x, radius, &mut v);
+        v
+    }
+
+    /// [`Self::within`] appended to `out` (no allocation once `out` has grown; the appended
+    /// part ascending).
+    pub fn within_into(&self, x: &Vector<D>, radius: f64, out: &mut Vec<u32>) {
         let q: [f64; D] = (*x).into();
-        // kiddo's SquaredEuclidean takes the squared radius.
-        let mut v: Vec<u32> = self
-            .tree
+        let start = out.len();
+        // kiddo's SquaredEuclidean takes the squared radius; visit() streams the hits without
+        // materialising a result vector.
+        self.tree
             .query(&q)
             .within::<SquaredEuclidean<f64>>(radius * radius)
             .unsorted()
-            .execute()
-            .into_iter()
-            .map(|r| r.item)
-            .collect();
-        v.sort_unstable();
-        v
+            .visit(|r| out.push(r.item as u32));
+        out[start..].sort_unstable();
     }
 
     /// Squared distances to the `n` nearest nodes, ascending.
@@ -100,6 +105,16 @@ impl Adjacency {
             nodes.extend(l);
             offsets.push(nodes.len());
         }
+        Self::from_csr(offsets, nodes, slot_point, node_count)
+    }
+
+    /// Builds from the MP -> node CSR arrays (each MP's nodes ascending), adding the transpose.
+    fn from_csr(
+        offsets: Vec<usize>,
+        nodes: Vec<u32>,
+        slot_point: Vec<u32>,
+        node_count: usize,
+    ) -> Self {
         // Counting sort by node: slots come out ascending within each node.
         let mut t_offsets = vec![0usize; node_count + 1];
         for &a in &nodes {
@@ -156,6 +171,52 @@ pub fn kth_distance<const D: usize>(
     let k = k.min(buf.len()).max(1);
     let (_, kth, _) = buf.select_nth_unstable_by(k - 1, f64::total_cmp);
     kth.sqrt()
+}
+
+/// MPs per task of [`build_adjacency`]: large enough that a task's buffers amortise, small
+/// enough for load balance (1e5 MPs: ~50 tasks).
+const BUILD_CHUNK: usize = 2048;
+
+/// Builds the adjacency of all MPs straight from the tree (in parallel, deterministic):
+/// [`build_lists`] followed by [`Adjacency::from_lists`], without one allocation per MP.
+pub fn build_adjacency<const D: usize>(
+    tree: &NodeTree<D>,
+    points: &[Vector<D>],
+    k: usize,
+    cutoff_factor: f64,
+    node_count: usize,
+) -> Adjacency {
+    // Per chunk of MPs: the concatenated lists and each MP's list length.
+    let chunks: Vec<(Vec<u32>, Vec<u32>)> = points
+        .par_chunks(BUILD_CHUNK)
+        .map(|xs| {
+            let mut flat = Vec::with_capacity(xs.len() * 64);
+            let mut lens = Vec::with_capacity(xs.len());
+            for x in xs {
+                let d2 = tree.nearest_sq(x, k);
+                let h = d2.last().copied().unwrap_or(0.0).sqrt();
+                let before = flat.len();
+                tree.within_into(x, h * cutoff_factor, &mut flat);
+                lens.push((flat.len() - before) as u32);
+            }
+            (flat, lens)
+        })
+        .collect();
+    let total: usize = chunks.iter().map(|c| c.0.len()).sum();
+    let mut offsets = Vec::with_capacity(points.len() + 1);
+    offsets.push(0);
+    let mut nodes = Vec::with_capacity(total);
+    let mut slot_point = Vec::with_capacity(total);
+    let mut p = 0u32;
+    for (flat, lens) in chunks {
+        nodes.extend_from_slice(&flat);
+        for l in lens {
+            slot_point.extend(std::iter::repeat_n(p, l as usize));
+            offsets.push(slot_point.len());
+            p += 1;
+        }
+    }
+    Adjacency::from_csr(offsets, nodes, slot_point, node_count)
 }
 
 /// Builds the neighbour lists of all MPs from the tree (in parallel, deterministic).
@@ -221,6 +282,32 @@ mod tests {
         let n = nodes.len() as u32;
         assert!(got.contains(&(n - 3)), "0.9999 r must be inside");
         assert!(!got.contains(&(n - 1)), "1.0001 r must be outside");
+    }
+
+    /// The direct CSR build equals the list build, bitwise, for any chunking of the MPs.
+    #[test]
+    fn build_adjacency_matches_lists() {
+        let nodes: Vec<Vector<3>> = (0..3000)
+            .map(|i| {
+                let t = i as f64;
+                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
+            })
+            .collect();
+        let points: Vec<Vector<3>> = (0..5000)
+            .map(|i| {
+                let t = i as f64 + 0.5;
+                Vector::<3>::new((t * 0.29).sin(), (t * 0.53).cos(), (t * 0.17).sin()) * 0.8
+            })
+            .collect();
+        let tree = NodeTree::new(&nodes);
+        let (lists, _) = build_lists(&tree, &points, 4, 2.77);
+        let a = Adjacency::from_lists(lists, nodes.len());
+        let b = build_adjacency(&tree, &points, 4, 2.77, nodes.len());
+        assert_eq!(a.offsets, b.offsets);
+        assert_eq!(a.nodes, b.nodes);
+        assert_eq!(a.slot_point, b.slot_point);
+        assert_eq!(a.t_offsets, b.t_offsets);
+        assert_eq!(a.t_slots, b.t_slots);
     }
 
     #[test]

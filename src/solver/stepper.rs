@@ -289,8 +289,7 @@ fn shape_stage<const D: usize>(
 fn rebuild<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
     let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
-    let (lists, _) = neighbors::build_lists(tree, &s.points, k, factor);
-    s.work.adjacency = Adjacency::from_lists(lists, s.nodes.len());
+    s.work.adjacency = neighbors::build_adjacency(tree, &s.points, k, factor, s.nodes.len());
     s.work.valid = true;
     for f in &mut s.stretch {
         *f = Matrix::<D>::identity();

@@ -25,6 +25,8 @@ pub enum Command {
     /// Run a scene with no network at all (studies, benches, CI), through the same solver and
     /// recorder as the node.
     Headless(HeadlessArgs),
+    /// Run the paper's scenes and plot their time histories into docs/ (see docs/scenes.md).
+    Histories(super::histories::HistoriesArgs),
 }
 
 /// Arguments of `otm_sim headless`.
@@ -48,6 +50,9 @@ pub struct HeadlessArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Override the scene's diffusivity kappa [m^2/s] (until `-p kappa:=...` lands).
+    #[arg(long)]
+    pub kappa: Option<f64>,
 }
 
 /// Entry point.
@@ -56,5 +61,6 @@ pub fn main() -> Result<()> {
     let cli = Cli::parse_from(&args);
     match cli.command {
         Command::Headless(a) => super::headless::run(&a),
+        Command::Histories(a) => super::histories::main(&a),
     }
 }

@@ -129,6 +129,9 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         ),
     };
     let mut solver = scene.build()?;
+    if let Some(k) = args.kappa {
+        solver.set_kappa(k).context("--kappa")?;
+    }
     let mut csv = match &args.diagnostics_csv {
         Some(p) => {
             let mut w = csv::Writer::from_path(p)

@@ -221,7 +221,7 @@ pub enum AdvectionSpec {
         /// Centre of the swirl box \[m\].
         #[serde(default = "zero3")]
         center: Vec<f64>,
-        /// Half-width of the swirl box \[m\].
+        /// Side of the swirl cube \[m\] (the cube is `center +- scale / 2`).
         scale: f64,
     },
 }
@@ -560,11 +560,27 @@ impl Scene {
     }
 
     fn build_dim<const D: usize>(&self) -> Result<Solver<D>, SceneError> {
+        let container = self.container::<D>()?;
+        let mut discretisation = self.discretisation::<D>()?;
+        // solver::walls: the mesher scales its boundary nodes out by up to 1.5 % of the radius
+        // (volume-exact mesh); a ball touching the wall (hollow cylinder, bucket) gets those put
+        // on the wall. Farther out is the user's error, reported here.
+        let tolerance = 0.02 * self.file.initial.radius;
+        crate::solver::walls::fit_initial_nodes(&container, &mut discretisation.nodes, tolerance)
+            .map_err(|(i, d)| {
+            self.invalid(
+                "initial",
+                format!(
+                    "mesh node {i} lies {d:e} m outside the container (more than 2 % of \
+                         initial.radius): the initial ball must lie inside the container"
+                ),
+            )
+        })?;
         let setup = Setup {
-            discretisation: self.discretisation::<D>()?,
+            discretisation,
             density: self.file.initial.density,
             kappa: self.file.kappa,
-            container: self.container::<D>()?,
+            container,
             advection: self.advection::<D>()?,
             settings: self.settings()?,
         };

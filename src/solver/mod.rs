@@ -26,6 +26,7 @@ pub mod neighbors;
 mod report;
 mod settings;
 mod stepper;
+pub mod walls;
 
 use nalgebra::{SMatrix, SVector};
 

@@ -74,6 +74,11 @@ pub struct StepReport {
     pub nodes_projected: u64,
     /// MPs outside the container after the last step.
     pub points_outside: usize,
+    /// MPs put back on the container wall after a step (cumulative; only possible at a concave
+    /// wall or by rounding: see `solver::walls`).
+    pub points_projected: u64,
+    /// Largest distance an MP was moved back onto the wall in the last step \[m\].
+    pub max_spill: f64,
     /// Whether the discretisation under-resolves a concave wall (eqs. 47-48).
     pub under_resolved: bool,
     /// Mean neighbours per MP.

@@ -154,6 +154,8 @@ fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         advection: started.elapsed().as_secs_f64(),
         ..Default::default()
     };
+    // walls.rs: rounding of the map can leave a wall point an ulp outside; put it back.
+    super::walls::after_step(s);
     Ok(())
 }
 
@@ -452,7 +454,9 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
                 }
             })
             .fold(f64::INFINITY, f64::min);
-        let allowed = dt_diff.min(dt_disp);
+        // walls.rs: eq. 48 at a concave wall (infinite without one).
+        let dt_wall = super::walls::dt_limit(&s.container, kappa);
+        let allowed = dt_diff.min(dt_disp).min(dt_wall);
         if dt > allowed * (1.0 + 1e-12) {
             if advecting {
                 // The advected state was for the longer dt: redo it.
@@ -561,10 +565,19 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .unwrap_or(0);
         r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
         r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
-        r.under_resolved = s
-            .container
-            .min_concave_radius()
-            .is_some_and(|rc| h_min > 0.5 * rc || kappa * dt > 0.05 * rc * rc);
+        // walls.rs: eqs. 47-48 (predicted spill depth, and whether eq. 48 cut the step).
+        r.under_resolved = super::walls::under_resolved(
+            super::walls::spill_ratio(
+                &s.container,
+                &adv_points,
+                &adv_nodes,
+                &s.work.adjacency.offsets,
+                &s.work.adjacency.nodes,
+                &shape.n,
+                &shape.h,
+            ),
+            dt_wall < dt_diff.min(dt_disp) && dt >= dt_wall * (1.0 - 1e-9),
+        );
         r.stage_seconds = times;
         s.work.shape_n = shape.n;
         s.work.shape_grad = shape.grad;
@@ -573,6 +586,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         s.work.dt_diffusive = Some(dt_diff);
         s.work.dt_displacement = Some(dt_disp);
         let _ = last_reason;
+        // walls.rs: MPs that a concave wall let through go back onto it.
+        super::walls::after_step(s);
         return Ok(());
     }
 }

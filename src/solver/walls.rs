@@ -1,0 +1,298 @@
+//! Concave walls: the resolution requirements of the seed paper's eqs. (47)-(48) made
+//! quantitative, and the guarantee that no node and no material point (MP) ever leaves the
+//! container, at any kappa.
+//!
+//! # Why MPs can leave a concave container (and not a convex one)
+//!
+//! Nodes are put back on the wall by [`Container::project`] after every move (stage 6 of the
+//! step), so nodes never leave. An MP is moved by the incremental update
+//! `x_p += sum_a N_a(x_p) dx_a`; with linear reproduction `sum_a N_a x_a = x_p` (max-ent shape
+//! functions, to the Newton residual) this is `x_p' = sum_a N_a x_a'`: a **convex combination of
+//! the new node positions** (N_a >= 0, sum N_a = 1). In a convex container a convex combination
+//! of inside points is inside, so an MP outside a convex container cannot happen (beyond the
+//! rounding of the sum, ~1e-16 of the scale, and the Newton residual, ~1e-12 of the spacing).
+//! At a concave wall it can: the hull of nodes lying on the inner wall of radius R reaches into
+//! the hole.
+//!
+//! # How deep (the refined eq. 47)
+//!
+//! For nodes x_a on a circle (sphere) of radius R about c, the identity
+//! `sum_a sum_b N_a N_b |x_a - x_b|^2 / 2 = sum_a N_a |x_a - x_p|^2` gives exactly
+//!
+//! ```text
+//!   |x_p - c|^2 = sum_a N_a |x_a - c|^2 - s_p^2,        s_p^2 = sum_a N_a |x_a - x_p|^2
+//! ```
+//!
+//! (in the plane normal to the axis for the cylinders: radial components only). So an MP whose
+//! nodes have all been pressed onto the wall sits at depth `d_p = R - sqrt(R^2 - s_p^2)
+//! ~ s_p^2 / (2R)` inside the hole, where `s_p` is the spread of its own shape functions (about
+//! 0.6 h_p for gamma = 1.8, h_p the MP's support spacing). This is the paper's "Delta x << R"
+//! with the constant: the projection that puts such an MP back moves it by `d_p`, and we call the
+//! wall **resolved** when that is a small part of the MP's own spacing, `d_p <= 0.1 h_p`
+//! ([`MAX_SPILL_FRACTION`]); then moving it changes its neighbourhood and its shape functions
+//! by a small fraction and the density it carries is that of a point a tenth of a spacing away.
+//! With s_p ~ 0.6 h_p this is `h_p <~ R / 2.8`. Under-resolution is reported in
+//! [`super::StepReport::under_resolved`] (the node turns it into a WARN).
+//!
+//! # Time (eq. 48)
+//!
+//! Eq. (48), `dt << R^2 / kappa`, follows from eq. 46 and eq. 47 when the wall is resolved
+//! (`h_p < R`); it only bites when it is not. We enforce `kappa dt <= 0.01 R^2`
+//! ([`WALL_DT_FRACTION`]): the diffusion length of one step, `sqrt(2 D kappa dt) <= 0.25 R`
+//! (D = 3), is then short enough that within a step the wall is flat to `(0.25 R)^2 / (2 R)
+//! = 3 %` of R, so nodes pressed against it in one step cannot sweep round the curvature. Because
+//! [`super::Solver::advance`] substeps, a fixed tick is still reached exactly; it just takes
+//! more steps. A step cut by this limit is also reported as under-resolved.
+//!
+//! # Handling (MP projection)
+//!
+//! After every accepted step (and after a pure-advection step, where rounding of a rigid
+//! rotation can leave a wall point an ulp outside), an MP outside the container is put back at
+//! the closest point of the container, [`Container::project`]. Mass is untouched (m_p is
+//! constant, so total mass stays bitwise conserved). The volume is accounted for by keeping
+//! `v_p`: the volume is the Jacobian-transported `v_p det F_p` of the interpolated step map, which
+//! measures how the material around the MP was compressed; the projection is not part of that map
+//! (it moves the quadrature point, not the material it represents: a displacement by d_p of a
+//! point, whose gradient over the MP would be the identity in the tangential directions and a
+//! collapse of the normal one, which is not a deformation of the material but a relocation of a
+//! sample). A resolved wall keeps `d_p <= 0.1 h_p`, so the density is attached to a point at most
+//! a tenth of a spacing from where the map put it. The number of MPs moved and the largest
+//! distance are counted in the report (`points_projected`, `max_spill`).
+
+use rayon::prelude::*;
+
+use super::container::Container;
+use super::{Solver, Vector};
+
+/// Largest predicted spill depth, as a fraction of the MP's support spacing h_p, for which a
+/// concave wall counts as resolved (dimensionless). See the module doc.
+pub const MAX_SPILL_FRACTION: f64 = 0.1;
+
+/// `kappa dt <= WALL_DT_FRACTION R^2` at a concave wall of radius R (eq. 48; dimensionless).
+pub const WALL_DT_FRACTION: f64 = 0.01;
+
+/// MPs farther than this many support spacings from the concave wall cannot have all their
+/// nodes on it (the cutoff radius at gamma 1.8 and tolerance 1e-6 is 2.8 h_p): they are not
+/// checked for resolution.
+const NEAR_WALL_SPACINGS: f64 = 3.0;
+
+/// Distance from `x` to the concave part of the wall \[m\] (positive inside the domain) and the
+/// wall's radius R \[m\]. `None` for containers without a concave wall.
+fn concave_distance<const D: usize>(c: &Container<D>, x: &Vector<D>) -> Option<(f64, f64)> {
+    match c {
+        Container::SquareRing { inner_radius, .. } => {
+            Some((x[0].hypot(x[1]) - inner_radius, *inner_radius))
+        }
+        Container::Annulus {
+            center,
+            inner_radius,
+            ..
+        } => Some(((x - center).norm() - inner_radius, *inner_radius)),
+        _ => None,
+    }
+}
+
+/// The part of `d` that the concave wall's curvature acts on: the radial plane (x, y) of the
+/// cylinders, everything for the annulus.
+fn curved_part<const D: usize>(c: &Container<D>, d: &Vector<D>) -> f64 {
+    match c {
+        Container::SquareRing { .. } => d[0] * d[0] + d[1] * d[1],
+        _ => d.norm_squared(),
+    }
+}
+
+/// The time-step limit of eq. (48) \[s\]: `WALL_DT_FRACTION R^2 / kappa` for a container with a
+/// concave wall of radius R and kappa > 0; infinite otherwise.
+pub fn dt_limit<const D: usize>(container: &Container<D>, kappa: f64) -> f64 {
+    match container.min_concave_radius() {
+        Some(r) if kappa > 0.0 => WALL_DT_FRACTION * r * r / kappa,
+        _ => f64::INFINITY,
+    }
+}
+
+/// Largest predicted spill depth over the MPs near a concave wall, as a fraction of each MP's
+/// support spacing: `max_p (R - sqrt(R^2 - s_p^2)) / h_p` (module doc), 0 without a concave wall.
+///
+/// `offsets`, `slots` and `n` are the MPs' shape functions in CSR form (MP p's node indices are
+/// `slots[offsets[p]..offsets[p + 1]]` with values `n[..]`), `h` the support spacings.
+pub fn spill_ratio<const D: usize>(
+    container: &Container<D>,
+    points: &[Vector<D>],
+    nodes: &[Vector<D>],
+    offsets: &[usize],
+    slots: &[u32],
+    n: &[f64],
+    h: &[f64],
+) -> f64 {
+    if container.min_concave_radius().is_none() {
+        return 0.0;
+    }
+    (0..points.len())
+        .into_par_iter()
+        .map(|p| {
+            let x = &points[p];
+            let Some((dist, r)) = concave_distance(container, x) else {
+                return 0.0;
+            };
+            if !(h[p].is_finite() && h[p] > 0.0) || dist > NEAR_WALL_SPACINGS * h[p] {
+                return 0.0;
+            }
+            let range = offsets[p]..offsets[p + 1];
+            let s2: f64 = slots[range.clone()]
+                .iter()
+                .zip(&n[range])
+                .map(|(&a, &w)| w * curved_part(container, &(nodes[a as usize] - x)))
+                .sum();
+            // s^2 >= R^2 would mean the support wraps round the whole hole: depth R.
+            let depth = r - (r * r - s2).max(0.0).sqrt();
+            depth / h[p]
+        })
+        .reduce(|| 0.0, f64::max)
+}
+
+/// Whether a step with this spill ratio (from [`spill_ratio`]) and this `dt` against the wall
+/// limit [`dt_limit`] under-resolves the concave wall (eqs. 47-48, module doc).
+pub fn under_resolved(spill_ratio: f64, dt_was_cut_by_wall: bool) -> bool {
+    spill_ratio > MAX_SPILL_FRACTION || dt_was_cut_by_wall
+}
+
+/// Puts every MP (or node) outside the container back at the closest point of it; returns how
+/// many moved and the largest distance moved \[m\]. Positions inside are untouched (bitwise).
+/// Each point is written by one task: the result does not depend on the thread count.
+pub fn project_points<const D: usize>(
+    container: &Container<D>,
+    xs: &mut [Vector<D>],
+) -> (u64, f64) {
+    xs.par_iter_mut()
+        .map(|x| {
+            if container.contains(x) {
+                (0, 0.0)
+            } else {
+                let y = container.project(x);
+                let d = (y - *x).norm();
+                *x = y;
+                (1, d)
+            }
+        })
+        .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1.max(b.1)))
+}
+
+/// The walls stage of a step, called once the step is committed: MPs that ended outside the
+/// container go back onto it (only possible at a concave wall or by rounding, see the module
+/// doc), nodes likewise (stage 6 already projected them; this catches the rounding of a pure
+/// advection step). Counts go into the report.
+pub(super) fn after_step<const D: usize>(s: &mut Solver<D>) {
+    let (moved, far) = project_points(&s.container, &mut s.points);
+    let (nodes_moved, _) = project_points(&s.container, &mut s.nodes);
+    let r = &mut s.report;
+    r.points_projected += moved;
+    r.max_spill = far;
+    r.nodes_projected += nodes_moved;
+}
+
+/// Fits an initial node set to the container: nodes outside by at most `tolerance` \[m\] are put
+/// on the wall (the ball mesher scales its boundary nodes out by up to 1.5 % of the radius so
+/// that the simplex volumes add up to the ball's, which puts a ball that touches the wall a
+/// little through it). Returns how many moved, or the first node farther out than `tolerance`
+/// (index and distance \[m\]), which is a scene error and is left to the solver's check.
+pub fn fit_initial_nodes<const D: usize>(
+    container: &Container<D>,
+    nodes: &mut [Vector<D>],
+    tolerance: f64,
+) -> Result<usize, (usize, f64)> {
+    let mut moved = 0;
+    for (i, x) in nodes.iter_mut().enumerate() {
+        if container.contains(x) {
+            continue;
+        }
+        let y = container.project(x);
+        let d = (y - *x).norm();
+        if d > tolerance {
+            return Err((i, d));
+        }
+        *x = y;
+        moved += 1;
+    }
+    Ok(moved)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ring() -> Container<3> {
+        Container::SquareRing {
+            inner_radius: 0.25,
+            outer_radius: 0.5,
+            z_min: -0.125,
+            z_max: 0.125,
+        }
+    }
+
+    /// The depth identity of the module doc: nodes on the inner wall, the convex combination
+    /// lies at radius sqrt(R^2 - s^2), i.e. the predicted depth is the actual one.
+    #[test]
+    fn predicted_depth_is_exact_for_nodes_on_the_wall() {
+        let c = ring();
+        let r = 0.25;
+        let angles = [-0.3, -0.1, 0.05, 0.2, 0.35];
+        let nodes: Vec<Vector<3>> = angles
+            .iter()
+            .enumerate()
+            .map(|(i, a): (usize, &f64)| {
+                Vector::<3>::new(r * a.cos(), r * a.sin(), 0.01 * i as f64)
+            })
+            .collect();
+        let w = [0.1, 0.3, 0.25, 0.2, 0.15];
+        let x: Vector<3> = nodes.iter().zip(&w).map(|(x, w)| x * *w).sum();
+        let slots: Vec<u32> = (0..5).collect();
+        let h = 0.05;
+        let ratio = spill_ratio(&c, &[x], &nodes, &[0, 5], &slots, &w, &[h]);
+        let actual = r - x[0].hypot(x[1]);
+        assert!(actual > 0.0, "the convex combination is in the hole");
+        // Round-off of sums of five terms of size r.
+        assert!(
+            (ratio * h - actual).abs() < 1e-15,
+            "{} vs {actual}",
+            ratio * h
+        );
+        // And the projection puts it back, moving it by exactly that depth.
+        let mut xs = [x];
+        let (moved, far) = project_points(&c, &mut xs);
+        assert_eq!(moved, 1);
+        assert!((far - actual).abs() < 1e-15);
+        assert!(c.contains(&xs[0]));
+    }
+
+    #[test]
+    fn convex_containers_have_no_wall_limit_or_spill() {
+        let b = Container::<3>::Cylinder {
+            radius: 0.5,
+            z_min: -0.125,
+            z_max: 0.125,
+        };
+        assert_eq!(dt_limit(&b, 1.0), f64::INFINITY);
+        assert_eq!(dt_limit(&ring(), 0.0), f64::INFINITY);
+        assert!((dt_limit(&ring(), 0.01) - WALL_DT_FRACTION * 0.0625 / 0.01).abs() < 1e-15);
+        let x = Vector::<3>::new(0.1, 0.0, 0.0);
+        assert_eq!(
+            spill_ratio(&b, &[x], &[x], &[0, 1], &[0], &[1.0], &[0.1]),
+            0.0
+        );
+    }
+
+    #[test]
+    fn fitting_moves_only_near_nodes() {
+        let c = ring();
+        let mut xs = vec![
+            Vector::<3>::new(0.375, 0.0, 0.0),
+            Vector::<3>::new(0.5 + 1e-4, 0.0, 0.0),
+        ];
+        assert_eq!(fit_initial_nodes(&c, &mut xs, 1e-3), Ok(1));
+        assert!(c.contains(&xs[1]));
+        let mut far = vec![Vector::<3>::new(0.6, 0.0, 0.0)];
+        let e = fit_initial_nodes(&c, &mut far, 1e-3).unwrap_err();
+        assert_eq!(e.0, 0);
+        assert!((e.1 - 0.1).abs() < 1e-12);
+    }
+}

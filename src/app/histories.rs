@@ -103,6 +103,7 @@ struct History {
     max_spill: f64,
     under_resolved_samples: usize,
     wall_seconds: f64,
+    failure: Option<String>,
 }
 
 fn run(scene: &Scene, kappa: f64, end: f64, samples: usize) -> Result<History> {
@@ -129,8 +130,12 @@ fn run(scene: &Scene, kappa: f64, end: f64, samples: usize) -> Result<History> {
     };
     record(&s, &mut h);
     for _ in 0..samples {
-        s.advance(tick)
-            .with_context(|| format!("{} at kappa = {kappa}", sc.file.name))?;
+        // A failed step ends the run, not the command: the history so far is plotted and the
+        // failure is written into the summary.
+        if let Err(e) = s.advance(tick) {
+            h.failure = Some(e.to_string());
+            break;
+        }
         record(&s, &mut h);
     }
     h.wall_seconds = start.elapsed().as_secs_f64();
@@ -425,7 +430,14 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
             eprintln!("{} kappa = {kappa} to t = {end} s ...", f.scene);
             let h = run(&scene, kappa, end, args.samples)?;
             write_csv(&data.join(format!("{}_kappa_{kappa}.csv", f.scene)), &h)?;
-            let c = claims(f, &h, wall_radius);
+            let mut c = claims(f, &h, wall_radius);
+            if let Some(e) = &h.failure {
+                let _ = writeln!(
+                    c,
+                    "  **The run stopped at t = {:.3} s**: {e}",
+                    h.t.last().copied().unwrap_or(0.0)
+                );
+            }
             let _ = writeln!(
                 summary,
                 "{c}  ({} steps, {:.0} s wall; MPs put back on the wall: {}, largest move {:.2e} m; \

@@ -356,6 +356,14 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         dt = dt.min(1.25 * d);
     }
 
+    if advecting && !dt.is_finite() {
+        // (scenes) An open-ended first step (`step()`) with a field: the advected state needs a
+        // finite dt before the limits exist; eq. 46 on the node spacing as a first guess (the
+        // limits below then shorten it). Without this, chi_{t -> inf} is NaN and halving inf
+        // stays inf.
+        let h = spacing.iter().copied().fold(f64::INFINITY, f64::min);
+        dt = s.settings.dt_factor * h * h / s.kappa;
+    }
     let mut attempts = 0;
     let mut last_reason = String::new();
     loop {

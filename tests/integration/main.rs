@@ -1,4 +1,5 @@
 //! One integration-test binary (each binary relinks rustdds): one module per area.
 
+mod scenes;
 mod solver;
 mod support;

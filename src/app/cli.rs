@@ -25,6 +25,8 @@ pub enum Command {
     /// Run a scene with no network at all (studies, benches, CI), through the same solver and
     /// recorder as the node.
     Headless(HeadlessArgs),
+    /// Run the paper's scenes and plot their time histories into docs/ (see docs/scenes.md).
+    Histories(super::histories::HistoriesArgs),
 }
 
 /// Arguments of `otm_sim headless`.
@@ -70,5 +72,6 @@ pub fn main() -> Result<()> {
             a.overrides = crate::config::scene::overrides_for("otm_sim", &ros)?;
             super::headless::run(&a)
         }
+        Command::Histories(a) => super::histories::main(&a),
     }
 }

@@ -15,3 +15,4 @@ pub mod msgs;
 pub mod recorder;
 pub mod ros;
 pub mod solver;
+pub mod study;

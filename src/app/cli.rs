@@ -3,6 +3,7 @@
 //! ```text
 //! otm_sim [--ros-args ...]                         the ROS 2 node on the default scene
 //! otm_sim headless --scene F --until T [...]        a scene with no network at all
+//! otm_sim study [--quick] [--out docs/]             the speed/accuracy study (docs/accuracy.md)
 //! ```
 
 use std::path::PathBuf;
@@ -25,6 +26,29 @@ pub enum Command {
     /// Run a scene with no network at all (studies, benches, CI), through the same solver and
     /// recorder as the node.
     Headless(HeadlessArgs),
+    /// Measure the speed/accuracy map and the baselines (docs/accuracy.md).
+    Study(StudyArgs),
+}
+
+/// Arguments of `otm_sim study`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StudyArgs {
+    /// A tiny sweep (seconds) instead of the full one (~15 min).
+    #[arg(long)]
+    pub quick: bool,
+    /// Output directory of the CSVs, tables and plots.
+    #[arg(long, default_value = "docs")]
+    pub out: PathBuf,
+    /// Skip the FiPy baseline (no Python venv).
+    #[arg(long)]
+    pub no_fipy: bool,
+    /// Only these knobs (comma-separated: mesh,c,gamma,neighbor_tolerance,rebuild_tolerance,
+    /// scheme,preset,baselines,stability).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Threads per solver run.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Arguments of `otm_sim headless`.
@@ -56,5 +80,14 @@ pub fn main() -> Result<()> {
     let cli = Cli::parse_from(&args);
     match cli.command {
         Command::Headless(a) => super::headless::run(&a),
+        Command::Study(a) => crate::study::run(&crate::study::Options {
+            quick: a.quick,
+            out: a.out,
+            no_fipy: a.no_fipy,
+            knobs: a.only,
+            threads: a.threads,
+            root: std::env::current_dir()?,
+        })
+        .map(|_| ()),
     }
 }

@@ -1,0 +1,1133 @@
+//! `otm_sim study`: the measured speed/accuracy map of the solver's knobs, with baselines.
+//!
+//! Problem: the expanding sphere (FINDINGS): kappa = 1 m^2/s, a ball of radius R = 1 m and
+//! density 1 kg/m^3 in a spherical container of radius 7 m, measured at kappa t = 0.05 and 0.2
+//! against the closed form ([`crate::solver::exact::DiffusingBall`]) with the measures of
+//! [`crate::solver::metrics::ball_errors`].
+//!
+//! * One knob at a time around [`Settings::default`] on the medium paper mesh: mesh (the paper's
+//!   three and uniform ones), time-step factor `c`, `gamma`, neighbour tolerance, rebuild
+//!   tolerance, scheme; plus the named presets on the three paper meshes.
+//! * Per run: wall time of the stepping (mesh generation and error measurement excluded),
+//!   steps, MP-steps, density RMS / max over the peak, position RMS over `sqrt(6 kappa t)`,
+//!   second-moment growth error (information), volume ratio, the position error after a pure
+//!   rigid rotation of the ball about an axis through its centre (kappa = 0: exact to
+//!   round-off), mass drift, the smallest `det F` of the run, rejected and shortened steps.
+//! * Stability: the largest `c` without a rejected step, per scheme and gamma, with the
+//!   displacement limiter off (the raw scheme) and on (what the solver does).
+//! * Baselines ([`random_walk`], [`fipy`]): random-walk particle tracking with KDE densities,
+//!   and FiPy finite volumes (diffusion; the hollow-cylinder pure advection).
+//!
+//! Output (in `--out`, default `docs/`): `accuracy.csv`, `baselines.csv`, `stability.csv`,
+//! `advection.csv`, `study_tables.md` (the tables docs/accuracy.md quotes) and PNG plots
+//! ([`plot`]). Everything runs on one thread per solver (`--threads`), so that wall times of
+//! all methods compare as ratios on the same core.
+
+pub mod fipy;
+pub mod plot;
+pub mod random_walk;
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use crate::mesh::{self, BallMesh, PaperSize};
+use crate::solver::advection::Advection;
+use crate::solver::container::Container;
+use crate::solver::exact::DiffusingBall;
+use crate::solver::{Scheme, Settings, Setup, Solver, Vector, metrics};
+
+/// Measurement times kappa t \[s\] (kappa = 1 m^2/s).
+pub const TIMES: [f64; 2] = [0.05, 0.2];
+/// Container radius \[m\].
+pub const CONTAINER_RADIUS: f64 = 7.0;
+/// Mesh seed of every run.
+const SEED: u64 = 1;
+
+/// Options of the study command.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// A tiny sweep (seconds): coarse mesh, few knob values, no FiPy.
+    pub quick: bool,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Skip the FiPy baseline.
+    pub no_fipy: bool,
+    /// Only these knobs (empty: all).
+    pub knobs: Vec<String>,
+    /// Threads per solver (1: every method on one core).
+    pub threads: usize,
+    /// Repository root (for tools/ and target/).
+    pub root: PathBuf,
+}
+
+/// A named mesh of the study.
+#[derive(Clone, Copy, Debug)]
+pub struct MeshChoice {
+    /// Short name (coarse, medium, fine, u0.25, ...).
+    pub name: &'static str,
+    /// The mesh.
+    pub kind: BallMesh,
+}
+
+const COARSE: MeshChoice = MeshChoice {
+    name: "coarse",
+    kind: BallMesh::Paper(PaperSize::Coarse),
+};
+const MEDIUM: MeshChoice = MeshChoice {
+    name: "medium",
+    kind: BallMesh::Paper(PaperSize::Medium),
+};
+const FINE: MeshChoice = MeshChoice {
+    name: "fine",
+    kind: BallMesh::Paper(PaperSize::Fine),
+};
+
+/// One run of the sweep.
+#[derive(Clone, Debug)]
+pub struct Case {
+    /// The knob varied ("mesh", "c", "gamma", ...).
+    pub knob: String,
+    /// Its value, as text.
+    pub value: String,
+    /// The mesh.
+    pub mesh: MeshChoice,
+    /// The settings.
+    pub settings: Settings,
+}
+
+/// One CSV row of `accuracy.csv`: a run measured at one time.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    /// Knob varied.
+    pub knob: String,
+    /// Its value.
+    pub value: String,
+    /// Mesh name.
+    pub mesh: String,
+    /// Nodes.
+    pub nodes: usize,
+    /// MPs.
+    pub points: usize,
+    /// Scheme (lumped or floor=F).
+    pub scheme: String,
+    /// Time-step factor c.
+    pub dt_factor: f64,
+    /// gamma.
+    pub gamma: f64,
+    /// Neighbour tolerance.
+    pub neighbor_tolerance: f64,
+    /// Rebuild tolerance.
+    pub rebuild_tolerance: f64,
+    /// Measurement time kappa t \[s\].
+    pub t: f64,
+    /// Wall time of the stepping from t = 0 \[s\].
+    pub wall_s: f64,
+    /// Steps from t = 0.
+    pub steps: u64,
+    /// MP-steps from t = 0.
+    pub mp_steps: u64,
+    /// Density RMS / peak.
+    pub density_rms: f64,
+    /// Density max / peak.
+    pub density_max: f64,
+    /// Position RMS / sqrt(6 kappa t).
+    pub position_rms: f64,
+    /// Second-moment growth error (information only).
+    pub second_moment_error: f64,
+    /// sum v_p over its exact value.
+    pub volume_ratio: f64,
+    /// RMS position error after the rigid rotation, over R.
+    pub rotation_error: f64,
+    /// Density error after the rigid rotation (max |rho - 1|).
+    pub rotation_density_error: f64,
+    /// Mass drift (M - M0) / M0.
+    pub mass_drift: f64,
+    /// Smallest det F over all steps so far.
+    pub min_det_f: f64,
+    /// Rejected steps so far.
+    pub rejected_steps: u64,
+    /// Steps shortened by the displacement limit so far.
+    pub shortened_steps: u64,
+    /// Mean neighbours per MP at this time.
+    pub neighbors_mean: f64,
+    /// "ok" or the error.
+    pub status: String,
+}
+
+/// Column names of `accuracy.csv` (the tests check them).
+pub const ACCURACY_COLUMNS: [&str; 28] = [
+    "knob",
+    "value",
+    "mesh",
+    "nodes",
+    "points",
+    "scheme",
+    "dt_factor",
+    "gamma",
+    "neighbor_tolerance",
+    "rebuild_tolerance",
+    "t",
+    "wall_s",
+    "steps",
+    "mp_steps",
+    "density_rms",
+    "density_max",
+    "position_rms",
+    "second_moment_error",
+    "volume_ratio",
+    "rotation_error",
+    "rotation_density_error",
+    "mass_drift",
+    "min_det_f",
+    "rejected_steps",
+    "shortened_steps",
+    "neighbors_mean",
+    "status",
+    "",
+];
+
+fn scheme_name(s: &Scheme) -> String {
+    match s {
+        Scheme::Lumped => "lumped".into(),
+        Scheme::LumpedFloor { floor } => format!("floor={floor}"),
+    }
+}
+
+fn build(mesh: &MeshChoice) -> Result<crate::solver::Discretisation<3>> {
+    mesh::ball::<3>(Vector::<3>::zeros(), 1.0, &mesh.kind, SEED)
+        .with_context(|| format!("meshing {}", mesh.name))
+}
+
+fn sphere_solver(
+    disc: crate::solver::Discretisation<3>,
+    settings: &Settings,
+) -> Result<Solver<3>, crate::solver::SolverError> {
+    Solver::new(Setup {
+        discretisation: disc,
+        density: 1.0,
+        kappa: 1.0,
+        container: Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius: CONTAINER_RADIUS,
+        },
+        advection: Advection::None,
+        settings: settings.clone(),
+    })
+}
+
+/// Position error (RMS over MPs, / R) and density error (max |rho - 1|) after rotating the
+/// ball rigidly by 2 rad about a tilted axis through its centre in 8 advances (kappa = 0).
+pub fn rotation_error(
+    disc: &crate::solver::Discretisation<3>,
+    settings: &Settings,
+) -> Result<(f64, f64)> {
+    let axis = Vector::<3>::new(1.0, 2.0, 3.0).normalize();
+    let omega = 4.0;
+    let mut s = Solver::new(Setup {
+        discretisation: disc.clone(),
+        density: 1.0,
+        kappa: 0.0,
+        container: Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius: CONTAINER_RADIUS,
+        },
+        advection: Advection::Rigid {
+            angular_velocity: (axis * omega).into(),
+            center: Vector::<3>::zeros(),
+            velocity: Vector::<3>::zeros(),
+        },
+        settings: settings.clone(),
+    })?;
+    let t = 0.5;
+    for _ in 0..8 {
+        s.advance(t / 8.0)?;
+    }
+    let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), omega * t);
+    let n = disc.points.len() as f64;
+    let pos = (disc
+        .points
+        .iter()
+        .zip(s.points())
+        .map(|(x0, x)| (x - rot * x0).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let rho = s
+        .densities()
+        .iter()
+        .map(|r| (r - 1.0).abs())
+        .fold(0.0, f64::max);
+    Ok((pos, rho))
+}
+
+/// Runs one case to every time in `times`; a failed run gives rows with status = the error.
+pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
+    let disc = build(&case.mesh)?;
+    let (nodes, points) = (disc.nodes.len(), disc.points.len());
+    let (rot, rot_rho) = rotation_error(&disc, &case.settings)?;
+    let initial = disc.points.clone();
+    let exact = DiffusingBall::<3>::new(Vector::<3>::zeros(), 1.0, 1.0, 1.0)?;
+    let mut s = sphere_solver(disc, &case.settings)?;
+    let mut rows = Vec::new();
+    let mut wall = 0.0;
+    let mut mp_steps: u64 = 0;
+    let mut min_det = f64::INFINITY;
+    let mut failed: Option<String> = None;
+    for &t in times {
+        if failed.is_none() {
+            let start = Instant::now();
+            while s.time() < t {
+                match s.step_until(t) {
+                    Ok(r) => {
+                        min_det = min_det.min(r.min_det_f);
+                        mp_steps += r.point_count as u64;
+                    }
+                    Err(e) => {
+                        failed = Some(e.to_string());
+                        break;
+                    }
+                }
+            }
+            wall += start.elapsed().as_secs_f64();
+        }
+        let r = s.report();
+        let e = if failed.is_none() {
+            metrics::ball_errors(&exact, t, &initial, s.points(), s.masses(), s.volumes())
+        } else {
+            metrics::BallErrors {
+                density_rms: f64::NAN,
+                density_max: f64::NAN,
+                position_rms: f64::NAN,
+                volume_ratio: f64::NAN,
+                second_moment_error: f64::NAN,
+            }
+        };
+        let st = &case.settings;
+        rows.push(Row {
+            knob: case.knob.clone(),
+            value: case.value.clone(),
+            mesh: case.mesh.name.into(),
+            nodes,
+            points,
+            scheme: scheme_name(&st.scheme),
+            dt_factor: st.dt_factor,
+            gamma: st.gamma,
+            neighbor_tolerance: st.neighbor_tolerance,
+            rebuild_tolerance: st.rebuild_tolerance,
+            t,
+            wall_s: wall,
+            steps: r.step,
+            mp_steps,
+            density_rms: e.density_rms,
+            density_max: e.density_max,
+            position_rms: e.position_rms,
+            second_moment_error: e.second_moment_error,
+            volume_ratio: e.volume_ratio,
+            rotation_error: rot,
+            rotation_density_error: rot_rho,
+            mass_drift: r.mass_drift,
+            min_det_f: min_det,
+            rejected_steps: r.rejected_steps,
+            shortened_steps: r.shortened_steps,
+            neighbors_mean: r.neighbors_mean,
+            status: failed.clone().unwrap_or_else(|| "ok".into()),
+        });
+    }
+    Ok(rows)
+}
+
+/// The sweep: one knob at a time around the defaults (medium mesh), and the presets.
+pub fn cases(quick: bool, threads: usize) -> Vec<Case> {
+    let base = Settings {
+        threads,
+        ..Settings::default()
+    };
+    let mut v = Vec::new();
+    let mut push = |knob: &str, value: String, mesh: MeshChoice, settings: Settings| {
+        v.push(Case {
+            knob: knob.into(),
+            value,
+            mesh,
+            settings,
+        })
+    };
+    if quick {
+        for c in [0.25, 1.0] {
+            push(
+                "c",
+                format!("{c}"),
+                COARSE,
+                Settings {
+                    dt_factor: c,
+                    ..base.clone()
+                },
+            );
+        }
+        push(
+            "scheme",
+            "floor=0.1".into(),
+            COARSE,
+            Settings {
+                scheme: Scheme::LumpedFloor { floor: 0.1 },
+                ..base.clone()
+            },
+        );
+        return v;
+    }
+    let meshes = [
+        COARSE,
+        MEDIUM,
+        FINE,
+        MeshChoice {
+            name: "u0.25",
+            kind: BallMesh::Uniform { spacing: 0.25 },
+        },
+        MeshChoice {
+            name: "u0.18",
+            kind: BallMesh::Uniform { spacing: 0.18 },
+        },
+        MeshChoice {
+            name: "u0.14",
+            kind: BallMesh::Uniform { spacing: 0.14 },
+        },
+        MeshChoice {
+            name: "u0.11",
+            kind: BallMesh::Uniform { spacing: 0.11 },
+        },
+    ];
+    for m in meshes {
+        push("mesh", m.name.into(), m, base.clone());
+    }
+    for c in [0.05, 0.1, 0.25, 0.5, 1.0, 2.0] {
+        push(
+            "c",
+            format!("{c}"),
+            MEDIUM,
+            Settings {
+                dt_factor: c,
+                ..base.clone()
+            },
+        );
+    }
+    for md in [0.125, 0.25, 0.5, 1.0, 2.0] {
+        push(
+            "max_displacement",
+            format!("{md}"),
+            MEDIUM,
+            Settings {
+                max_displacement: md,
+                ..base.clone()
+            },
+        );
+    }
+    for g in [0.8, 1.2, 1.8, 2.5, 4.0] {
+        push(
+            "gamma",
+            format!("{g}"),
+            MEDIUM,
+            Settings {
+                gamma: g,
+                ..base.clone()
+            },
+        );
+    }
+    for tol in [1e-3, 1e-4, 1e-6, 1e-8, 1e-10] {
+        push(
+            "neighbor_tolerance",
+            format!("{tol:e}"),
+            MEDIUM,
+            Settings {
+                neighbor_tolerance: tol,
+                ..base.clone()
+            },
+        );
+    }
+    for rb in [0.0, 0.02, 0.05, 0.2, 0.5] {
+        push(
+            "rebuild_tolerance",
+            format!("{rb}"),
+            MEDIUM,
+            Settings {
+                rebuild_tolerance: rb,
+                ..base.clone()
+            },
+        );
+    }
+    for (name, sch) in [
+        ("lumped", Scheme::Lumped),
+        ("floor=0.03", Scheme::LumpedFloor { floor: 0.03 }),
+        ("floor=0.1", Scheme::LumpedFloor { floor: 0.1 }),
+        ("floor=0.3", Scheme::LumpedFloor { floor: 0.3 }),
+        ("floor=1", Scheme::LumpedFloor { floor: 1.0 }),
+    ] {
+        push(
+            "scheme",
+            name.into(),
+            MEDIUM,
+            Settings {
+                scheme: sch,
+                ..base.clone()
+            },
+        );
+    }
+    for m in [COARSE, MEDIUM, FINE] {
+        for p in crate::solver::PRESETS {
+            if let Some(s) = Settings::preset(p) {
+                push("preset", p.into(), m, Settings { threads, ..s });
+            }
+        }
+    }
+    v
+}
+
+/// Indices of the rows on the Pareto front of (wall, error): no other row is both faster and
+/// more accurate. NaN errors are never on it.
+pub fn pareto(points: &[(f64, f64)]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].0.is_finite() && points[i].1.is_finite())
+        .collect();
+    idx.sort_by(|&a, &b| points[a].0.total_cmp(&points[b].0));
+    let mut best = f64::INFINITY;
+    let mut front = Vec::new();
+    for i in idx {
+        if points[i].1 < best {
+            best = points[i].1;
+            front.push(i);
+        }
+    }
+    front
+}
+
+/// Log-log interpolation of `y(x)` on a curve sorted by x; beyond the ends the end segment's
+/// slope extrapolates. Returns (value, extrapolated).
+pub fn loglog_interp(curve: &[(f64, f64)], x: f64) -> Option<(f64, bool)> {
+    let mut c: Vec<(f64, f64)> = curve
+        .iter()
+        .copied()
+        .filter(|(a, b)| a.is_finite() && b.is_finite() && *a > 0.0 && *b > 0.0)
+        .collect();
+    c.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if c.len() < 2 {
+        return None;
+    }
+    let k = c
+        .windows(2)
+        .position(|w| x <= w[1].0)
+        .unwrap_or(c.len() - 2);
+    let (a, b) = (c[k], c[k + 1]);
+    let s = (b.1.ln() - a.1.ln()) / (b.0.ln() - a.0.ln());
+    let y = (a.1.ln() + s * (x.ln() - a.0.ln())).exp();
+    Some((y, x < c[0].0 || x > c[c.len() - 1].0))
+}
+
+/// Inverse of [`loglog_interp`] for a curve decreasing in y: the x where y(x) = target.
+pub fn loglog_solve(curve: &[(f64, f64)], target: f64) -> Option<(f64, bool)> {
+    let swapped: Vec<(f64, f64)> = curve.iter().map(|&(a, b)| (b, a)).collect();
+    loglog_interp(&swapped, target)
+}
+
+/// One row of `baselines.csv`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BaselineRow {
+    /// Method (random_walk_silverman, random_walk_oracle, fipy_sphere1d, fipy_sphere3d).
+    pub method: String,
+    /// Resolution: particles, or cells.
+    pub size: usize,
+    /// Steps to the last time.
+    pub steps: usize,
+    /// Bandwidth \[m\] (KDE) or cell size \[m\] (FV).
+    pub length: f64,
+    /// Time kappa t \[s\].
+    pub t: f64,
+    /// Wall time from t = 0 \[s\].
+    pub wall_s: f64,
+    /// Density RMS / peak (mass-weighted).
+    pub density_rms: f64,
+    /// Density max / peak.
+    pub density_max: f64,
+}
+
+/// Random-walk baseline: for each particle count, one row per time and bandwidth rule.
+pub fn random_walk_rows(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
+    let exact = DiffusingBall::<3>::new(Vector::<3>::zeros(), 1.0, 1.0, 1.0).expect("valid");
+    let dt = 0.01;
+    let mut rows = Vec::new();
+    for &n in sizes {
+        let mut rw =
+            random_walk::RandomWalk::<3>::uniform_ball(n, 1.0, 1.0, 1.0, CONTAINER_RADIUS, 7);
+        let mut wall_walk = 0.0;
+        for &t in times {
+            let start = Instant::now();
+            rw.advance_to(t, dt);
+            wall_walk += start.elapsed().as_secs_f64();
+            let steps = (t / dt).ceil() as usize;
+            let peak = exact.density(0.0, t);
+            let score = |rho: &[f64]| -> (f64, f64) {
+                let mut s2 = 0.0;
+                let mut mx: f64 = 0.0;
+                for (x, r) in rw.positions.iter().zip(rho) {
+                    let e = (r - exact.density(x.norm(), t)).abs();
+                    s2 += e * e;
+                    mx = mx.max(e);
+                }
+                ((s2 / n as f64).sqrt() / peak, mx / peak)
+            };
+            let h0 = random_walk::silverman_bandwidth(&rw.positions);
+            let start = Instant::now();
+            let rho = random_walk::kde_at_particles(&rw.positions, rw.mass, h0);
+            let kde_wall = start.elapsed().as_secs_f64();
+            let (rms, mx) = score(&rho);
+            rows.push(BaselineRow {
+                method: "random_walk_silverman".into(),
+                size: n,
+                steps,
+                length: h0,
+                t,
+                wall_s: wall_walk + kde_wall,
+                density_rms: rms,
+                density_max: mx,
+            });
+            // Oracle: the best of a few multiples of Silverman's bandwidth (in hindsight).
+            let mut best = (f64::INFINITY, f64::NAN, f64::NAN, f64::NAN);
+            for f in [0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0, 1.2] {
+                let start = Instant::now();
+                let rho = random_walk::kde_at_particles(&rw.positions, rw.mass, h0 * f);
+                let w = start.elapsed().as_secs_f64();
+                let (rms, mx) = score(&rho);
+                if rms < best.0 {
+                    best = (rms, mx, h0 * f, w);
+                }
+            }
+            rows.push(BaselineRow {
+                method: "random_walk_oracle".into(),
+                size: n,
+                steps,
+                length: best.2,
+                t,
+                wall_s: wall_walk + best.3,
+                density_rms: best.0,
+                density_max: best.1,
+            });
+        }
+    }
+    rows
+}
+
+/// Stability of large time steps: one row per scheme, gamma, c and limiter setting.
+#[derive(Clone, Debug, Serialize)]
+pub struct StabilityRow {
+    /// Scheme.
+    pub scheme: String,
+    /// gamma.
+    pub gamma: f64,
+    /// Time-step factor c.
+    pub dt_factor: f64,
+    /// Displacement limiter: on (max_displacement 0.5) or off.
+    pub limiter: String,
+    /// ok or the error.
+    pub status: String,
+    /// Steps to t.
+    pub steps: u64,
+    /// Rejected steps (an MP would have inverted).
+    pub rejected_steps: u64,
+    /// Steps shortened by the displacement limit.
+    pub shortened_steps: u64,
+    /// Smallest det F.
+    pub min_det_f: f64,
+    /// Density RMS / peak at t.
+    pub density_rms: f64,
+    /// Position RMS / diffusion length at t.
+    pub position_rms: f64,
+    /// Time \[s\].
+    pub t: f64,
+    /// Wall time \[s\].
+    pub wall_s: f64,
+}
+
+/// The stability sweep on the medium mesh to kappa t = `t`.
+pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<StabilityRow>> {
+    let mesh = if quick { COARSE } else { MEDIUM };
+    let disc0 = build(&mesh)?;
+    let exact = DiffusingBall::<3>::new(Vector::<3>::zeros(), 1.0, 1.0, 1.0)?;
+    let schemes: &[Scheme] = if quick {
+        &[Scheme::Lumped]
+    } else {
+        &[Scheme::Lumped, Scheme::LumpedFloor { floor: 0.1 }]
+    };
+    let gammas: &[f64] = if quick { &[1.8] } else { &[1.2, 1.8, 2.5] };
+    let cs: &[f64] = if quick {
+        &[1.0, 8.0]
+    } else {
+        &[0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0]
+    };
+    let mut rows = Vec::new();
+    for sch in schemes {
+        for &g in gammas {
+            for &c in cs {
+                for (lim, md) in [("off", 1e12), ("on", Settings::default().max_displacement)] {
+                    let settings = Settings {
+                        scheme: *sch,
+                        gamma: g,
+                        dt_factor: c,
+                        max_displacement: md,
+                        threads,
+                        ..Settings::default()
+                    };
+                    let mut s = sphere_solver(disc0.clone(), &settings)?;
+                    let start = Instant::now();
+                    let mut min_det = f64::INFINITY;
+                    let mut status = "ok".to_string();
+                    while s.time() < t {
+                        match s.step_until(t) {
+                            Ok(r) => min_det = min_det.min(r.min_det_f),
+                            Err(e) => {
+                                status = e.to_string();
+                                break;
+                            }
+                        }
+                    }
+                    let wall = start.elapsed().as_secs_f64();
+                    let e = metrics::ball_errors(
+                        &exact,
+                        s.time().max(1e-300),
+                        &disc0.points,
+                        s.points(),
+                        s.masses(),
+                        s.volumes(),
+                    );
+                    let r = s.report();
+                    rows.push(StabilityRow {
+                        scheme: scheme_name(sch),
+                        gamma: g,
+                        dt_factor: c,
+                        limiter: lim.into(),
+                        status,
+                        steps: r.step,
+                        rejected_steps: r.rejected_steps,
+                        shortened_steps: r.shortened_steps,
+                        min_det_f: min_det,
+                        density_rms: e.density_rms,
+                        position_rms: e.position_rms,
+                        t: s.time(),
+                        wall_s: wall,
+                    });
+                }
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// One row of `advection.csv`: the hollow-cylinder pure advection after one revolution.
+#[derive(Clone, Debug, Serialize)]
+pub struct AdvectionRow {
+    /// Method (otm, fipy_upwind, fipy_vanleer).
+    pub method: String,
+    /// MPs, or cells per axis.
+    pub size: usize,
+    /// Wall time \[s\].
+    pub wall_s: f64,
+    /// Largest density over the initial peak.
+    pub peak: f64,
+    /// Mass-weighted RMS density error over the peak.
+    pub density_rms: f64,
+    /// RMS position error over the blob radius (OTM only; NaN for FV).
+    pub position_rms: f64,
+    /// Mass drift.
+    pub mass_drift: f64,
+}
+
+/// Our side of the hollow-cylinder advection: a disc of radius 0.125 m at radius 0.375 m in the
+/// annulus 0.25-0.5 m, rigid rotation omega = 4 rad/s, kappa = 0, one revolution in `steps`.
+pub fn otm_ring(mesh: BallMesh, steps: usize, threads: usize) -> Result<AdvectionRow> {
+    let c0 = Vector::<2>::new(0.375, 0.0);
+    // The volume scaling (module doc of `mesh`) puts boundary nodes slightly beyond the radius;
+    // shrink the disc so that they stay inside the ring's walls at 0.25 and 0.5 m.
+    let trial = mesh::ball::<2>(c0, 0.125, &mesh, SEED)?;
+    let rmax = trial
+        .nodes
+        .iter()
+        .map(|x| (x - c0).norm())
+        .fold(0.0, f64::max);
+    let disc = mesh::ball::<2>(c0, 0.125 * 0.125 / rmax * (1.0 - 1e-9), &mesh, SEED)?;
+    let initial = disc.points.clone();
+    let n = disc.points.len();
+    let omega = 4.0;
+    let mut s = Solver::new(Setup {
+        discretisation: disc,
+        density: 1.0,
+        kappa: 0.0,
+        container: Container::Annulus {
+            center: Vector::<2>::zeros(),
+            inner_radius: 0.25,
+            outer_radius: 0.5,
+        },
+        advection: Advection::Rigid {
+            angular_velocity: [0.0, 0.0, omega],
+            center: Vector::<2>::zeros(),
+            velocity: Vector::<2>::zeros(),
+        },
+        settings: Settings {
+            threads,
+            ..Settings::default()
+        },
+    })?;
+    let period = 2.0 * std::f64::consts::PI / omega;
+    let start = Instant::now();
+    for _ in 0..steps {
+        s.advance(period / steps as f64)?;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let rho = s.densities();
+    let m = s.masses();
+    let total: f64 = m.iter().sum();
+    let rms = (rho
+        .iter()
+        .zip(m)
+        .map(|(r, m)| m * (r - 1.0).powi(2))
+        .sum::<f64>()
+        / total)
+        .sqrt();
+    let pos = (initial
+        .iter()
+        .zip(s.points())
+        .map(|(a, b)| (a - b).norm_squared())
+        .sum::<f64>()
+        / n as f64)
+        .sqrt()
+        / 0.125;
+    Ok(AdvectionRow {
+        method: "otm".into(),
+        size: n,
+        wall_s: wall,
+        peak: rho.iter().copied().fold(0.0, f64::max),
+        density_rms: rms,
+        position_rms: pos,
+        mass_drift: s.report().mass_drift,
+    })
+}
+
+fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    for r in rows {
+        w.serialize(r)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Everything the study measured.
+#[derive(Clone, Debug, Default)]
+pub struct Results {
+    /// accuracy.csv rows.
+    pub accuracy: Vec<Row>,
+    /// baselines.csv rows.
+    pub baselines: Vec<BaselineRow>,
+    /// stability.csv rows.
+    pub stability: Vec<StabilityRow>,
+    /// advection.csv rows.
+    pub advection: Vec<AdvectionRow>,
+}
+
+/// Runs the study and writes its outputs into `opts.out`.
+pub fn run(opts: &Options) -> Result<Results> {
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let wanted = |k: &str| opts.knobs.is_empty() || opts.knobs.iter().any(|w| w == k);
+    let mut res = Results::default();
+    let all = cases(opts.quick, opts.threads);
+    let total = all.iter().filter(|c| wanted(&c.knob)).count();
+    for (i, case) in all.iter().filter(|c| wanted(&c.knob)).enumerate() {
+        let start = Instant::now();
+        let rows = run_case(case, &TIMES)?;
+        let last = rows
+            .last()
+            .map(|r| (r.density_rms, r.position_rms))
+            .unwrap_or_default();
+        eprintln!(
+            "[{}/{}] {}={} on {}: rms {:.4} pos {:.4} ({:.1} s)",
+            i + 1,
+            total,
+            case.knob,
+            case.value,
+            case.mesh.name,
+            last.0,
+            last.1,
+            start.elapsed().as_secs_f64()
+        );
+        res.accuracy.extend(rows);
+    }
+    write_csv(&opts.out.join("accuracy.csv"), &res.accuracy)?;
+
+    if wanted("baselines") {
+        let sizes: Vec<usize> = if opts.quick {
+            vec![600]
+        } else {
+            vec![600, 1250, 5000, 10000, 20000, 50000, 100000]
+        };
+        eprintln!("random walk: {sizes:?} particles");
+        res.baselines = random_walk_rows(&sizes, &TIMES);
+        if !opts.no_fipy {
+            let py = fipy::ensure_venv(&opts.root)?;
+            let mut f = fipy::sphere_rows(&py, &opts.root, opts.quick)?;
+            res.baselines.append(&mut f);
+            res.advection = fipy::ring_rows(&py, &opts.root, opts.quick)?;
+        }
+        let ring_mesh = if opts.quick { 0.02 } else { 0.005 };
+        for (mesh, steps) in [(BallMesh::Uniform { spacing: ring_mesh }, 100)] {
+            res.advection.push(otm_ring(mesh, steps, opts.threads)?);
+        }
+        write_csv(&opts.out.join("baselines.csv"), &res.baselines)?;
+        write_csv(&opts.out.join("advection.csv"), &res.advection)?;
+    }
+    if wanted("stability") {
+        eprintln!("stability sweep");
+        res.stability = stability_rows(opts.quick, opts.threads, 0.2)?;
+        write_csv(&opts.out.join("stability.csv"), &res.stability)?;
+    }
+    let md = tables(&res);
+    std::fs::write(opts.out.join("study_tables.md"), md)?;
+    plot::all(&res, &opts.out)?;
+    Ok(res)
+}
+
+fn fmt_g(x: f64) -> String {
+    if !x.is_finite() {
+        "-".into()
+    } else if x != 0.0 && (x.abs() < 1e-3 || x.abs() >= 1e4) {
+        format!("{x:.1e}")
+    } else {
+        format!("{x:.3}")
+    }
+}
+
+/// The markdown tables of `study_tables.md`.
+pub fn tables(res: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Study tables (generated by `otm_sim study`; do not edit)\n\nExpanding sphere, kappa = 1, R = 1, container radius 7. Errors: density RMS / max over the peak, position RMS over sqrt(6 kappa t), I2 = second-moment growth error (information), rot = RMS position error after a 2 rad rigid rotation / R. Wall: stepping only, one thread.\n"
+    );
+    for &t in &TIMES {
+        let _ = writeln!(s, "## Accuracy vs cost at kappa t = {t}\n");
+        let _ = writeln!(
+            s,
+            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for r in res.accuracy.iter().filter(|r| r.t == t) {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
+                r.knob,
+                r.value,
+                r.mesh,
+                r.nodes,
+                r.points,
+                r.steps,
+                r.mp_steps as f64,
+                fmt_g(r.wall_s),
+                fmt_g(r.density_rms),
+                fmt_g(r.density_max),
+                fmt_g(r.position_rms),
+                r.second_moment_error,
+                fmt_g(r.volume_ratio),
+                r.rotation_error,
+                fmt_g(r.min_det_f),
+                r.rejected_steps,
+                r.shortened_steps,
+                if r.status == "ok" { "ok" } else { "FAILED" }
+            );
+        }
+        let _ = writeln!(s);
+        // Pareto front of density and position.
+        let rows: Vec<&Row> = res.accuracy.iter().filter(|r| r.t == t).collect();
+        for (name, f) in [
+            ("density rms", (|r: &Row| r.density_rms) as fn(&Row) -> f64),
+            ("position rms", |r: &Row| r.position_rms),
+        ] {
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall_s, f(r))).collect();
+            let front = pareto(&pts);
+            let list: Vec<String> = front
+                .iter()
+                .map(|&i| {
+                    format!(
+                        "{}={} on {} ({} s, {})",
+                        rows[i].knob,
+                        rows[i].value,
+                        rows[i].mesh,
+                        fmt_g(rows[i].wall_s),
+                        fmt_g(f(rows[i]))
+                    )
+                })
+                .collect();
+            let _ = writeln!(s, "Pareto front ({name}, t = {t}): {}\n", list.join("; "));
+        }
+    }
+    if !res.baselines.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Baselines (same machine, one thread)\n\n| method | size | steps | h | t | wall s | rho rms | rho max |\n|---|---|---|---|---|---|---|---|"
+        );
+        for b in &res.baselines {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                b.method,
+                b.size,
+                b.steps,
+                fmt_g(b.length),
+                b.t,
+                fmt_g(b.wall_s),
+                fmt_g(b.density_rms),
+                fmt_g(b.density_max)
+            );
+        }
+        let _ = writeln!(s);
+        let _ = writeln!(
+            s,
+            "## Ratios against the baselines (density RMS)\n\nFor each OTM run on the density Pareto front and each paper mesh at default settings: the baseline's error at the same wall time (log-log interpolation over its sizes; `*` = extrapolated) over ours, and the baseline's wall time to reach our error over ours.\n\n| t | OTM run | wall s | rho rms | baseline | its rms at equal wall | ratio | its wall at equal rms | ratio |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        for &t in &TIMES {
+            let rows: Vec<&Row> = res
+                .accuracy
+                .iter()
+                .filter(|r| r.t == t && r.status == "ok")
+                .collect();
+            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall_s, r.density_rms)).collect();
+            let mut chosen = pareto(&pts);
+            for (i, r) in rows.iter().enumerate() {
+                if r.knob == "mesh"
+                    && ["coarse", "medium", "fine"].contains(&r.mesh.as_str())
+                    && !chosen.contains(&i)
+                {
+                    chosen.push(i);
+                }
+            }
+            let methods: Vec<String> = {
+                let mut m: Vec<String> = res.baselines.iter().map(|b| b.method.clone()).collect();
+                m.dedup();
+                m.sort();
+                m.dedup();
+                m
+            };
+            for &i in &chosen {
+                let r = rows[i];
+                for m in &methods {
+                    let curve: Vec<(f64, f64)> = res
+                        .baselines
+                        .iter()
+                        .filter(|b| &b.method == m && b.t == t)
+                        .map(|b| (b.wall_s, b.density_rms))
+                        .collect();
+                    let at = loglog_interp(&curve, r.wall_s);
+                    let need = loglog_solve(&curve, r.density_rms);
+                    let star = |o: Option<(f64, bool)>| match o {
+                        Some((v, e)) => format!("{}{}", fmt_g(v), if e { "*" } else { "" }),
+                        None => "-".into(),
+                    };
+                    let _ = writeln!(
+                        s,
+                        "| {t} | {}={} on {} | {} | {} | {m} | {} | {} | {} | {} |",
+                        r.knob,
+                        r.value,
+                        r.mesh,
+                        fmt_g(r.wall_s),
+                        fmt_g(r.density_rms),
+                        star(at),
+                        at.map(|v| fmt_g(v.0 / r.density_rms)).unwrap_or("-".into()),
+                        star(need),
+                        need.map(|v| fmt_g(v.0 / r.wall_s)).unwrap_or("-".into()),
+                    );
+                }
+            }
+        }
+        let _ = writeln!(s);
+    }
+    if !res.advection.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Hollow-cylinder pure advection, one revolution\n\n| method | size | wall s | peak / initial | rho rms | pos / r_blob | mass drift |\n|---|---|---|---|---|---|---|"
+        );
+        for a in &res.advection {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.1e} | {:.1e} | {:.1e} |",
+                a.method,
+                a.size,
+                fmt_g(a.wall_s),
+                fmt_g(a.peak),
+                a.density_rms,
+                a.position_rms,
+                a.mass_drift
+            );
+        }
+        let _ = writeln!(s);
+    }
+    if !res.stability.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Stability (medium mesh, to kappa t = 0.2)\n\nLimiter off: max_displacement = 1e12 (eq. 46 alone); on: the default 0.5.\n\n| scheme | gamma | c | limiter | status | steps | rejected | shortened | min det F | rho rms | pos |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for r in &res.stability {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                r.scheme,
+                r.gamma,
+                r.dt_factor,
+                r.limiter,
+                if r.status == "ok" {
+                    "ok".to_string()
+                } else {
+                    format!("failed at t = {:.3}", r.t)
+                },
+                r.steps,
+                r.rejected_steps,
+                r.shortened_steps,
+                fmt_g(r.min_det_f),
+                fmt_g(r.density_rms),
+                fmt_g(r.position_rms)
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nLargest c with no rejected step (of the c values tried), limiter off / on:\n\n| scheme | gamma | limiter off | limiter on |\n|---|---|---|---|"
+        );
+        let mut keys: Vec<(String, f64)> = res
+            .stability
+            .iter()
+            .map(|r| (r.scheme.clone(), r.gamma))
+            .collect();
+        keys.dedup();
+        for (sch, g) in keys {
+            let largest = |lim: &str| {
+                let mut best: Option<f64> = None;
+                for r in res
+                    .stability
+                    .iter()
+                    .filter(|r| r.scheme == sch && r.gamma == g && r.limiter == lim)
+                {
+                    if r.status == "ok" && r.rejected_steps == 0 && r.min_det_f > 0.0 {
+                        best = Some(r.dt_factor);
+                    } else {
+                        break;
+                    }
+                }
+                best.map(fmt_g).unwrap_or("< smallest".into())
+            };
+            let _ = writeln!(
+                s,
+                "| {sch} | {g} | {} | {} |",
+                largest("off"),
+                largest("on")
+            );
+        }
+        let _ = writeln!(s);
+    }
+    s
+}

@@ -1,0 +1,138 @@
+#!/usr/bin/env python3
+"""Finite-volume baselines of `otm_sim study`, solved with FiPy (pinned in
+tools/requirements-study.txt, installed by the study command into target/pyenv-study).
+
+Cases (kappa = 1, ball R = 1, density 1; all lengths in m, times in s):
+
+  sphere1d N STEPS T1,T2..  the diffusing ball on FiPy's 1-D spherical grid r in [0, 7]
+                            (the container radius; no-flux wall), N cells, implicit Euler with
+                            STEPS equal steps to the last time. The cell holding r = R gets its
+                            volume fraction of the ball (cell average of the indicator).
+  sphere3d N STEPS T1,T2..  the same on a 3-D Cartesian grid [-4, 4]^3, N cells per axis
+                            (no-flux box walls: at t = 0.2 the exact density at r = 3 is 1e-5
+                            of the peak), initial indicator averaged on 4^3 sub-points per cell.
+  ring N SCHEME             the hollow-cylinder pure advection in 2-D: a disc of radius 0.125
+                            at radius 0.375 (ring 0.25-0.5) rotated by omega = 4 rad/s for one
+                            revolution on a Cartesian grid [-0.5, 0.5]^2, N cells per axis,
+                            SCHEME = upwind | vanleer, Courant number 0.5 on the ring's outer
+                            radius (|u| = 2 m/s), implicit Euler.
+
+Output: for the diffusion cases, one CSV on stdout with columns t,wall_s,x,y,z,rho,vol (x = r
+for sphere1d; cell centres, densities and volumes) for the Rust side to score against its exact
+solution; for `ring` one line `wall_s,peak,rms,mass_drift` (peak = max density / initial peak,
+rms = mass-weighted RMS of |rho - rho_exact| over the peak, rho_exact = the initial cell-averaged
+indicator, which one revolution maps onto itself).
+Wall times cover term assembly and the solves, not interpreter start-up or mesh generation.
+"""
+import sys
+import time
+
+import numpy as np
+import fipy as fp
+
+
+def indicator_average(centers, h, radius, centre, sub=4):
+    """Cell average of the indicator of |x - centre| < radius on cubic cells of side h."""
+    dim = centers.shape[0]
+    offs = (np.arange(sub) + 0.5) / sub - 0.5
+    grids = np.meshgrid(*([offs] * dim), indexing="ij")
+    frac = np.zeros(centers.shape[1])
+    for k in range(sub**dim):
+        d2 = np.zeros(centers.shape[1])
+        for a in range(dim):
+            d2 += (centers[a] + grids[a].flat[k] * h - centre[a]) ** 2
+        frac += d2 < radius**2
+    return frac / sub**dim
+
+
+def sphere1d(n, steps, times):
+    mesh = fp.SphericalGrid1D(nx=n, Lx=7.0)
+    r = np.asarray(mesh.cellCenters[0])
+    dr = 7.0 / n
+    lo, hi = r - dr / 2, r + dr / 2
+    # volume fraction of each shell inside r = 1
+    frac = np.clip((np.minimum(hi, 1.0) ** 3 - lo**3) / (hi**3 - lo**3), 0.0, 1.0)
+    phi = fp.CellVariable(mesh=mesh, value=frac)
+    vol = np.asarray(mesh.cellVolumes)
+    return run_diffusion(mesh, phi, steps, times, lambda: (r, 0 * r, 0 * r), vol)
+
+
+def sphere3d(n, steps, times):
+    L = 8.0
+    h = L / n
+    mesh = fp.Grid3D(nx=n, ny=n, nz=n, dx=h, dy=h, dz=h) + [[-L / 2], [-L / 2], [-L / 2]]
+    c = np.asarray(mesh.cellCenters)
+    phi = fp.CellVariable(mesh=mesh, value=indicator_average(c, h, 1.0, (0.0, 0.0, 0.0)))
+    vol = np.asarray(mesh.cellVolumes)
+    return run_diffusion(mesh, phi, steps, times, lambda: (c[0], c[1], c[2]), vol)
+
+
+def run_diffusion(mesh, phi, steps, times, coords, vol):
+    t_end = times[-1]
+    dt = t_end / steps
+    eq = fp.TransientTerm() == fp.DiffusionTerm(coeff=1.0)
+    solver = fp.LinearPCGSolver(tolerance=1e-12, iterations=2000)
+    x, y, z = coords()
+    out = ["t,wall_s,x,y,z,rho,vol"]
+    t = 0.0
+    wall = 0.0
+    k = 0
+    for target in times:
+        start = time.perf_counter()
+        while t < target - 1e-12 * t_end:
+            step = min(dt, target - t)
+            eq.solve(var=phi, dt=step, solver=solver)
+            t += step
+            k += 1
+        wall += time.perf_counter() - start
+        rho = np.asarray(phi.value)
+        keep = rho > 1e-12
+        for i in np.nonzero(keep)[0]:
+            out.append(f"{target},{wall:.6f},{x[i]:.17g},{y[i]:.17g},{z[i]:.17g},{rho[i]:.17g},{vol[i]:.17g}")
+    print("\n".join(out))
+
+
+def ring(n, scheme):
+    L = 1.0
+    h = L / n
+    omega = 4.0
+    mesh = fp.Grid2D(nx=n, ny=n, dx=h, dy=h) + [[-L / 2], [-L / 2]]
+    c = np.asarray(mesh.cellCenters)
+    rho0 = indicator_average(c, h, 0.125, (0.375, 0.0))
+    phi = fp.CellVariable(mesh=mesh, value=rho0)
+    xf = np.asarray(mesh.faceCenters)
+    u = fp.FaceVariable(mesh=mesh, rank=1, value=np.array([-omega * xf[1], omega * xf[0]]))
+    term = {"upwind": fp.UpwindConvectionTerm, "vanleer": fp.VanLeerConvectionTerm}[scheme]
+    eq = fp.TransientTerm() + term(coeff=u) == 0
+    period = 2 * np.pi / omega
+    # |u| = omega r; r <= 0.5 sqrt(2) in the grid's corners
+    steps = int(np.ceil(period / (0.5 * h / (omega * 0.5 * np.sqrt(2.0)))))
+    dt = period / steps
+    vol = np.asarray(mesh.cellVolumes)
+    m0 = float(np.sum(rho0 * vol))
+    start = time.perf_counter()
+    # A direct solve: FiPy's default iterative tolerance leaves residuals that show as overshoot.
+    solver = fp.LinearLUSolver()
+    for _ in range(steps):
+        eq.solve(var=phi, dt=dt, solver=solver)
+    wall = time.perf_counter() - start
+    rho = np.asarray(phi.value)
+    m = np.abs(rho) * vol
+    rms = np.sqrt(np.sum(m * (rho - rho0) ** 2) / np.sum(m))
+    print(f"{wall:.6f},{rho.max():.17g},{rms:.17g},{(np.sum(rho * vol) - m0) / m0:.17g}")
+
+
+def main(argv):
+    case = argv[1]
+    if case in ("sphere1d", "sphere3d"):
+        n, steps = int(argv[2]), int(argv[3])
+        times = [float(v) for v in argv[4].split(",")]
+        (sphere1d if case == "sphere1d" else sphere3d)(n, steps, times)
+    elif case == "ring":
+        ring(int(argv[2]), argv[3])
+    else:
+        sys.exit(f"fipy_baseline.py: unknown case {case!r}")
+
+
+if __name__ == "__main__":
+    main(sys.argv)

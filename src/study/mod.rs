@@ -134,6 +134,13 @@ pub struct Row {
     pub density_rms: f64,
     /// Density max / peak.
     pub density_max: f64,
+    /// Density RMS / peak over the MPs that started at r0 < 0.9 R (73 % of the mass).
+    pub density_rms_bulk: f64,
+    /// Density RMS / peak over the MPs that started at r0 >= 0.9 R (the front).
+    pub density_rms_edge: f64,
+    /// Density RMS / peak of the node-smoothed MP density (a post-processing diagnostic, see
+    /// [`smoothed_densities`]).
+    pub density_rms_smoothed: f64,
     /// Position RMS / sqrt(6 kappa t).
     pub position_rms: f64,
     /// Second-moment growth error (information only).
@@ -159,7 +166,7 @@ pub struct Row {
 }
 
 /// Column names of `accuracy.csv` (the tests check them).
-pub const ACCURACY_COLUMNS: [&str; 28] = [
+pub const ACCURACY_COLUMNS: [&str; 30] = [
     "knob",
     "value",
     "mesh",
@@ -176,6 +183,9 @@ pub const ACCURACY_COLUMNS: [&str; 28] = [
     "mp_steps",
     "density_rms",
     "density_max",
+    "density_rms_bulk",
+    "density_rms_edge",
+    "density_rms_smoothed",
     "position_rms",
     "second_moment_error",
     "volume_ratio",
@@ -187,7 +197,6 @@ pub const ACCURACY_COLUMNS: [&str; 28] = [
     "shortened_steps",
     "neighbors_mean",
     "status",
-    "",
 ];
 
 fn scheme_name(s: &Scheme) -> String {
@@ -264,6 +273,56 @@ pub fn rotation_error(
     Ok((pos, rho))
 }
 
+/// A node-smoothed MP density: nodal densities `rho_a = sum_p N_a(x_p) m_p / sum_p N_a(x_p)
+/// v_p` interpolated back, `rho_p = sum_a N_a(x_p) rho_a`, with the shape functions of the last
+/// step. A post-processing diagnostic of how much of the density error is per-MP noise of the
+/// one-point volume update (FINDINGS trap 11); mass is not involved, nothing is fed back.
+pub fn smoothed_densities<const D: usize>(s: &Solver<D>) -> Vec<f64> {
+    let n = s.nodes().len();
+    let (mut mn, mut vn) = (vec![0.0; n], vec![0.0; n]);
+    let (m, v) = (s.masses(), s.volumes());
+    for p in 0..m.len() {
+        let (idx, na, _) = s.shape_functions(p);
+        for (&a, &w) in idx.iter().zip(na) {
+            mn[a as usize] += w * m[p];
+            vn[a as usize] += w * v[p];
+        }
+    }
+    (0..m.len())
+        .map(|p| {
+            let (idx, na, _) = s.shape_functions(p);
+            if idx.is_empty() {
+                return m[p] / v[p];
+            }
+            idx.iter()
+                .zip(na)
+                .map(|(&a, &w)| w * mn[a as usize] / vn[a as usize].max(f64::MIN_POSITIVE))
+                .sum()
+        })
+        .collect()
+}
+
+/// Density RMS / peak split by initial radius: (r0 < 0.9 R, r0 >= 0.9 R).
+fn split_density_rms(
+    exact: &DiffusingBall<3>,
+    t: f64,
+    initial: &[Vector<3>],
+    points: &[Vector<3>],
+    masses: &[f64],
+    volumes: &[f64],
+) -> (f64, f64) {
+    let peak = exact.density(0.0, t);
+    let mut acc = [(0.0, 0.0); 2];
+    for p in 0..points.len() {
+        let e = masses[p] / volumes[p] - exact.density(points[p].norm(), t);
+        let k = usize::from(initial[p].norm() >= 0.9);
+        acc[k].0 += masses[p] * e * e;
+        acc[k].1 += masses[p];
+    }
+    let f = |(s, m): (f64, f64)| (s / m).sqrt() / peak;
+    (f(acc[0]), f(acc[1]))
+}
+
 /// Runs one case to every time in `times`; a failed run gives rows with status = the error.
 pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
     let disc = build(&case.mesh)?;
@@ -306,6 +365,27 @@ pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
                 second_moment_error: f64::NAN,
             }
         };
+        let (bulk, edge, smooth) = if failed.is_none() {
+            let (b, e) =
+                split_density_rms(&exact, t, &initial, s.points(), s.masses(), s.volumes());
+            let rho_s = smoothed_densities(&s);
+            let sm = metrics::ball_errors(
+                &exact,
+                t,
+                &initial,
+                s.points(),
+                s.masses(),
+                &s.masses()
+                    .iter()
+                    .zip(&rho_s)
+                    .map(|(m, r)| m / r)
+                    .collect::<Vec<_>>(),
+            )
+            .density_rms;
+            (b, e, sm)
+        } else {
+            (f64::NAN, f64::NAN, f64::NAN)
+        };
         let st = &case.settings;
         rows.push(Row {
             knob: case.knob.clone(),
@@ -324,6 +404,9 @@ pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
             mp_steps,
             density_rms: e.density_rms,
             density_max: e.density_max,
+            density_rms_bulk: bulk,
+            density_rms_edge: edge,
+            density_rms_smoothed: smooth,
             position_rms: e.position_rms,
             second_moment_error: e.second_moment_error,
             volume_ratio: e.volume_ratio,
@@ -393,10 +476,6 @@ pub fn cases(quick: bool, threads: usize) -> Vec<Case> {
         MeshChoice {
             name: "u0.14",
             kind: BallMesh::Uniform { spacing: 0.14 },
-        },
-        MeshChoice {
-            name: "u0.11",
-            kind: BallMesh::Uniform { spacing: 0.11 },
         },
     ];
     for m in meshes {
@@ -470,6 +549,32 @@ pub fn cases(quick: bool, threads: usize) -> Vec<Case> {
             MEDIUM,
             Settings {
                 scheme: sch,
+                ..base.clone()
+            },
+        );
+    }
+    // Combinations of the best single knobs, candidates for the presets.
+    let u018 = MeshChoice {
+        name: "u0.18",
+        kind: BallMesh::Uniform { spacing: 0.18 },
+    };
+    for (name, mesh, gamma, floor, md) in [
+        ("g1.2+floor0.1", MEDIUM, 1.2, Some(0.1), 0.5),
+        ("g1.2+floor0.3", MEDIUM, 1.2, Some(0.3), 0.5),
+        ("g1.2+floor0.3+md0.25", MEDIUM, 1.2, Some(0.3), 0.25),
+        ("g1.2+floor0.1", FINE, 1.2, Some(0.1), 0.5),
+        ("g1.2+floor0.3", FINE, 1.2, Some(0.3), 0.5),
+        ("g1.2", u018, 1.2, None, 0.5),
+        ("g1.2+floor0.1", u018, 1.2, Some(0.1), 0.5),
+    ] {
+        push(
+            "combo",
+            name.into(),
+            mesh,
+            Settings {
+                gamma,
+                scheme: floor.map_or(Scheme::Lumped, |f| Scheme::LumpedFloor { floor: f }),
+                max_displacement: md,
                 ..base.clone()
             },
         );
@@ -552,7 +657,20 @@ pub struct BaselineRow {
 }
 
 /// Random-walk baseline: for each particle count, one row per time and bandwidth rule.
-pub fn random_walk_rows(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
+pub fn random_walk_rows(
+    sizes: &[usize],
+    times: &[f64],
+    threads: usize,
+) -> Result<Vec<BaselineRow>> {
+    // The KDE runs on `threads` threads, like the OTM solver, so that wall times compare.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("random-walk thread pool")?;
+    Ok(pool.install(|| random_walk_rows_here(sizes, times)))
+}
+
+fn random_walk_rows_here(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
     let exact = DiffusingBall::<3>::new(Vector::<3>::zeros(), 1.0, 1.0, 1.0).expect("valid");
     let dt = 0.01;
     let mut rows = Vec::new();
@@ -593,7 +711,7 @@ pub fn random_walk_rows(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
             });
             // Oracle: the best of a few multiples of Silverman's bandwidth (in hindsight).
             let mut best = (f64::INFINITY, f64::NAN, f64::NAN, f64::NAN);
-            for f in [0.3, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0, 1.2] {
+            for f in [0.4, 0.55, 0.7, 0.85, 1.0] {
                 let start = Instant::now();
                 let rho = random_walk::kde_at_particles(&rw.positions, rw.mass, h0 * f);
                 let w = start.elapsed().as_secs_f64();
@@ -868,10 +986,10 @@ pub fn run(opts: &Options) -> Result<Results> {
         let sizes: Vec<usize> = if opts.quick {
             vec![600]
         } else {
-            vec![600, 1250, 5000, 10000, 20000, 50000, 100000]
+            vec![600, 1250, 5000, 10000, 30000]
         };
         eprintln!("random walk: {sizes:?} particles");
-        res.baselines = random_walk_rows(&sizes, &TIMES);
+        res.baselines = random_walk_rows(&sizes, &TIMES, opts.threads)?;
         if !opts.no_fipy {
             let py = fipy::ensure_venv(&opts.root)?;
             let mut f = fipy::sphere_rows(&py, &opts.root, opts.quick)?;
@@ -917,12 +1035,12 @@ pub fn tables(res: &Results) -> String {
         let _ = writeln!(s, "## Accuracy vs cost at kappa t = {t}\n");
         let _ = writeln!(
             s,
-            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | rms r0<0.9 | rms r0>=0.9 | rms smoothed | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in res.accuracy.iter().filter(|r| r.t == t) {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
                 r.knob,
                 r.value,
                 r.mesh,
@@ -933,6 +1051,9 @@ pub fn tables(res: &Results) -> String {
                 fmt_g(r.wall_s),
                 fmt_g(r.density_rms),
                 fmt_g(r.density_max),
+                fmt_g(r.density_rms_bulk),
+                fmt_g(r.density_rms_edge),
+                fmt_g(r.density_rms_smoothed),
                 fmt_g(r.position_rms),
                 r.second_moment_error,
                 fmt_g(r.volume_ratio),

@@ -1,0 +1,140 @@
+//! The study command (issue 6): a tiny sweep writes its CSVs with the documented columns and
+//! finite values, and the random-walk baseline's density estimate is right. Nothing here
+//! asserts wall time.
+
+use otm_sim::solver::Vector;
+use otm_sim::study::{self, random_walk};
+
+#[test]
+fn quick_sweep_writes_the_columns_and_finite_values() {
+    let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("study-quick");
+    let _ = std::fs::remove_dir_all(&out);
+    let res = study::run(&study::Options {
+        quick: true,
+        out: out.clone(),
+        no_fipy: true,
+        knobs: vec![],
+        threads: 1,
+        root: env!("CARGO_MANIFEST_DIR").into(),
+    })
+    .expect("quick study runs");
+    assert!(!res.accuracy.is_empty());
+
+    let mut rd = csv::Reader::from_path(out.join("accuracy.csv")).expect("accuracy.csv");
+    let header: Vec<String> = rd.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(header, study::ACCURACY_COLUMNS.map(String::from).to_vec());
+    let mut n = 0;
+    for rec in rd.records() {
+        let rec = rec.unwrap();
+        n += 1;
+        assert_eq!(&rec[header.len() - 1], "ok", "run failed: {rec:?}");
+        for (name, v) in header.iter().zip(rec.iter()).skip(3) {
+            if name == "scheme" || name == "status" {
+                continue;
+            }
+            let x: f64 = v
+                .parse()
+                .unwrap_or_else(|_| panic!("{name} = {v:?} is not a number"));
+            assert!(x.is_finite(), "{name} = {x} in {rec:?}");
+        }
+        let col = |c: &str| -> f64 {
+            rec[header.iter().position(|h| h == c).unwrap()]
+                .parse()
+                .unwrap()
+        };
+        // Masses are constant: the drift is exactly 0.
+        assert_eq!(col("mass_drift"), 0.0);
+        // A rigid rotation is exact to round-off (positions O(1) m, 8 steps).
+        assert!(
+            col("rotation_error") < 1e-12,
+            "rotation error {}",
+            col("rotation_error")
+        );
+        assert!(col("min_det_f") > 0.0 && col("steps") >= 1.0);
+        // The coarse mesh's density error at t = 0.05 / 0.2 is ~0.1 (FINDINGS: 0.103 / 0.066);
+        // 0.3 only catches a broken measurement, not a regression of accuracy.
+        assert!(col("density_rms") > 0.0 && col("density_rms") < 0.3);
+    }
+    assert_eq!(n, res.accuracy.len());
+    for f in [
+        "baselines.csv",
+        "stability.csv",
+        "advection.csv",
+        "study_tables.md",
+        "accuracy_density_t0.2.png",
+        "accuracy_position_t0.05.png",
+    ] {
+        let len = std::fs::metadata(out.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{f} missing or empty");
+    }
+    for b in &res.baselines {
+        assert!(b.density_rms.is_finite() && b.wall_s.is_finite(), "{b:?}");
+    }
+    // Our kappa = 0 rotation of the ring's blob keeps its peak exactly.
+    let otm = res
+        .advection
+        .iter()
+        .find(|a| a.method == "otm")
+        .expect("otm ring row");
+    assert_eq!(otm.peak, 1.0);
+    assert!(
+        otm.density_rms == 0.0 && otm.position_rms < 1e-12,
+        "{otm:?}"
+    );
+}
+
+/// Mass-weighted RMS of |rho_hat - rho| over the peak for `n` standard-normal samples.
+fn kde_error(n: usize, factor: f64, smoothed: bool) -> f64 {
+    // Particles from (almost) one point with kappa t = 0.5: per-axis variance 2 kappa t = 1.
+    let mut rw = random_walk::RandomWalk::<3>::uniform_ball(n, 1e-12, 1.0, 1.0, f64::INFINITY, 11);
+    rw.advance_to(0.5, 0.5);
+    let h = random_walk::silverman_bandwidth(&rw.positions) * factor;
+    let rho = random_walk::kde_at_particles(&rw.positions, rw.mass, h);
+    // The KDE's expectation is the density convolved with the kernel: variance 1 + h^2.
+    let var: f64 = if smoothed { 1.0 + h * h } else { 1.0 };
+    let total = rw.mass * n as f64;
+    let gauss = |x: &Vector<3>| {
+        total * (-x.norm_squared() / (2.0 * var)).exp()
+            / (2.0 * std::f64::consts::PI * var).powf(1.5)
+    };
+    let peak = gauss(&Vector::<3>::zeros());
+    let s2: f64 = rw
+        .positions
+        .iter()
+        .zip(&rho)
+        .map(|(x, r)| (r - gauss(x)).powi(2))
+        .sum();
+    (s2 / n as f64).sqrt() / peak
+}
+
+#[test]
+fn kde_recovers_a_gaussian() {
+    // 20000 samples, Silverman's h = 0.24: the noise of a 3-D Gaussian KDE is
+    // sqrt(R(K) / (n h^3 rho)) ~ 4 % of the peak there; the bias against the unsmoothed
+    // density is ~h^2 = 6 %. Measured: see the assertion messages.
+    let noise = kde_error(20_000, 1.0, true);
+    assert!(noise < 0.04, "KDE vs the kernel-smoothed Gaussian: {noise}");
+    let total = kde_error(20_000, 1.0, false);
+    assert!(total < 0.08, "KDE vs the Gaussian: {total}");
+    // A four times too wide kernel must fail the same bound (the test can see a bad KDE).
+    let wide = kde_error(20_000, 4.0, false);
+    assert!(wide > 0.08, "over-smoothed KDE vs the Gaussian: {wide}");
+}
+
+#[test]
+fn pareto_front_and_interpolation() {
+    let pts = [
+        (1.0, 0.5),
+        (2.0, 0.6),
+        (3.0, 0.2),
+        (4.0, 0.2),
+        (0.5, f64::NAN),
+    ];
+    assert_eq!(study::pareto(&pts), vec![0, 2]);
+    // y = x^-1 through (1, 1) and (10, 0.1): exact in log-log.
+    let curve = [(1.0, 1.0), (10.0, 0.1)];
+    let (y, ex) = study::loglog_interp(&curve, 3.0).unwrap();
+    assert!((y - 1.0 / 3.0).abs() < 1e-12 && !ex);
+    let (x, ex) = study::loglog_solve(&curve, 0.01).unwrap();
+    assert!((x - 100.0).abs() < 1e-9 && ex);
+}

@@ -15,7 +15,8 @@ Cases (kappa = 1, ball R = 1, density 1; all lengths in m, times in s):
                             at radius 0.375 (ring 0.25-0.5) rotated by omega = 4 rad/s for one
                             revolution on a Cartesian grid [-0.5, 0.5]^2, N cells per axis,
                             SCHEME = upwind | vanleer, Courant number 0.5 on the ring's outer
-                            radius (|u| = 2 m/s), implicit Euler.
+                            radius (|u| = 2 m/s), implicit Euler; the ring's walls are imposed
+                            through a stream function clamped to the ring (see ring()).
 
 Output: for the diffusion cases, one CSV on stdout with columns t,wall_s,x,y,z,rho,vol (x = r
 for sphere1d; cell centres, densities and volumes) for the Rust side to score against its exact
@@ -100,13 +101,25 @@ def ring(n, scheme):
     c = np.asarray(mesh.cellCenters)
     rho0 = indicator_average(c, h, 0.125, (0.375, 0.0))
     phi = fp.CellVariable(mesh=mesh, value=rho0)
+    # Face velocities from the stream function psi = -omega r^2 / 2 of the rotation, clamped to
+    # the ring (r in [0.25, 0.5]): each face's flux is the difference of psi at its two ends,
+    # so the discrete field is exactly divergence-free and no flux crosses the ring's walls
+    # (a Cartesian grid does not fit the walls; this is the standard way to impose them).
+    def psi(x, y):
+        r = np.clip(np.hypot(x, y), 0.25, 0.5)
+        return -omega * r**2 / 2
+
     xf = np.asarray(mesh.faceCenters)
-    u = fp.FaceVariable(mesh=mesh, rank=1, value=np.array([-omega * xf[1], omega * xf[0]]))
+    nrm = np.asarray(mesh.faceNormals)
+    vertical = np.abs(nrm[0]) > 0.5
+    ux = np.where(vertical, (psi(xf[0], xf[1] + h / 2) - psi(xf[0], xf[1] - h / 2)) / h, 0.0)
+    uy = np.where(vertical, 0.0, -(psi(xf[0] + h / 2, xf[1]) - psi(xf[0] - h / 2, xf[1])) / h)
+    u = fp.FaceVariable(mesh=mesh, rank=1, value=np.array([ux, uy]))
     term = {"upwind": fp.UpwindConvectionTerm, "vanleer": fp.VanLeerConvectionTerm}[scheme]
     eq = fp.TransientTerm() + term(coeff=u) == 0
     period = 2 * np.pi / omega
-    # |u| = omega r; r <= 0.5 sqrt(2) in the grid's corners
-    steps = int(np.ceil(period / (0.5 * h / (omega * 0.5 * np.sqrt(2.0)))))
+    # |u| = omega r <= 2 m/s in the ring
+    steps = int(np.ceil(period / (0.5 * h / (omega * 0.5))))
     dt = period / steps
     vol = np.asarray(mesh.cellVolumes)
     m0 = float(np.sum(rho0 * vol))

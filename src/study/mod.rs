@@ -711,7 +711,7 @@ fn random_walk_rows_here(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
             });
             // Oracle: the best of a few multiples of Silverman's bandwidth (in hindsight).
             let mut best = (f64::INFINITY, f64::NAN, f64::NAN, f64::NAN);
-            for f in [0.4, 0.55, 0.7, 0.85, 1.0] {
+            for f in [0.5, 0.7, 1.0, 1.4, 2.0] {
                 let start = Instant::now();
                 let rho = random_walk::kde_at_particles(&rw.positions, rw.mass, h0 * f);
                 let w = start.elapsed().as_secs_f64();
@@ -758,16 +758,20 @@ pub struct StabilityRow {
     pub min_det_f: f64,
     /// Density RMS / peak at t.
     pub density_rms: f64,
-    /// Position RMS / diffusion length at t.
+    /// Position RMS / diffusion length at t (NaN past kappa t = 1, where the wall matters).
     pub position_rms: f64,
-    /// Time \[s\].
+    /// Smallest `dt / (c h^2 / kappa)` over the steps: 1 = eq. 46 alone, < 1 = clamped.
+    pub dt_over_diffusive: f64,
+    /// Time reached \[s\].
     pub t: f64,
     /// Wall time \[s\].
     pub wall_s: f64,
 }
 
-/// The stability sweep on the medium mesh to kappa t = `t`.
-pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<StabilityRow>> {
+/// The stability sweep on the medium mesh: `steps` steps of the largest size the settings allow
+/// (no end time, so that large c takes several large steps: the failure mode is a fold in the
+/// second step, FINDINGS "Stability").
+pub fn stability_rows(quick: bool, threads: usize, steps: usize) -> Result<Vec<StabilityRow>> {
     let mesh = if quick { COARSE } else { MEDIUM };
     let disc0 = build(&mesh)?;
     let exact = DiffusingBall::<3>::new(Vector::<3>::zeros(), 1.0, 1.0, 1.0)?;
@@ -799,9 +803,13 @@ pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<Stabili
                     let start = Instant::now();
                     let mut min_det = f64::INFINITY;
                     let mut status = "ok".to_string();
-                    while s.time() < t {
-                        match s.step_until(t) {
-                            Ok(r) => min_det = min_det.min(r.min_det_f),
+                    let mut clamp = f64::INFINITY;
+                    for _ in 0..steps {
+                        match s.step() {
+                            Ok(r) => {
+                                min_det = min_det.min(r.min_det_f);
+                                clamp = clamp.min(r.dt / r.dt_limit_diffusive);
+                            }
                             Err(e) => {
                                 status = e.to_string();
                                 break;
@@ -809,7 +817,7 @@ pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<Stabili
                         }
                     }
                     let wall = start.elapsed().as_secs_f64();
-                    let e = metrics::ball_errors(
+                    let mut e = metrics::ball_errors(
                         &exact,
                         s.time().max(1e-300),
                         &disc0.points,
@@ -817,6 +825,10 @@ pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<Stabili
                         s.masses(),
                         s.volumes(),
                     );
+                    if s.time() > 1.0 {
+                        e.density_rms = f64::NAN;
+                        e.position_rms = f64::NAN;
+                    }
                     let r = s.report();
                     rows.push(StabilityRow {
                         scheme: scheme_name(sch),
@@ -830,6 +842,7 @@ pub fn stability_rows(quick: bool, threads: usize, t: f64) -> Result<Vec<Stabili
                         min_det_f: min_det,
                         density_rms: e.density_rms,
                         position_rms: e.position_rms,
+                        dt_over_diffusive: clamp,
                         t: s.time(),
                         wall_s: wall,
                     });
@@ -997,15 +1010,17 @@ pub fn run(opts: &Options) -> Result<Results> {
             res.advection = fipy::ring_rows(&py, &opts.root, opts.quick)?;
         }
         let ring_mesh = if opts.quick { 0.02 } else { 0.005 };
-        for (mesh, steps) in [(BallMesh::Uniform { spacing: ring_mesh }, 100)] {
-            res.advection.push(otm_ring(mesh, steps, opts.threads)?);
-        }
+        res.advection.push(otm_ring(
+            BallMesh::Uniform { spacing: ring_mesh },
+            100,
+            opts.threads,
+        )?);
         write_csv(&opts.out.join("baselines.csv"), &res.baselines)?;
         write_csv(&opts.out.join("advection.csv"), &res.advection)?;
     }
     if wanted("stability") {
         eprintln!("stability sweep");
-        res.stability = stability_rows(opts.quick, opts.threads, 0.2)?;
+        res.stability = stability_rows(opts.quick, opts.threads, 8)?;
         write_csv(&opts.out.join("stability.csv"), &res.stability)?;
     }
     let md = tables(&res);
@@ -1192,12 +1207,12 @@ pub fn tables(res: &Results) -> String {
     if !res.stability.is_empty() {
         let _ = writeln!(
             s,
-            "## Stability (medium mesh, to kappa t = 0.2)\n\nLimiter off: max_displacement = 1e12 (eq. 46 alone); on: the default 0.5.\n\n| scheme | gamma | c | limiter | status | steps | rejected | shortened | min det F | rho rms | pos |\n|---|---|---|---|---|---|---|---|---|---|---|"
+            "## Stability (medium mesh, 8 steps of the largest allowed size)\n\nLimiter off: max_displacement = 1e12 (eq. 46 alone); on: the default 0.5. dt/diff = smallest ratio of the step taken to c h^2 / kappa (1: not clamped). Errors at the time reached (- past kappa t = 1, where the wall matters).\n\n| scheme | gamma | c | limiter | status | t reached | rejected | shortened | dt/diff | min det F | rho rms | pos |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in &res.stability {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 r.scheme,
                 r.gamma,
                 r.dt_factor,
@@ -1207,9 +1222,10 @@ pub fn tables(res: &Results) -> String {
                 } else {
                     format!("failed at t = {:.3}", r.t)
                 },
-                r.steps,
+                fmt_g(r.t),
                 r.rejected_steps,
                 r.shortened_steps,
+                fmt_g(r.dt_over_diffusive),
                 fmt_g(r.min_det_f),
                 fmt_g(r.density_rms),
                 fmt_g(r.position_rms)

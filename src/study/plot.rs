@@ -70,7 +70,9 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
     if rows.is_empty() {
         return Ok(());
     }
-    let mut series: Vec<(String, Vec<(f64, f64)>, bool)> = Vec::new();
+    // (label, points, baseline?)
+    type Series = (String, Vec<(f64, f64)>, bool);
+    let mut series: Vec<Series> = Vec::new();
     let mut knobs: Vec<String> = rows.iter().map(|r| r.knob.clone()).collect();
     knobs.dedup();
     let mut seen = Vec::new();

@@ -3,6 +3,7 @@
 //! ```text
 //! otm_sim [--ros-args ...]                         the ROS 2 node on the default scene
 //! otm_sim headless --scene F --until T [...]        a scene with no network at all
+//! otm_sim study [--quick] [--out docs/]             the speed/accuracy study (docs/accuracy.md)
 //! ```
 
 use std::path::PathBuf;
@@ -27,6 +28,29 @@ pub enum Command {
     Headless(HeadlessArgs),
     /// Run the paper's scenes and plot their time histories into docs/ (see docs/scenes.md).
     Histories(super::histories::HistoriesArgs),
+    /// Measure the speed/accuracy map and the baselines (docs/accuracy.md).
+    Study(StudyArgs),
+}
+
+/// Arguments of `otm_sim study`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StudyArgs {
+    /// A tiny sweep (seconds) instead of the full one (~15 min).
+    #[arg(long)]
+    pub quick: bool,
+    /// Output directory of the CSVs, tables and plots.
+    #[arg(long, default_value = "docs")]
+    pub out: PathBuf,
+    /// Skip the FiPy baseline (no Python venv).
+    #[arg(long)]
+    pub no_fipy: bool,
+    /// Only these knobs (comma-separated: mesh,c,gamma,neighbor_tolerance,rebuild_tolerance,
+    /// scheme,preset,baselines,stability).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Threads per solver run.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Arguments of `otm_sim headless`.
@@ -73,5 +97,14 @@ pub fn main() -> Result<()> {
             super::headless::run(&a)
         }
         Command::Histories(a) => super::histories::main(&a),
+        Command::Study(a) => crate::study::run(&crate::study::Options {
+            quick: a.quick,
+            out: a.out,
+            no_fipy: a.no_fipy,
+            knobs: a.only,
+            threads: a.threads,
+            root: std::env::current_dir()?,
+        })
+        .map(|_| ()),
     }
 }

@@ -7,4 +7,5 @@ mod recorder;
 mod ros;
 mod scenes;
 mod solver;
+mod study;
 mod support;

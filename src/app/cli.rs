@@ -53,6 +53,10 @@ pub struct HeadlessArgs {
 /// Entry point.
 pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
+    // The node is the default command: `otm_sim [--ros-args ...]`.
+    if args.len() == 1 || args[1] == "--ros-args" {
+        return crate::ros::app::run(&args[1..]);
+    }
     let cli = Cli::parse_from(&args);
     match cli.command {
         Command::Headless(a) => super::headless::run(&a),

@@ -1,5 +1,6 @@
 //! The ROS 2 node (the only user of `ros2-client` / `rustdds`).
 
+pub mod app;
 pub mod control;
 pub mod diagnostics;
 pub mod node;
@@ -7,3 +8,4 @@ pub mod param_services;
 pub mod params;
 pub mod service;
 pub mod sim;
+pub mod solver_sim;

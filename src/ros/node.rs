@@ -78,7 +78,7 @@ pub struct NodeSetup {
     pub loader: Option<SceneLoader>,
     /// The recorder, if any.
     pub tap: Option<Box<dyn Tap>>,
-    /// Solver threads (0 = rayon's default).
+    /// Workers of the simulation thread's rayon pool (0: none, the simulation has its own).
     pub threads: usize,
 }
 
@@ -109,6 +109,9 @@ pub fn physics_params(p: &ParamStore) -> PhysicsParams {
             angular_velocity: p.vector3("advection.angular_velocity"),
             center: p.vector3("advection.center"),
             velocity: p.vector3("advection.velocity"),
+            period: p.double("advection.period"),
+            amplitude: p.double("advection.amplitude"),
+            scale: p.double("advection.scale"),
         },
         accuracy: p.string("accuracy").to_owned(),
     }
@@ -140,6 +143,9 @@ pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(),
         "advection.velocity",
         V::DoubleArray(d.advection.velocity.to_vec()),
     )?;
+    p.set_initial("advection.period", V::Double(d.advection.period))?;
+    p.set_initial("advection.amplitude", V::Double(d.advection.amplitude))?;
+    p.set_initial("advection.scale", V::Double(d.advection.scale))?;
     Ok(())
 }
 

@@ -292,7 +292,7 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
         ParamSpec::string(
             "advection.type",
             "none",
-            "Advection field: 'none', 'rigid' (v = w x (x - c) + u) or 'swirl'; the default comes from the scene.",
+            "Advection field: 'none', 'rigid' (v = w x (x - c) + u) or 'swirl' (LeVeque's reversing flow in the cube of side advection.scale at advection.center); the default comes from the scene.",
         )
         .choices(&["none", "rigid", "swirl"]),
         ParamSpec::vector(
@@ -313,6 +313,24 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
             "Uniform translation velocity u of the advection field [m/s] (x, y, z).",
         )
         .float_range(-1.0e6, 1.0e6),
+        ParamSpec::double(
+            "advection.period",
+            1.0,
+            "Swirl: reversal period T [s]; the flow map over [0, T] is the identity.",
+        )
+        .float_range(1.0e-6, 1.0e9),
+        ParamSpec::double(
+            "advection.amplitude",
+            1.0,
+            "Swirl: rate [1/s]; the peak speed is amplitude * scale.",
+        )
+        .float_range(-1.0e6, 1.0e6),
+        ParamSpec::double(
+            "advection.scale",
+            1.0,
+            "Swirl: side of the swirl cube centred at advection.center [m].",
+        )
+        .float_range(1.0e-9, 1.0e9),
         ParamSpec::double(
             "rate_hz",
             30.0,
@@ -684,8 +702,11 @@ mod tests {
         assert_eq!(
             names,
             [
+                "advection.amplitude",
                 "advection.angular_velocity",
                 "advection.center",
+                "advection.period",
+                "advection.scale",
                 "advection.type",
                 "advection.velocity"
             ]

@@ -29,6 +29,12 @@ pub struct AdvectionParams {
     pub center: [f64; 3],
     /// Translation velocity [m/s].
     pub velocity: [f64; 3],
+    /// Swirl: reversal period [s].
+    pub period: f64,
+    /// Swirl: rate [1/s].
+    pub amplitude: f64,
+    /// Swirl: cube side [m].
+    pub scale: f64,
 }
 
 /// The parameters that change the physics (applied by [`Simulation::apply`]).
@@ -184,7 +190,8 @@ pub struct SimThread {
 }
 
 impl SimThread {
-    /// Starts the thread; `threads` workers in its rayon pool (0 = rayon's default).
+    /// Starts the thread. `threads > 0` runs it inside a rayon pool of that many named workers;
+    /// 0 runs it bare, for a simulation with its own pool (the solver has one: `Settings::threads`).
     pub fn spawn(
         sim: Box<dyn Simulation>,
         physics: PhysicsParams,
@@ -199,11 +206,15 @@ impl SimThread {
         let handle = std::thread::Builder::new()
             .name("otm-sim".into())
             .spawn(move || {
+                let mut looper = LoopState::new(sim, physics, looping, otx, shared);
+                if threads == 0 {
+                    // The simulation brings its own pool (the solver does).
+                    return looper.run(crx);
+                }
                 let pool = rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .thread_name(|i| format!("otm-solver-{i}"))
                     .build();
-                let mut looper = LoopState::new(sim, physics, looping, otx, shared);
                 match pool {
                     Ok(pool) => pool.install(|| looper.run(crx)),
                     Err(e) => {
@@ -536,6 +547,9 @@ pub(crate) mod tests {
                 angular_velocity: [0.0; 3],
                 center: [0.0; 3],
                 velocity: [0.0; 3],
+                period: 1.0,
+                amplitude: 1.0,
+                scale: 1.0,
             },
             accuracy: "balanced".into(),
         }

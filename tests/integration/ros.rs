@@ -770,3 +770,153 @@ fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
         "sim time {sim_time} after {ticks} ticks"
     );
 }
+
+/// The binary with the real solver: remapped name, `-p` overrides, a run that changes kappa and
+/// the angular velocity while it runs and sees the effect in the cloud, and SIGINT.
+#[test]
+fn solver_run_binary_changes_physics_while_running_and_stops_on_sigint() {
+    require_isolated_netns();
+    let domain = 52;
+    let scene = support::root().join("config/scenes/expanding_sphere_coarse.yaml");
+    let mut cmd = Command::new(support::otm_sim_bin());
+    cmd.args(["--ros-args", "-r", "__node:=sim_e2e", "-p"])
+        .arg(format!("scene:={}", scene.display()))
+        .args([
+            "-p",
+            "rate_hz:=10.0",
+            "-p",
+            "real_time_factor:=0.01",
+            "-p",
+            "recording.enabled:=false",
+            "-p",
+            "diagnostic_updater.period:=0.2",
+        ])
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut child = support::Guarded(cmd.spawn().expect("spawn otm_sim"));
+
+    let r = params(
+        domain,
+        "/sim_e2e",
+        serde_json::json!([
+            ["get", ["kappa", "scene", "rate_hz"]],
+            [
+                "set_atomically",
+                [
+                    ["kappa", 0.0],
+                    ["advection.type", "rigid"],
+                    ["advection.angular_velocity", [0.0, 0.0, 4.0]]
+                ]
+            ],
+        ]),
+    );
+    // The scene's kappa (1.0) until changed; the -p values.
+    assert_eq!(r[0][0], 1.0, "{r:?}");
+    assert_eq!(r[0][2], 10.0);
+    assert_eq!(r[1]["successful"], true, "{r:?}");
+
+    let out = std::env::temp_dir().join(format!("otm_e2e_clouds_{}.json", std::process::id()));
+    let out_s = out.display().to_string();
+    peer(
+        domain,
+        &[
+            "cloud",
+            "--topic",
+            "/sim_e2e/material_points",
+            "--count",
+            "4",
+            "--timeout",
+            "60",
+            "--out",
+            &out_s,
+        ],
+        Duration::from_secs(90),
+    );
+    let clouds: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&out);
+    let (a, b) = (&clouds[2], &clouds[3]);
+    let col = |c: &Value, n: &str| -> Vec<f64> {
+        c["columns"][n]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let dt = b["stamp"].as_f64().unwrap() - a["stamp"].as_f64().unwrap();
+    assert!(dt > 0.0, "stamps are simulation time and increase");
+    let theta = 4.0 * dt;
+    let (xa, ya, za) = (col(a, "x"), col(a, "y"), col(a, "z"));
+    let (xb, yb, zb) = (col(b, "x"), col(b, "y"), col(b, "z"));
+    assert_eq!(xa.len(), xb.len());
+    assert!(xa.len() > 100, "{} points", xa.len());
+    // kappa = 0 and a rigid rotation at 4 rad/s about z: every point turned by 4 dt exactly
+    // (the solver's exact map); FLOAT32 on the wire, |x| < 7: 1e-5 covers f32 round-off.
+    let mut moved = 0.0f64;
+    for i in 0..xa.len() {
+        let (xr, yr) = (
+            theta.cos() * xa[i] - theta.sin() * ya[i],
+            theta.sin() * xa[i] + theta.cos() * ya[i],
+        );
+        assert!(
+            (xb[i] - xr).abs() < 1e-5 && (yb[i] - yr).abs() < 1e-5 && (zb[i] - za[i]).abs() < 1e-5,
+            "point {i}: ({}, {}, {}) -> ({}, {}, {}), expected ({xr}, {yr}, {})",
+            xa[i],
+            ya[i],
+            za[i],
+            xb[i],
+            yb[i],
+            zb[i],
+            za[i]
+        );
+        moved = moved.max((xb[i] - xa[i]).hypot(yb[i] - ya[i]));
+    }
+    assert!(moved > 1e-3, "nothing rotated (max displacement {moved})");
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--require",
+            "sim_e2e: solver",
+            "--hardware-id",
+            "/sim_e2e",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    assert_eq!(
+        d["sim_e2e: solver"]["values"]["kappa [m^2/s]"], "0.000000e0",
+        "{d}"
+    );
+
+    // SIGINT: a clean exit, bounded.
+    let pid = child.0.id().to_string();
+    let status = Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let exit = loop {
+        if let Some(s) = child.0.try_wait().expect("try_wait") {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "otm_sim did not stop within 20 s of SIGINT"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    use std::io::Read;
+    child
+        .0
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(exit.success(), "exit {exit:?}; stderr:\n{err}");
+}

@@ -453,7 +453,13 @@ def cmd_cloud(args):
         time.sleep(0.005)
     if len(clouds) < args.count:
         fail(f"received {len(clouds)} of {args.count} clouds")
-    print(json.dumps(clouds))
+    if args.out:
+        # Large results go to a file: a pipe's buffer would block the peer before it exits.
+        with open(args.out, "w") as f:
+            json.dump(clouds, f)
+        print(json.dumps({"out": args.out, "count": len(clouds)}))
+    else:
+        print(json.dumps(clouds))
 
 
 def cmd_events(args):
@@ -530,6 +536,7 @@ def main():
     p.add_argument("--topic", default="/otm_sim/material_points")
     p.add_argument("--count", type=int, default=1)
     p.add_argument("--best-effort", action="store_true")
+    p.add_argument("--out", help="write the clouds to this JSON file")
     p.add_argument("--timeout", type=float, default=30)
     p = sub.add_parser("events")
     p.add_argument("--node", default="/otm_sim")

@@ -1,0 +1,142 @@
+//! `otm_sim [--ros-args ...]`: the node as an application.
+//!
+//! Start-up order of parameter values (later wins): declared defaults, the scene's (`kappa`,
+//! `advection.*`), `config/otm_sim.yaml` if present, each `--params-file` in order, each `-p` in
+//! order. The scene is the `scene` parameter (read-only at run time; `-p scene:=FILE`), default
+//! `config/scenes/bucket.yaml`, else `config/scenes/expanding_sphere_coarse.yaml`. Node name and
+//! namespace from `-r __node:=NAME -r __ns:=/NS`, domain from `ROS_DOMAIN_ID`. SIGINT/SIGTERM stop
+//! the node cleanly (the simulation thread is joined, the recorder tap is dropped in order).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context as _, anyhow, bail};
+
+use super::node::{self, NodeSetup, SceneLoader, Tap, apply_scene_defaults, domain_id_from_env};
+use super::params::{ParamStore, otm_sim_specs};
+use super::sim::Simulation;
+use super::solver_sim::SolverSim;
+use crate::config::params_file::{ParamOverride, ParamValue, ParamsFile};
+use crate::config::ros_args::RosArgs;
+
+/// The node's default base name.
+pub const NODE_NAME: &str = "otm_sim";
+
+/// The default parameter file, read when it exists (relative to the working directory).
+pub const DEFAULT_PARAMS: &str = "config/otm_sim.yaml";
+
+/// The default scenes, first existing wins.
+pub const DEFAULT_SCENES: [&str; 2] = [
+    "config/scenes/bucket.yaml",
+    "config/scenes/expanding_sphere_coarse.yaml",
+];
+
+/// Finds a config-relative path in the working directory, else in the source tree.
+fn find(rel: &str) -> Option<PathBuf> {
+    let here = PathBuf::from(rel);
+    if here.exists() {
+        return Some(here);
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join(rel);
+    src.exists().then_some(src)
+}
+
+/// Everything the node will start with, resolved from the command line (no DDS yet).
+pub struct Prepared {
+    /// The setup for [`node::run`].
+    pub setup: NodeSetup,
+    /// Undeclared parameter names given on the command line or in files (ignored, as rclcpp).
+    pub unknown: Vec<String>,
+}
+
+/// Resolves the ROS arguments into a node setup: names, parameters, scene and solver.
+pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepared> {
+    let name = ros.node_name.clone().unwrap_or_else(|| NODE_NAME.into());
+    let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
+    let fqn = ros.node_fqn(NODE_NAME);
+
+    let mut overrides: Vec<ParamOverride> = Vec::new();
+    if let Some(path) = find(DEFAULT_PARAMS) {
+        let file = ParamsFile::load(&path).map_err(|e| anyhow!("{e}"))?;
+        overrides.extend(file.params_for(&fqn));
+    }
+    overrides.extend(
+        ros.resolve_overrides(&fqn, NODE_NAME)
+            .map_err(|e| anyhow!("{e}"))?,
+    );
+
+    let scene_path = match overrides.iter().rev().find(|o| o.name == "scene") {
+        Some(ParamOverride {
+            value: ParamValue::String(s),
+            ..
+        }) if !s.is_empty() => PathBuf::from(s),
+        Some(ParamOverride {
+            value: ParamValue::String(_),
+            ..
+        })
+        | None => DEFAULT_SCENES
+            .iter()
+            .find_map(|s| find(s))
+            .ok_or_else(|| anyhow!("no default scene found ({})", DEFAULT_SCENES.join(", ")))?,
+        Some(o) => bail!(
+            "parameter 'scene' is a string (a scene file path), got {} {}",
+            o.value.type_name(),
+            o.value
+        ),
+    };
+    let (sim, defaults) = SolverSim::from_scene(&scene_path)
+        .map_err(|e| anyhow!("{e}"))
+        .with_context(|| format!("loading scene {}", scene_path.display()))?;
+
+    let mut params = ParamStore::new(otm_sim_specs());
+    apply_scene_defaults(&mut params, &defaults)
+        .map_err(|e| anyhow!("scene {}: {e}", scene_path.display()))?;
+    let unknown = params
+        .apply_overrides(&overrides)
+        .map_err(|e| anyhow!("{e}"))?;
+    params
+        .set_initial(
+            "scene",
+            ParamValue::String(scene_path.display().to_string()),
+        )
+        .map_err(|e| anyhow!("{e}"))?;
+
+    let loader: SceneLoader = Box::new(|path: &str| {
+        let (sim, defaults) = SolverSim::from_scene(Path::new(path))?;
+        Ok((Box::new(sim) as Box<dyn Simulation>, defaults))
+    });
+    Ok(Prepared {
+        setup: NodeSetup {
+            name,
+            namespace,
+            domain_id: domain_id_from_env()?,
+            params,
+            sim: Box::new(sim),
+            loader: Some(loader),
+            tap,
+            // The solver has its own pool.
+            threads: 0,
+        },
+        unknown,
+    })
+}
+
+/// Runs the node from the program's arguments (without the program name).
+pub fn run(args: &[String]) -> anyhow::Result<()> {
+    let (ros, rest) = RosArgs::split(args.iter().cloned()).map_err(|e| anyhow!("{e}"))?;
+    if !rest.is_empty() {
+        bail!(
+            "unexpected arguments {rest:?}: the node takes only --ros-args ... (see otm_sim --help)"
+        );
+    }
+    let prepared = prepare(&ros, None)?;
+    for u in &prepared.unknown {
+        eprintln!("otm_sim: warning: parameter '{u}' is not declared; ignored");
+    }
+    let shutdown = Arc::new(AtomicBool::new(false));
+    let flag = shutdown.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+        .context("installing the SIGINT/SIGTERM handler")?;
+    node::run(prepared.setup, shutdown)
+}

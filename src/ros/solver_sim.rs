@@ -1,0 +1,223 @@
+//! The solver as the node's [`Simulation`]: an [`AnySolver`] built from a scene, with the node's
+//! physics parameters mapped onto `set_kappa`, `set_advection` and `set_settings`.
+
+use std::path::Path;
+
+use super::node::SceneDefaults;
+use super::sim::{AdvectionParams, PhysicsParams, Simulation, Snapshot, Summary};
+use crate::config::scene::{AdvectionSpec, Scene, SolverOverrides};
+use crate::solver::advection::Advection;
+use crate::solver::any::AnySolver;
+
+use crate::solver::{Settings, Solver, Vector};
+
+/// A scene's solver, driven by the node.
+pub struct SolverSim {
+    solver: AnySolver,
+    overrides: SolverOverrides,
+    accuracy: String,
+    advection: Option<AdvectionParams>,
+}
+
+impl SolverSim {
+    /// Loads and builds a scene; also returns the parameter values it sets.
+    pub fn from_scene(path: &Path) -> Result<(Self, SceneDefaults), String> {
+        let scene = Scene::load(path).map_err(|e| e.to_string())?;
+        let solver = scene.build().map_err(|e| e.to_string())?;
+        let defaults = scene_defaults(&scene);
+        let accuracy = scene
+            .file
+            .accuracy
+            .clone()
+            .unwrap_or_else(|| "balanced".into());
+        Ok((
+            Self {
+                solver,
+                overrides: scene.file.solver.clone(),
+                accuracy,
+                advection: Some(defaults.advection.clone()),
+            },
+            defaults,
+        ))
+    }
+
+    /// The solver (for the headless runner and tests).
+    pub fn solver(&self) -> &AnySolver {
+        &self.solver
+    }
+}
+
+/// The `kappa` and `advection.*` values a scene sets.
+pub fn scene_defaults(scene: &Scene) -> SceneDefaults {
+    let v3 = |v: &[f64]| {
+        let mut o = [0.0; 3];
+        for (o, v) in o.iter_mut().zip(v) {
+            *o = *v;
+        }
+        o
+    };
+    let none = AdvectionParams {
+        kind: "none".into(),
+        angular_velocity: [0.0; 3],
+        center: [0.0; 3],
+        velocity: [0.0; 3],
+        period: 1.0,
+        amplitude: 1.0,
+        scale: 1.0,
+    };
+    let advection = match &scene.file.advection {
+        AdvectionSpec::None => none,
+        AdvectionSpec::Rigid {
+            angular_velocity,
+            center,
+            velocity,
+        } => AdvectionParams {
+            kind: "rigid".into(),
+            angular_velocity: v3(angular_velocity),
+            center: v3(center),
+            velocity: v3(velocity),
+            ..none
+        },
+        AdvectionSpec::Swirl {
+            period,
+            amplitude,
+            center,
+            scale,
+        } => AdvectionParams {
+            kind: "swirl".into(),
+            center: v3(center),
+            period: *period,
+            amplitude: *amplitude,
+            scale: *scale,
+            ..none
+        },
+    };
+    SceneDefaults {
+        kappa: scene.file.kappa,
+        advection,
+    }
+}
+
+/// The field of the parameters in `D` dimensions; `Err` names the problem.
+fn advection<const D: usize>(a: &AdvectionParams) -> Result<Advection<D>, String> {
+    let vec = |name: &str, v: &[f64; 3]| -> Result<Vector<D>, String> {
+        if v[D..].iter().any(|c| *c != 0.0) {
+            return Err(format!(
+                "advection.{name}: a {D}-D scene takes {D} components, got {v:?}"
+            ));
+        }
+        Ok(Vector::<D>::from_fn(|i, _| v[i]))
+    };
+    let field = match a.kind.as_str() {
+        "none" => Advection::None,
+        "rigid" => Advection::Rigid {
+            angular_velocity: a.angular_velocity,
+            center: vec("center", &a.center)?,
+            velocity: vec("velocity", &a.velocity)?,
+        },
+        "swirl" => Advection::swirl(a.period, a.amplitude, vec("center", &a.center)?, a.scale),
+        other => {
+            return Err(format!(
+                "advection.type '{other}' is not none | rigid | swirl"
+            ));
+        }
+    };
+    field.validate().map_err(|e| e.to_string())?;
+    Ok(field)
+}
+
+fn set_advection<const D: usize>(s: &mut Solver<D>, a: &AdvectionParams) -> Result<(), String> {
+    s.set_advection(advection::<D>(a)?)
+        .map_err(|e| e.to_string())
+}
+
+impl Simulation for SolverSim {
+    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+        self.solver
+            .advance(duration)
+            .map(|t| t.substeps)
+            .map_err(|e| e.to_string())
+    }
+
+    fn summary(&self) -> Summary {
+        let r = self.solver.report();
+        Summary {
+            time: r.time,
+            step: r.step,
+            dt: r.dt,
+            dt_limit_diffusive: r.dt_limit_diffusive,
+            dt_limit_advective: r.dt_limit_advective,
+            dt_limit_displacement: r.dt_limit_displacement,
+            kappa: r.kappa,
+            node_count: r.node_count,
+            point_count: r.point_count,
+            total_mass: r.total_mass,
+            mass_drift: r.mass_drift,
+            mean_density: r.mean_density,
+            occupied_volume: r.occupied_volume,
+            max_node_radius: r.max_node_radius,
+            second_moment: r.second_moment,
+            min_det_f: r.min_det_f,
+            newton_iterations_max: r.newton_iterations_max,
+            newton_fallbacks: r.newton_fallbacks,
+            neighbourhood_growths: r.neighborhood_growths,
+            rebuilds: r.rebuilds,
+            rejected_steps: r.rejected_steps,
+            nodes_projected: r.nodes_projected,
+            under_resolved: r.under_resolved,
+            dimension: self.solver.dimension(),
+        }
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        let s = self.solver.snapshot();
+        Snapshot {
+            time: s.time,
+            points: s.points,
+            densities: s.densities,
+            volumes: s.volumes,
+            masses: s.masses,
+            nodes: s.nodes,
+        }
+    }
+
+    fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+        // Check everything before changing anything: a rejected set changes nothing.
+        if self.advection.as_ref() != Some(&p.advection) {
+            match &self.solver {
+                AnySolver::D2(_) => advection::<2>(&p.advection).map(|_| ())?,
+                AnySolver::D3(_) => advection::<3>(&p.advection).map(|_| ())?,
+            }
+        }
+        let settings = if p.accuracy != self.accuracy {
+            let mut s = Settings::preset(&p.accuracy)
+                .ok_or_else(|| format!("unknown accuracy preset '{}'", p.accuracy))?;
+            s.threads = self.solver.settings().threads;
+            self.overrides
+                .apply(&mut s)
+                .map_err(|(k, e)| format!("{k}: {e}"))?;
+            Some(s)
+        } else {
+            None
+        };
+        if p.kappa != self.solver.kappa() {
+            self.solver.set_kappa(p.kappa).map_err(|e| e.to_string())?;
+        }
+        if self.advection.as_ref() != Some(&p.advection) {
+            match &mut self.solver {
+                AnySolver::D2(s) => set_advection(s, &p.advection)?,
+                AnySolver::D3(s) => set_advection(s, &p.advection)?,
+            }
+            self.advection = Some(p.advection.clone());
+        }
+        if let Some(s) = settings {
+            self.solver.set_settings(s).map_err(|e| e.to_string())?;
+            self.accuracy = p.accuracy.clone();
+        }
+        Ok(())
+    }
+
+    fn reset(&mut self) {
+        self.solver.reset();
+    }
+}

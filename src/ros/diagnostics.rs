@@ -33,7 +33,7 @@ pub enum RecorderState {
 pub struct PublisherStats {
     /// Point clouds published.
     pub clouds: u64,
-    /// Size of the last cloud [bytes].
+    /// Size of the last cloud \[bytes\].
     pub last_cloud_bytes: usize,
     /// Publish calls that failed (e.g. the reliable window stayed full).
     pub failed: u64,
@@ -49,9 +49,9 @@ pub struct DiagnosticsInput<'a> {
     pub node_fqn: &'a str,
     /// The last tick, if any yet.
     pub tick: Option<&'a TickOutput>,
-    /// Requested tick rate [Hz].
+    /// Requested tick rate \[Hz\].
     pub rate_hz: f64,
-    /// Requested real-time factor [1].
+    /// Requested real-time factor \[1\].
     pub real_time_factor: f64,
     /// Publisher counters.
     pub publisher: &'a PublisherStats,

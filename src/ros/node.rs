@@ -39,9 +39,12 @@ use crate::msgs::{
     SolverStatus, Time,
 };
 
-/// Something that sees every message the node publishes (the recorder). `cdr` is the
-/// serialized message with its 4-byte encapsulation header; `time` the publish time [ns since
-/// the Unix epoch].
+/// Something that sees every message the node publishes (the recorder). `topic` is the full ROS
+/// name (`/otm_sim/material_points`, `/diagnostics`, `/clock`, `/otm_sim/status`,
+/// `/parameter_events`), `ros_type` `pkg/msg/Type`, `cdr` the serialized message with its 4-byte
+/// encapsulation header, `time_ns` the publish time \[ns since the Unix epoch\]. Called on the node
+/// thread: it must not block for long (hand the bytes to a writer thread). `/rosout` is written
+/// by ros2-client and not tapped.
 pub trait Tap: Send {
     /// One published message.
     fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64);
@@ -56,7 +59,7 @@ pub type SceneLoader =
 /// The parameter values a scene sets (kappa and the advection field).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneDefaults {
-    /// Diffusivity [m^2/s].
+    /// Diffusivity \[m^2/s\].
     pub kappa: f64,
     /// The advection field.
     pub advection: AdvectionParams,
@@ -352,7 +355,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         match sim.outputs.recv_timeout(Duration::from_millis(5)) {
             Ok(out) => {
                 let quitting = out.state == simulation_state::QUITTING;
-                publish_tick(&pubs, &mut tap, &params, &out, &mut stats);
+                publish_tick(&pubs, &mut tap, &fqn, &params, &out, &mut stats);
                 if let Some(e) = &out.error {
                     ros2_client::rosout!(
                         logger,
@@ -485,6 +488,7 @@ fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
 fn publish_tick(
     pubs: &Pubs,
     tap: &mut Option<Box<dyn Tap>>,
+    fqn: &str,
     params: &ParamStore,
     out: &TickOutput,
     stats: &mut PublisherStats,
@@ -528,14 +532,14 @@ fn publish_tick(
         paused: out.state != simulation_state::PLAYING,
         accuracy: params.string("accuracy").to_owned(),
     };
-    record(tap, &format!("{}/status", ""), &status);
+    record(tap, &format!("{fqn}/status"), &status);
     let _ = pubs.status.publish(status);
 
     if let Some(snap) = &out.snapshot {
         let frame = params.string("frame_id");
         let cloud = points_cloud(snap, frame);
         stats.last_cloud_bytes = cloud.data.len();
-        record(tap, "~/material_points", &cloud);
+        record(tap, &format!("{fqn}/material_points"), &cloud);
         match pubs.points.publish(cloud) {
             Ok(()) => stats.clouds += 1,
             Err(_) => stats.failed += 1,
@@ -544,7 +548,7 @@ fn publish_tick(
             && params.boolean("publish.nodes")
         {
             let cloud = nodes_cloud(snap, frame);
-            record(tap, "~/nodes", &cloud);
+            record(tap, &format!("{fqn}/nodes"), &cloud);
             let _ = p.publish(cloud);
         }
     }

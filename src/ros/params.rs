@@ -470,7 +470,7 @@ impl ParamStore {
             other => panic!("parameter {name} is not a declared string: {other:?}"),
         }
     }
-    /// A 3-vector parameter's value (panics if not a declared double[3]: a bug).
+    /// A 3-vector parameter's value (panics if not a declared double\[3\]: a bug).
     pub fn vector3(&self, name: &str) -> [f64; 3] {
         match self.values.get(name) {
             Some(ParamValue::DoubleArray(v)) if v.len() == 3 => [v[0], v[1], v[2]],

@@ -11,7 +11,7 @@
 //!   `{uint64 client_guid; int64 seq}` before the CDR request, and the client drops any reply
 //!   that does not start with the same 16 bytes.
 //!
-//! The layout is detected per request (see [`decode_request`]): a request whose
+//! The layout is detected per request (see `decode_request`): a request whose
 //! related-sample-identity names another GUID than its writer is rmw_fastrtps's (Enhanced);
 //! otherwise the payload decides (a 16-byte header plus exactly one body is Cyclone's, exactly
 //! one body is Enhanced: ros2-client 0.12.1's Enhanced client sends no inline QoS at all).
@@ -51,7 +51,7 @@ fn prefix(g: &GUID) -> GuidPrefix {
     p
 }
 
-/// How long a reply waits for the client's reply reader to be matched [s].
+/// How long a reply waits for the client's reply reader to be matched \[s\].
 pub const MATCH_WAIT: Duration = Duration::from_secs(2);
 
 /// Serialized payload bytes (after the 4-byte encapsulation header) and their encoding.

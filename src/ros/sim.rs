@@ -23,24 +23,24 @@ use crate::msgs::sim_srv::{SimResult, result_code, simulation_state};
 pub struct AdvectionParams {
     /// `none`, `rigid` or `swirl`.
     pub kind: String,
-    /// Angular velocity [rad/s].
+    /// Angular velocity \[rad/s\].
     pub angular_velocity: [f64; 3],
-    /// Rotation centre [m].
+    /// Rotation centre \[m\].
     pub center: [f64; 3],
-    /// Translation velocity [m/s].
+    /// Translation velocity \[m/s\].
     pub velocity: [f64; 3],
-    /// Swirl: reversal period [s].
+    /// Swirl: reversal period \[s\].
     pub period: f64,
-    /// Swirl: rate [1/s].
+    /// Swirl: rate \[1/s\].
     pub amplitude: f64,
-    /// Swirl: cube side [m].
+    /// Swirl: cube side \[m\].
     pub scale: f64,
 }
 
 /// The parameters that change the physics (applied by [`Simulation::apply`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhysicsParams {
-    /// Diffusivity [m^2/s].
+    /// Diffusivity \[m^2/s\].
     pub kappa: f64,
     /// The advection field.
     pub advection: AdvectionParams,
@@ -51,28 +51,28 @@ pub struct PhysicsParams {
 /// The parameters of the tick loop.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoopParams {
-    /// Tick rate [Hz].
+    /// Tick rate \[Hz\].
     pub rate_hz: f64,
-    /// Requested simulated seconds per wall second [1].
+    /// Requested simulated seconds per wall second \[1\].
     pub real_time_factor: f64,
-    /// Snapshot every N ticks [ticks].
+    /// Snapshot every N ticks \[ticks\].
     pub publish_every: u64,
 }
 
 /// A copy of the state for publishing: one array per field.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Snapshot {
-    /// Simulation time [s].
+    /// Simulation time \[s\].
     pub time: f64,
-    /// MP positions [m] (z = 0 in 2-D).
+    /// MP positions \[m\] (z = 0 in 2-D).
     pub points: Vec<[f64; 3]>,
-    /// MP densities [kg/m^D].
+    /// MP densities \[kg/m^D\].
     pub densities: Vec<f64>,
-    /// MP volumes [m^D].
+    /// MP volumes \[m^D\].
     pub volumes: Vec<f64>,
-    /// MP masses [kg].
+    /// MP masses \[kg\].
     pub masses: Vec<f64>,
-    /// Node positions [m] (z = 0 in 2-D).
+    /// Node positions \[m\] (z = 0 in 2-D).
     pub nodes: Vec<[f64; 3]>,
 }
 
@@ -80,32 +80,32 @@ pub struct Snapshot {
 #[derive(Clone, Debug, Default, PartialEq)]
 #[allow(missing_docs)]
 pub struct Summary {
-    /// [s]
+    /// \[s\]
     pub time: f64,
     pub step: u64,
-    /// [s]
+    /// \[s\]
     pub dt: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_diffusive: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_advective: f64,
-    /// [s]
+    /// \[s\]
     pub dt_limit_displacement: f64,
-    /// [m^2/s]
+    /// \[m^2/s\]
     pub kappa: f64,
     pub node_count: usize,
     pub point_count: usize,
-    /// [kg]
+    /// \[kg\]
     pub total_mass: f64,
-    /// (M - M0) / M0 [1]
+    /// (M - M0) / M0 \[1\]
     pub mass_drift: f64,
-    /// [kg/m^D]
+    /// \[kg/m^D\]
     pub mean_density: f64,
-    /// [m^D]
+    /// \[m^D\]
     pub occupied_volume: f64,
-    /// [m]
+    /// \[m\]
     pub max_node_radius: f64,
-    /// [kg m^2]
+    /// \[kg m^2\]
     pub second_moment: f64,
     pub min_det_f: f64,
     pub newton_iterations_max: u32,
@@ -121,7 +121,7 @@ pub struct Summary {
 
 /// What the node drives: the solver (see `solver_sim.rs`) or a test double.
 pub trait Simulation: Send {
-    /// Advances simulated time by exactly `duration` [s]; returns the substeps taken.
+    /// Advances simulated time by exactly `duration` \[s\]; returns the substeps taken.
     fn advance(&mut self, duration: f64) -> Result<u32, String>;
     /// The last step's numbers.
     fn summary(&self) -> Summary;
@@ -160,11 +160,11 @@ pub struct TickOutput {
     pub summary: Summary,
     /// Solver substeps in this tick.
     pub substeps: u32,
-    /// Wall time of this tick's solver work [s].
+    /// Wall time of this tick's solver work \[s\].
     pub step_wall: f64,
-    /// Achieved ticks per wall second over the last second [Hz].
+    /// Achieved ticks per wall second over the last second \[Hz\].
     pub achieved_rate_hz: f64,
-    /// Achieved simulated seconds per wall second over the last second [1].
+    /// Achieved simulated seconds per wall second over the last second \[1\].
     pub achieved_rtf: f64,
     /// Ticks that started late (overran their period) since start.
     pub late_ticks: u64,

@@ -247,7 +247,7 @@ fn parameter_services_from_a_cyclone_client() {
             .unwrap()
             .contains(&"advection".into())
     );
-    assert_eq!(r[1]["names"].as_array().unwrap().len(), 4);
+    assert_eq!(r[1]["names"].as_array().unwrap().len(), 7);
     // get: values, NOT_SET (null) for an unknown name.
     assert_eq!(
         r[2],

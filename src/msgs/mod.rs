@@ -4,7 +4,7 @@
 //! DDS type name (`sensor_msgs::msg::dds_::PointCloud2_`), its `.msg` definition, the MCAP
 //! `ros2msg` schema text (root and dependencies, as rosbag2 writes it) and its RIHS01 hash (as
 //! Jazzy computes it). The structs are serde types whose field order is the `.msg` order, so that
-//! ros2-client (which serialises with the same `cdr-encoding` crate as [`to_cdr`]) publishes them
+//! ros2-client (which serialises with the same `cdr-encoding` crate as [`RosMessage::to_cdr`]) publishes them
 //! and the recorder encodes them byte for byte alike.
 //!
 //! Definitions: the standard types are field lists in `src/msgs/defs/<pkg>/msg/<Type>.msg` (copied
@@ -137,6 +137,16 @@ pub fn definitions() -> &'static Library {
     &library().0
 }
 
+/// The MCAP `ros2msg` schema text of a known type `pkg/msg/Type` (see [`RosMessage::schema_text`]).
+pub fn schema_text(ros_name: &str) -> Option<&'static str> {
+    library().1.get(ros_name).map(|d| d.schema.as_str())
+}
+
+/// The RIHS01 hash of a known type `pkg/msg/Type` (see [`RosMessage::type_hash`]).
+pub fn type_hash(ros_name: &str) -> Option<&'static str> {
+    library().1.get(ros_name).map(|d| d.hash.as_str())
+}
+
 fn derived(ros_name: &str) -> &'static Derived {
     library()
         .1
@@ -212,9 +222,14 @@ pub trait RosMessage:
         &derived(Self::ROS_NAME).hash
     }
 
+    /// A guess of the encoded size \[bytes\], to size buffers (exact size not needed).
+    fn cdr_size_hint(&self) -> usize {
+        256
+    }
+
     /// The CDR encoding with the encapsulation header, as on the wire and in a rosbag2 bag.
     fn to_cdr(&self) -> Result<Vec<u8>, CdrError> {
-        let mut out = Vec::new();
+        let mut out = Vec::with_capacity(self.cdr_size_hint());
         self.write_cdr(&mut out)?;
         Ok(out)
     }
@@ -249,10 +264,39 @@ pub trait RosMessage:
     }
 }
 
+/// A message of any type that otm_sim publishes, decoded from a bag (for replay).
+#[derive(Debug, Clone, PartialEq)]
+#[allow(missing_docs)]
+pub enum AnyMessage {
+    PointCloud2(PointCloud2),
+    DiagnosticArray(DiagnosticArray),
+    Clock(Clock),
+    ParameterEvent(ParameterEvent),
+    Log(Log),
+    SolverStatus(SolverStatus),
+}
+
+impl AnyMessage {
+    /// Decodes CDR data (with the encapsulation header) of the type `pkg/msg/Type`; `Ok(None)`
+    /// for a type otm_sim does not publish.
+    pub fn from_cdr(type_name: &str, data: &[u8]) -> Result<Option<Self>, CdrError> {
+        Ok(Some(match type_name {
+            PointCloud2::ROS_NAME => Self::PointCloud2(PointCloud2::from_cdr(data)?),
+            DiagnosticArray::ROS_NAME => Self::DiagnosticArray(DiagnosticArray::from_cdr(data)?),
+            Clock::ROS_NAME => Self::Clock(Clock::from_cdr(data)?),
+            ParameterEvent::ROS_NAME => Self::ParameterEvent(ParameterEvent::from_cdr(data)?),
+            Log::ROS_NAME => Self::Log(Log::from_cdr(data)?),
+            SolverStatus::ROS_NAME => Self::SolverStatus(SolverStatus::from_cdr(data)?),
+            _ => return Ok(None),
+        }))
+    }
+}
+
 macro_rules! ros_message {
-    ($($t:ty => $name:literal),* $(,)?) => {
+    ($($t:ty => $name:literal $({ $($body:tt)* })?),* $(,)?) => {
         $(impl RosMessage for $t {
             const ROS_NAME: &'static str = $name;
+            $($($body)*)?
         })*
     };
 }
@@ -261,7 +305,11 @@ ros_message! {
     Time => "builtin_interfaces/msg/Time",
     Header => "std_msgs/msg/Header",
     PointField => "sensor_msgs/msg/PointField",
-    PointCloud2 => "sensor_msgs/msg/PointCloud2",
+    PointCloud2 => "sensor_msgs/msg/PointCloud2" {
+        fn cdr_size_hint(&self) -> usize {
+            self.data.len() + 64 * (self.fields.len() + 2) + self.header.frame_id.len()
+        }
+    },
     KeyValue => "diagnostic_msgs/msg/KeyValue",
     DiagnosticStatus => "diagnostic_msgs/msg/DiagnosticStatus",
     DiagnosticArray => "diagnostic_msgs/msg/DiagnosticArray",

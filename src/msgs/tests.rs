@@ -209,9 +209,12 @@ fn time_conversions() {
 
 // ---- Struct shape versus .msg field list ---------------------------------------------------
 
+/// A message type's name and a function recording the shape of a sample of it.
+type Sample = (&'static str, Box<dyn Fn(&ShapeRecorder) -> String>);
+
 /// Samples with one element in every sequence, so that element types show.
-fn samples() -> Vec<(&'static str, Box<dyn Fn(&ShapeRecorder) -> String>)> {
-    fn one<M: RosMessage>(m: M) -> (&'static str, Box<dyn Fn(&ShapeRecorder) -> String>) {
+fn samples() -> Vec<Sample> {
+    fn one<M: RosMessage>(m: M) -> Sample {
         (M::ROS_NAME, Box::new(move |r| m.serialize(r).unwrap()))
     }
     let kv = KeyValue::default();
@@ -501,4 +504,75 @@ impl ser::SerializeStruct for Struct<'_> {
             .insert(self.name.to_owned(), self.fields);
         Ok(self.name.to_owned())
     }
+}
+
+#[test]
+fn cdr_is_byte_identical_to_what_ros2_client_publishes() {
+    // ros2-client's Publisher writes through rustdds's DataWriterCdr, i.e.
+    // CDRSerializerAdapter<M, LittleEndian>, and sends the representation id CDR_LE in front.
+    use rustdds::no_key::SerializerAdapter;
+    fn check<M: RosMessage>(m: &M) {
+        let ours = m.to_cdr().unwrap();
+        let theirs = <rustdds::CDRSerializerAdapter<M> as SerializerAdapter<M>>::to_bytes(m)
+            .unwrap_or_else(|e| panic!("{}: {e}", M::ROS_NAME));
+        let header = <rustdds::CDRSerializerAdapter<M> as SerializerAdapter<M>>::output_encoding()
+            .to_bytes();
+        assert_eq!(&ours[..2], &header, "{}", M::ROS_NAME);
+        assert_eq!(&ours[4..], &theirs[..], "{}", M::ROS_NAME);
+    }
+    let x = [1.0, 2.0, -3.0];
+    check(
+        &PointCloud2::from_columns(
+            Header {
+                stamp: Time::from_seconds(2.5),
+                frame_id: "world".into(),
+            },
+            &[("x", &x), ("y", &x)],
+        )
+        .unwrap(),
+    );
+    check(&ParameterEvent {
+        node: "/otm_sim".into(),
+        changed_parameters: vec![Parameter {
+            name: "advection.angular_velocity".into(),
+            value: ParameterValue {
+                byte_array_value: vec![1, 2, 3],
+                ..ParameterValue::double_array(vec![0.0, 0.0, 4.0])
+            },
+        }],
+        ..ParameterEvent::default()
+    });
+    check(&SolverStatus {
+        accuracy: "fine".into(),
+        ..SolverStatus::default()
+    });
+    check(&Log {
+        msg: "x".into(),
+        ..Log::default()
+    });
+    check(&DiagnosticArray {
+        header: Header::default(),
+        status: vec![DiagnosticStatus {
+            values: vec![KeyValue::default()],
+            ..DiagnosticStatus::default()
+        }],
+    });
+    check(&Clock::default());
+}
+
+#[test]
+fn any_message_dispatches_on_the_type_name() {
+    let clock = Clock {
+        clock: Time { sec: 3, nanosec: 4 },
+    };
+    let bytes = clock.to_cdr().unwrap();
+    assert_eq!(
+        AnyMessage::from_cdr("rosgraph_msgs/msg/Clock", &bytes).unwrap(),
+        Some(AnyMessage::Clock(clock))
+    );
+    assert_eq!(
+        AnyMessage::from_cdr("std_msgs/msg/String", &bytes).unwrap(),
+        None
+    );
+    assert!(AnyMessage::from_cdr("otm_msgs/msg/SolverStatus", &bytes).is_err());
 }

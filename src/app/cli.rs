@@ -89,6 +89,10 @@ pub struct HeadlessArgs {
 /// Entry point.
 pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
+    // The node is the default command: `otm_sim [--ros-args ...]`.
+    if args.len() == 1 || args[1] == "--ros-args" {
+        return crate::ros::app::run(&args[1..]);
+    }
     let (ros, rest) = crate::config::ros_args::RosArgs::split(args.iter().skip(1).cloned())?;
     let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));
     match cli.command {

@@ -3,6 +3,7 @@
 //! ```text
 //! otm_sim [--ros-args ...]                         the ROS 2 node on the default scene
 //! otm_sim headless --scene F --until T [...]        a scene with no network at all
+//! otm_sim replay BAG [--rate FACTOR] [--loop]      a recorded bag back on DDS
 //! ```
 
 use std::path::PathBuf;
@@ -25,6 +26,8 @@ pub enum Command {
     /// Run a scene with no network at all (studies, benches, CI), through the same solver and
     /// recorder as the node.
     Headless(HeadlessArgs),
+    /// Republish a recorded bag on DDS at the recorded pace (or `--rate` times it).
+    Replay(super::replay::ReplayArgs),
 }
 
 /// Arguments of `otm_sim headless`.
@@ -70,5 +73,6 @@ pub fn main() -> Result<()> {
             a.overrides = crate::config::scene::overrides_for("otm_sim", &ros)?;
             super::headless::run(&a)
         }
+        Command::Replay(a) => super::replay::run(&a, &ros),
     }
 }

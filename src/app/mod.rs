@@ -4,3 +4,4 @@
 pub mod bag_output;
 pub mod cli;
 pub mod headless;
+pub mod replay;

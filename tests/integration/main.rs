@@ -3,6 +3,7 @@
 mod accuracy;
 mod headless;
 mod recorder;
+mod replay;
 mod ros;
 mod solver;
 mod support;

@@ -331,3 +331,38 @@ fn replay_refuses_a_type_it_does_not_know_naming_topic_and_type() {
     );
     assert!(!stderr.contains("published"), "{stderr}");
 }
+
+#[test]
+fn replay_stops_cleanly_on_sigterm() {
+    support::require_isolated_netns();
+    let dir = scratch("sigterm");
+    let bag = headless_bag(&dir);
+    let err = dir.join("replay.err");
+    let mut replay = Guarded(
+        replay_cmd(&bag, &["--loop"], &err)
+            .spawn()
+            .expect("spawn otm_sim replay"),
+    );
+    // Signal once it is publishing (its start-up line is written before the first message).
+    let start = Instant::now();
+    while !std::fs::read_to_string(&err)
+        .unwrap_or_default()
+        .contains("looping")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "replay did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid = replay.0.id().to_string();
+    let kill = support::run_bounded(
+        Command::new("kill").args(["-TERM", &pid]),
+        Duration::from_secs(5),
+    );
+    assert!(kill.status.success());
+    let status = wait_bounded(&mut replay, Duration::from_secs(5), "replay after SIGTERM");
+    let log = std::fs::read_to_string(&err).unwrap();
+    assert!(status.success(), "{status}\n{log}");
+    assert!(log.contains("published"), "{log}");
+}

@@ -4,6 +4,7 @@
 //! otm_sim [--ros-args ...]                         the ROS 2 node on the default scene
 //! otm_sim headless --scene F --until T [...]        a scene with no network at all
 //! otm_sim study [--quick] [--out docs/]             the speed/accuracy study (docs/accuracy.md)
+//! otm_sim replay BAG [--rate FACTOR] [--loop]      a recorded bag back on DDS
 //! ```
 
 use std::path::PathBuf;
@@ -30,6 +31,8 @@ pub enum Command {
     Histories(super::histories::HistoriesArgs),
     /// Measure the speed/accuracy map and the baselines (docs/accuracy.md).
     Study(StudyArgs),
+    /// Republish a recorded bag on DDS at the recorded pace (or `--rate` times it).
+    Replay(super::replay::ReplayArgs),
 }
 
 /// Arguments of `otm_sim study`.
@@ -110,5 +113,6 @@ pub fn main() -> Result<()> {
             root: std::env::current_dir()?,
         })
         .map(|_| ()),
+        Command::Replay(a) => super::replay::run(&a, &ros),
     }
 }

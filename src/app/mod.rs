@@ -5,3 +5,4 @@ pub mod bag_output;
 pub mod cli;
 pub mod headless;
 pub mod histories;
+pub mod replay;

@@ -4,6 +4,7 @@ mod accuracy;
 mod extremes;
 mod headless;
 mod recorder;
+mod replay;
 mod ros;
 mod scenes;
 mod solver;

@@ -1,7 +1,7 @@
 //! `otm_sim histories`: the time histories the seed paper plots (average MP density and occupied
 //! volume, Figs. 5 and 8; maximum node radius, Fig. 2) for the paper's scenes, run headless and
 //! written to `docs/` as PNG plots (plotters, bitmap backend) and CSV, with the paper's
-//! qualitative claims checked and printed (and written to `<out>/histories.md`).
+//! qualitative claims checked and printed (and written to `<out>/histories/<scene>.md`).
 //!
 //! Text needs a TrueType font: DejaVu Sans (`/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf`,
 //! Debian/Ubuntu package `fonts-dejavu-core`; `--font` picks another file). Without one the plots
@@ -425,7 +425,7 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
             (c.volume(), r)
         };
         let mut runs = Vec::new();
-        let _ = writeln!(summary, "## {}\n", f.title);
+        let mut part = format!("## {}\n\n", f.title);
         for &kappa in f.kappas {
             eprintln!("{} kappa = {kappa} to t = {end} s ...", f.scene);
             let h = run(&scene, kappa, end, args.samples)?;
@@ -439,19 +439,20 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
                 );
             }
             let _ = writeln!(
-                summary,
+                part,
                 "{c}  ({} steps, {:.0} s wall; MPs put back on the wall: {}, largest move {:.2e} m; \
                  under-resolved samples: {})",
                 h.steps, h.wall_seconds, h.points_projected, h.max_spill, h.under_resolved_samples
             );
             runs.push(h);
         }
-        summary.push('\n');
+        part.push('\n');
+        std::fs::write(data.join(format!("{}.md", f.scene)), &part)?;
+        summary.push_str(&part);
         let png = args.out.join(format!("histories_{}.png", f.scene));
         plot(&png, f.title, &runs, v_container, text)?;
         eprintln!("wrote {}", png.display());
     }
     print!("{summary}");
-    std::fs::write(data.join("histories.md"), &summary)?;
     Ok(())
 }

@@ -201,7 +201,7 @@ fn concave_wall_keeps_everything_inside_at_the_papers_kappa() {
 }
 
 /// The resolution criterion: the paper's mesh at the start is resolved (predicted spill below a
-/// tenth of a spacing); a mesh four times coarser in a ring with a smaller hole is not.
+/// tenth of a spacing); a 0.06 m mesh (2.2x coarser) at a concave wall of radius 0.1 m is not.
 #[test]
 fn under_resolution_is_detected() {
     let mut fine = solver3(&with_kappa("hollow_cylinder", 1e-3));

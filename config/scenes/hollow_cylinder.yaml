@@ -2,7 +2,7 @@
 # cross section, radii 0.25 to 0.5, height 0.25, axis z through the origin, rotating rigidly at
 # omega = 4 rad/s about z. The initial density is uniform in a ball spanning the cross section
 # (radius 0.125 centred at radius 0.375). The paper uses kappa = 0 (pure advection, Fig. 3),
-# 0.001 (Fig. 4) and 0.01 (under-resolved, Fig. 6): override with `--kappa`.
+# 0.001 (Fig. 4) and 0.01 (under-resolved, Fig. 6): override with `--ros-args -p kappa:=K`.
 # The paper's 723 nodes / 2,215 MPs need a surface denser than the interior; a uniform spacing
 # of 0.0275 m gives 577 nodes / 2,591 MPs, the nearest uniform mesh (0.0255: 723 / 3,250).
 name: hollow_cylinder

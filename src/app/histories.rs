@@ -313,12 +313,22 @@ fn plot(path: &Path, title: &str, runs: &[History], v_container: f64, text: bool
             .flat_map(|h| (0..h.t.len()).map(move |i| get(h, i, v_container)))
             .filter(|v| v.is_finite() && *v > 0.0)
             .collect();
-        let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let (lo, hi) = if hi > lo {
+        // Axis range from the 1st to the 99th percentile: a run that blows up in its last samples
+        // (a single over-expanded MP) must not flatten every other curve; it leaves the frame.
+        let mut sorted = vals.clone();
+        sorted.sort_by(f64::total_cmp);
+        let pick = |q: f64| {
+            sorted
+                .get(((sorted.len().max(1) - 1) as f64 * q).round() as usize)
+                .copied()
+                .unwrap_or(1.0)
+        };
+        let (lo, hi) = (pick(0.01), pick(0.99));
+        // A curve flat to rounding (a rigid rotation's max radius) gets a +-1 % frame.
+        let (lo, hi) = if hi - lo > 1e-6 * hi.abs() {
             (lo, hi)
         } else {
-            (lo * 0.9, lo * 1.1 + 1e-300)
+            (lo * 0.99, hi * 1.01 + 1e-300)
         };
         let mut b = ChartBuilder::on(panel);
         b.margin(12);

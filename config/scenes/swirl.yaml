@@ -2,7 +2,7 @@
 # Dormand-Prince 5(4)) in the unit square: a disc of radius 0.15 centred at (0.5, 0.75) is wound
 # into a thin spiral until t = T/2 = 2 s, then unwound: at T = 4 s every MP is back at its start
 # (to the integrator's tolerance). kappa = 0: pure advection; the container is the field's
-# invariant square. Give --kappa for advection-diffusion in the swirl.
+# invariant square. Give `--ros-args -p kappa:=K` for advection-diffusion in the swirl.
 name: swirl
 dimension: 2
 container: {type: box, min: [0.0, 0.0], max: [1.0, 1.0]}

@@ -1,7 +1,7 @@
 //! `otm_sim histories`: the time histories the seed paper plots (average MP density and occupied
 //! volume, Figs. 5 and 8; maximum node radius, Fig. 2) for the paper's scenes, run headless and
 //! written to `docs/` as PNG plots (plotters, bitmap backend) and CSV, with the paper's
-//! qualitative claims checked and printed (and written to `<out>/histories.md`).
+//! qualitative claims checked and printed (and written to `<out>/histories/<scene>.md`).
 //!
 //! Text needs a TrueType font: DejaVu Sans (`/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf`,
 //! Debian/Ubuntu package `fonts-dejavu-core`; `--font` picks another file). Without one the plots
@@ -313,12 +313,22 @@ fn plot(path: &Path, title: &str, runs: &[History], v_container: f64, text: bool
             .flat_map(|h| (0..h.t.len()).map(move |i| get(h, i, v_container)))
             .filter(|v| v.is_finite() && *v > 0.0)
             .collect();
-        let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let (lo, hi) = if hi > lo {
+        // Axis range from the 1st to the 99th percentile: a run that blows up in its last samples
+        // (a single over-expanded MP) must not flatten every other curve; it leaves the frame.
+        let mut sorted = vals.clone();
+        sorted.sort_by(f64::total_cmp);
+        let pick = |q: f64| {
+            sorted
+                .get(((sorted.len().max(1) - 1) as f64 * q).round() as usize)
+                .copied()
+                .unwrap_or(1.0)
+        };
+        let (lo, hi) = (pick(0.01), pick(0.99));
+        // A curve flat to rounding (a rigid rotation's max radius) gets a +-1 % frame.
+        let (lo, hi) = if hi - lo > 1e-6 * hi.abs() {
             (lo, hi)
         } else {
-            (lo * 0.9, lo * 1.1 + 1e-300)
+            (lo * 0.99, hi * 1.01 + 1e-300)
         };
         let mut b = ChartBuilder::on(panel);
         b.margin(12);
@@ -425,7 +435,7 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
             (c.volume(), r)
         };
         let mut runs = Vec::new();
-        let _ = writeln!(summary, "## {}\n", f.title);
+        let mut part = format!("## {}\n\n", f.title);
         for &kappa in f.kappas {
             eprintln!("{} kappa = {kappa} to t = {end} s ...", f.scene);
             let h = run(&scene, kappa, end, args.samples)?;
@@ -439,19 +449,20 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
                 );
             }
             let _ = writeln!(
-                summary,
+                part,
                 "{c}  ({} steps, {:.0} s wall; MPs put back on the wall: {}, largest move {:.2e} m; \
                  under-resolved samples: {})",
                 h.steps, h.wall_seconds, h.points_projected, h.max_spill, h.under_resolved_samples
             );
             runs.push(h);
         }
-        summary.push('\n');
+        part.push('\n');
+        std::fs::write(data.join(format!("{}.md", f.scene)), &part)?;
+        summary.push_str(&part);
         let png = args.out.join(format!("histories_{}.png", f.scene));
         plot(&png, f.title, &runs, v_container, text)?;
         eprintln!("wrote {}", png.display());
     }
     print!("{summary}");
-    std::fs::write(data.join("histories.md"), &summary)?;
     Ok(())
 }

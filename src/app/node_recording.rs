@@ -1,0 +1,111 @@
+//! The node's recording: a [`crate::ros::node::Tap`] that hands every published message to the
+//! [`crate::recorder::Recorder`] (its own writer thread; `record_named` never blocks the node).
+//! The bag goes to `<recording.directory>/<node>_<UTC time>/`, as `ros2 bag record` names bags.
+
+use std::path::PathBuf;
+
+use crate::recorder::{BagConfig, Preset, QosProfile, Recorder, RecorderState, Stamps};
+use crate::ros::diagnostics::RecorderState as NodeRecorderState;
+use crate::ros::node::Tap;
+
+/// A recorder behind the node's tap.
+pub struct RecorderTap {
+    recorder: Recorder,
+}
+
+impl RecorderTap {
+    /// Starts a bag for node `node` (its full name, e.g. `/otm_sim`) under `directory`, with the
+    /// QoS the node offers on each of its topics. `compression` is the `recording.compression`
+    /// parameter (`none`, `lz4`, `zstd`).
+    pub fn start(directory: &str, node: &str, compression: &str) -> anyhow::Result<Self> {
+        let preset = match compression {
+            "none" => Preset::None,
+            "lz4" => Preset::Lz4,
+            "zstd" => Preset::ZstdFast,
+            other => anyhow::bail!(
+                "recording.compression: unknown compression '{other}' (expected none | lz4 | zstd)"
+            ),
+        };
+        let base = node.trim_start_matches('/').replace('/', "_");
+        let now = chrono_like_utc();
+        let dir = PathBuf::from(directory).join(format!("{base}_{now}"));
+        let mut config = BagConfig::new(&dir).preset(preset);
+        // The node's offered QoS (src/ros/node.rs), so that replay and `ros2 bag play` offer
+        // the same.
+        let qos = [
+            (format!("{node}/material_points"), QosProfile::reliable(2)),
+            (format!("{node}/nodes"), QosProfile::reliable(2)),
+            (format!("{node}/status"), QosProfile::reliable(10)),
+            ("/diagnostics".to_owned(), QosProfile::reliable(10)),
+            ("/clock".to_owned(), QosProfile::best_effort(1)),
+            (
+                "/parameter_events".to_owned(),
+                QosProfile::reliable(1000),
+            ),
+        ];
+        for (t, q) in qos {
+            config.topic_qos.insert(t, q);
+        }
+        let recorder = Recorder::start(config);
+        Ok(Self { recorder })
+    }
+
+    /// Completes the MCAP and metadata.yaml.
+    pub fn finish(&self) -> anyhow::Result<()> {
+        self.recorder.finish()?;
+        Ok(())
+    }
+}
+
+impl Tap for RecorderTap {
+    fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64) {
+        let stamps = Stamps {
+            log_time: Stamps::wall_now(),
+            publish_time: time_ns.max(0) as u64,
+        };
+        self.recorder.record_named(topic, ros_type, cdr, stamps);
+    }
+
+    fn state(&self) -> NodeRecorderState {
+        let s = self.recorder.status();
+        match s.state {
+            RecorderState::Recording => NodeRecorderState::Recording {
+                path: s.dir.display().to_string(),
+                messages: s.messages_written,
+                bytes: s.bytes_written,
+            },
+            RecorderState::Failed(reason) => NodeRecorderState::Failed(reason),
+            RecorderState::Finished => NodeRecorderState::Disabled,
+        }
+    }
+}
+
+impl Drop for RecorderTap {
+    fn drop(&mut self) {
+        // Finish on every way out (SIGINT/SIGTERM end the node loop, then the tap is dropped).
+        if let Err(e) = self.recorder.finish() {
+            eprintln!("otm_sim: recorder: {e}");
+        }
+    }
+}
+
+/// `YYYY_MM_DD-HH_MM_SS` in UTC from the system clock (rosbag2's default bag name format).
+fn chrono_like_utc() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (h, m, s) = (rem / 3600, rem % 3600 / 60, rem % 60);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let mo = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(mo <= 2);
+    format!("{y:04}_{mo:02}_{d:02}-{h:02}_{m:02}_{s:02}")
+}

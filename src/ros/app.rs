@@ -140,3 +140,60 @@ pub fn run(args: &[String]) -> anyhow::Result<()> {
         .context("installing the SIGINT/SIGTERM handler")?;
     node::run(prepared.setup, shutdown)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scene_values_then_files_then_p_overrides() {
+        let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenes/expanding_sphere_coarse.yaml");
+        let (ros, _) = RosArgs::split([
+            "--ros-args".to_string(),
+            "-p".into(),
+            format!("scene:={}", scene.display()),
+            "-p".into(),
+            "advection.type:=rigid".into(),
+            "-p".into(),
+            "bogus:=1".into(),
+            "-r".into(),
+            "__ns:=/lab".into(),
+        ])
+        .unwrap();
+        let p = prepare(&ros, None).unwrap();
+        let params = &p.setup.params;
+        // The scene's kappa (1.0) and accuracy, the -p advection type, the default-file rate.
+        assert_eq!(params.double("kappa"), 1.0);
+        assert_eq!(params.string("accuracy"), "balanced");
+        assert_eq!(params.string("advection.type"), "rigid");
+        assert_eq!(params.double("rate_hz"), 30.0);
+        assert_eq!(params.string("scene"), scene.display().to_string());
+        assert_eq!(p.unknown, ["bogus"]);
+        assert_eq!(p.setup.namespace, "/lab");
+        assert_eq!(p.setup.name, "otm_sim");
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let (ros, _) =
+            RosArgs::split(["--ros-args", "-p", "scene:=/nonexistent/scene.yaml"]).unwrap();
+        let e = prepare(&ros, None).err().unwrap();
+        assert!(
+            format!("{e:#}").contains("/nonexistent/scene.yaml"),
+            "{e:#}"
+        );
+        let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenes/expanding_sphere_coarse.yaml");
+        let (ros, _) = RosArgs::split([
+            "--ros-args".to_string(),
+            "-p".into(),
+            format!("scene:={}", scene.display()),
+            "-p".into(),
+            "kappa:=1".into(),
+        ])
+        .unwrap();
+        let e = prepare(&ros, None).err().unwrap().to_string();
+        assert!(e.contains("{double}") && e.contains("{integer}"), "{e}");
+    }
+}

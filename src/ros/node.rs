@@ -63,6 +63,8 @@ pub struct SceneDefaults {
     pub kappa: f64,
     /// The advection field.
     pub advection: AdvectionParams,
+    /// The accuracy preset.
+    pub accuracy: String,
 }
 
 /// Everything the node needs to start.
@@ -129,7 +131,7 @@ pub fn loop_params(p: &ParamStore) -> LoopParams {
     }
 }
 
-/// Sets the scene's values as start-up values of `kappa` and `advection.*`.
+/// Sets the scene's values as start-up values of `kappa`, `advection.*` and `accuracy`.
 pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(), String> {
     use crate::config::params_file::ParamValue as V;
     p.set_initial("kappa", V::Double(d.kappa))?;
@@ -149,6 +151,7 @@ pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(),
     p.set_initial("advection.period", V::Double(d.advection.period))?;
     p.set_initial("advection.amplitude", V::Double(d.advection.amplitude))?;
     p.set_initial("advection.scale", V::Double(d.advection.scale))?;
+    p.set_initial("accuracy", V::String(d.accuracy.clone()))?;
     Ok(())
 }
 

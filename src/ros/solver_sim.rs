@@ -25,11 +25,7 @@ impl SolverSim {
         let scene = Scene::load(path).map_err(|e| e.to_string())?;
         let solver = scene.build().map_err(|e| e.to_string())?;
         let defaults = scene_defaults(&scene);
-        let accuracy = scene
-            .file
-            .accuracy
-            .clone()
-            .unwrap_or_else(|| "balanced".into());
+        let accuracy = defaults.accuracy.clone();
         Ok((
             Self {
                 solver,
@@ -95,6 +91,11 @@ pub fn scene_defaults(scene: &Scene) -> SceneDefaults {
     SceneDefaults {
         kappa: scene.file.kappa,
         advection,
+        accuracy: scene
+            .file
+            .accuracy
+            .clone()
+            .unwrap_or_else(|| "balanced".into()),
     }
 }
 

@@ -94,7 +94,7 @@ pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     // The node is the default command: `otm_sim [--ros-args ...]`.
     if args.len() == 1 || args[1] == "--ros-args" {
-        return crate::ros::app::run(&args[1..]);
+        return crate::ros::app::run(&args[1..], Some(super::node_recording::tap_for));
     }
     let (ros, rest) = crate::config::ros_args::RosArgs::split(args.iter().skip(1).cloned())?;
     let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));

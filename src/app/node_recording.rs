@@ -109,3 +109,22 @@ fn chrono_like_utc() -> String {
     let y = yoe + era * 400 + i64::from(mo <= 2);
     format!("{y:04}_{mo:02}_{d:02}-{h:02}_{m:02}_{s:02}")
 }
+
+/// The recorder of a node about to start, from its `recording.*` parameters.
+pub fn tap_for(setup: &crate::ros::node::NodeSetup) -> anyhow::Result<Option<Box<dyn Tap>>> {
+    let p = &setup.params;
+    if !p.boolean("recording.enabled") {
+        return Ok(None);
+    }
+    let fqn = if setup.namespace == "/" {
+        format!("/{}", setup.name)
+    } else {
+        format!("{}/{}", setup.namespace.trim_end_matches('/'), setup.name)
+    };
+    let tap = RecorderTap::start(
+        p.string("recording.directory"),
+        &fqn,
+        p.string("recording.compression"),
+    )?;
+    Ok(Some(Box::new(tap)))
+}

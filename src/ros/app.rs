@@ -123,16 +123,24 @@ pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepa
 }
 
 /// Runs the node from the program's arguments (without the program name).
-pub fn run(args: &[String]) -> anyhow::Result<()> {
+/// Builds the recorder for a prepared node (None: recording disabled).
+pub type TapFactory = fn(&NodeSetup) -> anyhow::Result<Option<Box<dyn Tap>>>;
+
+/// Runs the node; `make_tap` builds its recorder from the resolved parameters (the application
+/// layer passes one; the ROS layer knows nothing of MCAP).
+pub fn run(args: &[String], make_tap: Option<TapFactory>) -> anyhow::Result<()> {
     let (ros, rest) = RosArgs::split(args.iter().cloned()).map_err(|e| anyhow!("{e}"))?;
     if !rest.is_empty() {
         bail!(
             "unexpected arguments {rest:?}: the node takes only --ros-args ... (see otm_sim --help)"
         );
     }
-    let prepared = prepare(&ros, None)?;
+    let mut prepared = prepare(&ros, None)?;
     for u in &prepared.unknown {
         eprintln!("otm_sim: warning: parameter '{u}' is not declared; ignored");
+    }
+    if let Some(tap) = make_tap {
+        prepared.setup.tap = tap(&prepared.setup)?;
     }
     let shutdown = Arc::new(AtomicBool::new(false));
     let flag = shutdown.clone();

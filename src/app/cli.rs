@@ -49,6 +49,9 @@ pub struct StudyArgs {
     /// Threads per solver run.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Only redraw the tables and plots from the CSVs already in --out.
+    #[arg(long)]
+    pub replot: bool,
 }
 
 /// Arguments of `otm_sim headless`.
@@ -86,6 +89,7 @@ pub fn main() -> Result<()> {
             no_fipy: a.no_fipy,
             knobs: a.only,
             threads: a.threads,
+            replot: a.replot,
             root: std::env::current_dir()?,
         })
         .map(|_| ()),

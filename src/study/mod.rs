@@ -32,7 +32,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::mesh::{self, BallMesh, PaperSize};
 use crate::solver::advection::Advection;
@@ -62,6 +62,8 @@ pub struct Options {
     pub threads: usize,
     /// Repository root (for tools/ and target/).
     pub root: PathBuf,
+    /// Only re-read the CSVs in `out` and redraw the tables and plots.
+    pub replot: bool,
 }
 
 /// A named mesh of the study.
@@ -100,7 +102,7 @@ pub struct Case {
 }
 
 /// One CSV row of `accuracy.csv`: a run measured at one time.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Row {
     /// Knob varied.
     pub knob: String,
@@ -607,36 +609,37 @@ pub fn pareto(points: &[(f64, f64)]) -> Vec<usize> {
     front
 }
 
-/// Log-log interpolation of `y(x)` on a curve sorted by x; beyond the ends the end segment's
-/// slope extrapolates. Returns (value, extrapolated).
-pub fn loglog_interp(curve: &[(f64, f64)], x: f64) -> Option<(f64, bool)> {
-    let mut c: Vec<(f64, f64)> = curve
+/// Log-log interpolation of `y(x)` along a curve given in order of resolution: the first
+/// segment whose x values bracket `x` (the curve need not be monotone in x: wall times are
+/// noisy). None when no segment brackets `x`: no extrapolation.
+pub fn loglog_interp(curve: &[(f64, f64)], x: f64) -> Option<f64> {
+    let c: Vec<(f64, f64)> = curve
         .iter()
         .copied()
         .filter(|(a, b)| a.is_finite() && b.is_finite() && *a > 0.0 && *b > 0.0)
         .collect();
-    c.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if c.len() < 2 {
-        return None;
-    }
-    let k = c
-        .windows(2)
-        .position(|w| x <= w[1].0)
-        .unwrap_or(c.len() - 2);
-    let (a, b) = (c[k], c[k + 1]);
-    let s = (b.1.ln() - a.1.ln()) / (b.0.ln() - a.0.ln());
-    let y = (a.1.ln() + s * (x.ln() - a.0.ln())).exp();
-    Some((y, x < c[0].0 || x > c[c.len() - 1].0))
+    c.windows(2).find_map(|w| {
+        let (a, b) = (w[0], w[1]);
+        let (lo, hi) = (a.0.min(b.0), a.0.max(b.0));
+        if !(lo..=hi).contains(&x) {
+            return None;
+        }
+        if a.0 == b.0 {
+            return Some(a.1.min(b.1));
+        }
+        let s = (b.1.ln() - a.1.ln()) / (b.0.ln() - a.0.ln());
+        Some((a.1.ln() + s * (x.ln() - a.0.ln())).exp())
+    })
 }
 
-/// Inverse of [`loglog_interp`] for a curve decreasing in y: the x where y(x) = target.
-pub fn loglog_solve(curve: &[(f64, f64)], target: f64) -> Option<(f64, bool)> {
+/// Inverse of [`loglog_interp`]: the x where y(x) = target, along the curve's order.
+pub fn loglog_solve(curve: &[(f64, f64)], target: f64) -> Option<f64> {
     let swapped: Vec<(f64, f64)> = curve.iter().map(|&(a, b)| (b, a)).collect();
     loglog_interp(&swapped, target)
 }
 
 /// One row of `baselines.csv`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BaselineRow {
     /// Method (random_walk_silverman, random_walk_oracle, fipy_sphere1d, fipy_sphere3d).
     pub method: String,
@@ -736,7 +739,7 @@ fn random_walk_rows_here(sizes: &[usize], times: &[f64]) -> Vec<BaselineRow> {
 }
 
 /// Stability of large time steps: one row per scheme, gamma, c and limiter setting.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StabilityRow {
     /// Scheme.
     pub scheme: String,
@@ -854,7 +857,7 @@ pub fn stability_rows(quick: bool, threads: usize, steps: usize) -> Result<Vec<S
 }
 
 /// One row of `advection.csv`: the hollow-cylinder pure advection after one revolution.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AdvectionRow {
     /// Method (otm, fipy_upwind, fipy_vanleer).
     pub method: String,
@@ -965,8 +968,35 @@ pub struct Results {
     pub advection: Vec<AdvectionRow>,
 }
 
+fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    r.deserialize()
+        .map(|x| x.with_context(|| format!("parsing {}", path.display())))
+        .collect()
+}
+
+/// Re-reads the CSVs of a study in `out` and rewrites its tables and plots (no runs).
+pub fn replot(out: &Path) -> Result<Results> {
+    let res = Results {
+        accuracy: read_csv(&out.join("accuracy.csv"))?,
+        baselines: read_csv(&out.join("baselines.csv"))?,
+        stability: read_csv(&out.join("stability.csv"))?,
+        advection: read_csv(&out.join("advection.csv"))?,
+    };
+    std::fs::write(out.join("study_tables.md"), tables(&res))?;
+    plot::all(&res, out)?;
+    Ok(res)
+}
+
 /// Runs the study and writes its outputs into `opts.out`.
 pub fn run(opts: &Options) -> Result<Results> {
+    if opts.replot {
+        return replot(&opts.out);
+    }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     let wanted = |k: &str| opts.knobs.is_empty() || opts.knobs.iter().any(|w| w == k);
@@ -1126,46 +1156,49 @@ pub fn tables(res: &Results) -> String {
         let _ = writeln!(s);
         let _ = writeln!(
             s,
-            "## Ratios against the baselines (density RMS)\n\nFor each OTM run on the density Pareto front and each paper mesh at default settings: the baseline's error at the same wall time (log-log interpolation over its sizes; `*` = extrapolated) over ours, and the baseline's wall time to reach our error over ours.\n\n| t | OTM run | wall s | rho rms | baseline | its rms at equal wall | ratio | its wall at equal rms | ratio |\n|---|---|---|---|---|---|---|---|---|"
+            "## Ratios against the baselines (density RMS)\n\nFor each mesh at default settings and the best combinations: the baseline's error at the same wall time (log-log interpolation between its two runs that bracket our wall time) over ours, and the baseline's wall time to reach our error over ours. No extrapolation: where no pair of its runs brackets ours, its range is given instead (wall s / rms of its cheapest and its finest run). Ratio < 1 in the first: the baseline is more accurate at equal cost; > 1 in the second: it is slower at equal accuracy.\n\n| t | OTM run | wall s | rho rms | baseline | its rms at equal wall | ratio | its wall at equal rms | ratio |\n|---|---|---|---|---|---|---|---|---|"
         );
         for &t in &TIMES {
             let rows: Vec<&Row> = res
                 .accuracy
                 .iter()
-                .filter(|r| r.t == t && r.status == "ok")
+                .filter(|r| {
+                    r.t == t
+                        && r.status == "ok"
+                        && (r.knob == "mesh" || (r.knob == "combo" && r.mesh != "medium"))
+                })
                 .collect();
-            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall_s, r.density_rms)).collect();
-            let mut chosen = pareto(&pts);
-            for (i, r) in rows.iter().enumerate() {
-                if r.knob == "mesh"
-                    && ["coarse", "medium", "fine"].contains(&r.mesh.as_str())
-                    && !chosen.contains(&i)
-                {
-                    chosen.push(i);
-                }
-            }
-            let methods: Vec<String> = {
-                let mut m: Vec<String> = res.baselines.iter().map(|b| b.method.clone()).collect();
-                m.dedup();
-                m.sort();
-                m.dedup();
-                m
-            };
-            for &i in &chosen {
-                let r = rows[i];
+            let mut methods: Vec<String> = res
+                .baselines
+                .iter()
+                .map(|b| b.method.clone())
+                .filter(|m| m != "random_walk_oracle")
+                .collect();
+            methods.sort();
+            methods.dedup();
+            for r in &rows {
                 for m in &methods {
-                    let curve: Vec<(f64, f64)> = res
+                    // In order of resolution.
+                    let mut pts: Vec<&BaselineRow> = res
                         .baselines
                         .iter()
                         .filter(|b| &b.method == m && b.t == t)
-                        .map(|b| (b.wall_s, b.density_rms))
                         .collect();
+                    pts.sort_by_key(|b| b.size);
+                    let curve: Vec<(f64, f64)> =
+                        pts.iter().map(|b| (b.wall_s, b.density_rms)).collect();
+                    let (Some(first), Some(last)) = (pts.first(), pts.last()) else {
+                        continue;
+                    };
+                    let range = format!(
+                        "(its runs: {} s / {} to {} s / {})",
+                        fmt_g(first.wall_s),
+                        fmt_g(first.density_rms),
+                        fmt_g(last.wall_s),
+                        fmt_g(last.density_rms)
+                    );
                     let at = loglog_interp(&curve, r.wall_s);
                     let need = loglog_solve(&curve, r.density_rms);
-                    let star = |o: Option<(f64, bool)>| match o {
-                        Some((v, e)) => format!("{}{}", fmt_g(v), if e { "*" } else { "" }),
-                        None => "-".into(),
-                    };
                     let _ = writeln!(
                         s,
                         "| {t} | {}={} on {} | {} | {} | {m} | {} | {} | {} | {} |",
@@ -1174,10 +1207,10 @@ pub fn tables(res: &Results) -> String {
                         r.mesh,
                         fmt_g(r.wall_s),
                         fmt_g(r.density_rms),
-                        star(at),
-                        at.map(|v| fmt_g(v.0 / r.density_rms)).unwrap_or("-".into()),
-                        star(need),
-                        need.map(|v| fmt_g(v.0 / r.wall_s)).unwrap_or("-".into()),
+                        at.map(fmt_g).unwrap_or_else(|| range.clone()),
+                        at.map(|v| fmt_g(v / r.density_rms)).unwrap_or("-".into()),
+                        need.map(fmt_g).unwrap_or_else(|| range.clone()),
+                        need.map(|v| fmt_g(v / r.wall_s)).unwrap_or("-".into()),
                     );
                 }
             }

@@ -81,12 +81,12 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
             continue;
         }
         seen.push(k.clone());
-        let mut pts: Vec<(f64, f64)> = rows
+        // In sweep order (increasing knob value), not by wall time, which is noisy.
+        let pts: Vec<(f64, f64)> = rows
             .iter()
             .filter(|r| r.knob == k)
             .map(|r| (r.wall_s, f(r)))
             .collect();
-        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
         series.push((k, pts, false));
     }
     if name == "density" {

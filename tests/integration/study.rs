@@ -15,6 +15,7 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
         no_fipy: true,
         knobs: vec![],
         threads: 1,
+        replot: false,
         root: env!("CARGO_MANIFEST_DIR").into(),
     })
     .expect("quick study runs");
@@ -70,6 +71,10 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
     for b in &res.baselines {
         assert!(b.density_rms.is_finite() && b.wall_s.is_finite(), "{b:?}");
     }
+    // The CSVs read back (the --replot path) to the same rows.
+    let again = study::replot(&out).expect("replot");
+    assert_eq!(again.accuracy.len(), res.accuracy.len());
+    assert_eq!(again.baselines.len(), res.baselines.len());
     // Our kappa = 0 rotation of the ring's blob keeps its peak exactly.
     let otm = res
         .advection
@@ -133,8 +138,10 @@ fn pareto_front_and_interpolation() {
     assert_eq!(study::pareto(&pts), vec![0, 2]);
     // y = x^-1 through (1, 1) and (10, 0.1): exact in log-log.
     let curve = [(1.0, 1.0), (10.0, 0.1)];
-    let (y, ex) = study::loglog_interp(&curve, 3.0).unwrap();
-    assert!((y - 1.0 / 3.0).abs() < 1e-12 && !ex);
-    let (x, ex) = study::loglog_solve(&curve, 0.01).unwrap();
-    assert!((x - 100.0).abs() < 1e-9 && ex);
+    let y = study::loglog_interp(&curve, 3.0).unwrap();
+    assert!((y - 1.0 / 3.0).abs() < 1e-12);
+    let x = study::loglog_solve(&curve, 0.5).unwrap();
+    assert!((x - 2.0).abs() < 1e-12);
+    // No extrapolation.
+    assert!(study::loglog_interp(&curve, 20.0).is_none());
 }

@@ -35,7 +35,9 @@ fn fonts() -> bool {
     })
 }
 
-const COLORS: [RGBColor; 8] = [
+const COLORS: [RGBColor; 10] = [
+    RGBColor(0, 0, 139),
+    RGBColor(188, 189, 34),
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -73,7 +75,15 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
     // (label, points, baseline?)
     type Series = (String, Vec<(f64, f64)>, bool);
     let mut series: Vec<Series> = Vec::new();
-    let mut knobs: Vec<String> = rows.iter().map(|r| r.knob.clone()).collect();
+    // The mesh knob is two families: the paper's meshes and the uniform ones.
+    let key = |r: &Row| -> String {
+        match (r.knob.as_str(), r.mesh.starts_with('u')) {
+            ("mesh", true) => "mesh (uniform)".into(),
+            ("mesh", false) => "mesh (paper)".into(),
+            _ => r.knob.clone(),
+        }
+    };
+    let mut knobs: Vec<String> = rows.iter().map(|r| key(r)).collect();
     knobs.dedup();
     let mut seen = Vec::new();
     for k in knobs {
@@ -84,7 +94,7 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
         // In sweep order (increasing knob value), not by wall time, which is noisy.
         let pts: Vec<(f64, f64)> = rows
             .iter()
-            .filter(|r| r.knob == k)
+            .filter(|r| key(r) == k)
             .map(|r| (r.wall_s, f(r)))
             .collect();
         series.push((k, pts, false));
@@ -127,7 +137,7 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
     let mut chart = b
         .build_cartesian_2d(
             (x0 * 0.7..x1 * 1.4).log_scale(),
-            (y0 * 0.8..y1 * 1.25).log_scale(),
+            (y0 * 0.8..y1 * 3.0).log_scale(),
         )
         .map_err(|e| anyhow!("{e}"))?;
     {
@@ -139,25 +149,34 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
                 } else {
                     "position RMS / sqrt(6 kappa t)"
                 })
-                .label_style(("sans-serif", 15));
+                .label_style(("sans-serif", 15))
+                .x_label_formatter(&|v| format!("{v:.3}"))
+                .y_label_formatter(&|v| format!("{v:.3}"));
         } else {
             mesh.x_labels(0).y_labels(0);
         }
         mesh.draw().map_err(|e| anyhow!("{e}"))?;
     }
+    const MUTED: [RGBColor; 4] = [
+        RGBColor(60, 60, 60),
+        RGBColor(150, 150, 150),
+        RGBColor(150, 100, 50),
+        RGBColor(90, 140, 90),
+    ];
+    let mut nb = 0;
     for (i, (label, pts, grey)) in series.iter().enumerate() {
         let color = if *grey {
-            RGBColor(
-                90 + 30 * (i as u8 % 4),
-                90 + 30 * (i as u8 % 4),
-                90 + 30 * (i as u8 % 4),
-            )
+            nb += 1;
+            MUTED[(nb - 1) % MUTED.len()]
         } else {
             COLORS[i % COLORS.len()]
         };
         let style = ShapeStyle::from(&color).stroke_width(2);
+        // Presets and combinations mix meshes: points only, no curve.
+        let scattered = label.as_str() == "preset" || label.as_str() == "combo";
+        let line: Vec<(f64, f64)> = if scattered { Vec::new() } else { pts.clone() };
         let drawn = chart
-            .draw_series(LineSeries::new(pts.iter().copied(), style))
+            .draw_series(LineSeries::new(line, style))
             .map_err(|e| anyhow!("{e}"))?;
         if text {
             drawn
@@ -168,8 +187,12 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
             chart
                 .draw_series(
                     pts.iter()
-                        .map(|&p| TriangleMarker::new(p, 5, color.filled())),
+                        .map(|&p| TriangleMarker::new(p, 6, color.filled())),
                 )
+                .map_err(|e| anyhow!("{e}"))?;
+        } else if scattered {
+            chart
+                .draw_series(pts.iter().map(|&p| Cross::new(p, 6, color.stroke_width(2))))
                 .map_err(|e| anyhow!("{e}"))?;
         } else {
             chart
@@ -199,7 +222,7 @@ fn one(res: &Results, t: f64, name: &str, f: fn(&Row) -> f64, path: &Path) -> Re
     if text {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))

@@ -115,14 +115,17 @@ fn kde_error(n: usize, factor: f64, smoothed: bool) -> f64 {
 #[test]
 fn kde_recovers_a_gaussian() {
     // 20000 samples, Silverman's h = 0.24: the noise of a 3-D Gaussian KDE is
-    // sqrt(R(K) / (n h^3 rho)) ~ 4 % of the peak there; the bias against the unsmoothed
-    // density is ~h^2 = 6 %. Measured: see the assertion messages.
+    // sqrt(R(K) / (n h^3 rho)) ~ 4 % of the peak at the peak (less on average); the bias against
+    // the unsmoothed density adds ~h^2 = 6 % at the peak. Measured (seed 11): 0.025 against the
+    // kernel-smoothed Gaussian, 0.040 against the Gaussian, 0.22 with a 4x bandwidth; the bounds
+    // leave ~1.5-2x for the seed, and the 4x-bandwidth case shows the bound can fail.
     let noise = kde_error(20_000, 1.0, true);
     assert!(noise < 0.04, "KDE vs the kernel-smoothed Gaussian: {noise}");
     let total = kde_error(20_000, 1.0, false);
     assert!(total < 0.08, "KDE vs the Gaussian: {total}");
     // A four times too wide kernel must fail the same bound (the test can see a bad KDE).
     let wide = kde_error(20_000, 4.0, false);
+    eprintln!("kde errors: noise {noise:.4}, total {total:.4}, 4x bandwidth {wide:.4}");
     assert!(wide > 0.08, "over-smoothed KDE vs the Gaussian: {wide}");
 }
 

@@ -581,6 +581,20 @@ pub fn cases(quick: bool, threads: usize) -> Vec<Case> {
             },
         );
     }
+    // The draft candidate: the cheap ends of the knobs that cost no accuracy.
+    for m in [COARSE, MEDIUM, FINE] {
+        push(
+            "combo",
+            "md1+tol1e-4+rb0.3".into(),
+            m,
+            Settings {
+                max_displacement: 1.0,
+                neighbor_tolerance: 1e-4,
+                rebuild_tolerance: 0.3,
+                ..base.clone()
+            },
+        );
+    }
     for m in [COARSE, MEDIUM, FINE] {
         for p in crate::solver::PRESETS {
             if let Some(s) = Settings::preset(p) {

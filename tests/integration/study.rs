@@ -15,6 +15,7 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
         no_fipy: true,
         knobs: vec![],
         threads: 1,
+        replot: false,
         root: env!("CARGO_MANIFEST_DIR").into(),
     })
     .expect("quick study runs");
@@ -70,6 +71,10 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
     for b in &res.baselines {
         assert!(b.density_rms.is_finite() && b.wall_s.is_finite(), "{b:?}");
     }
+    // The CSVs read back (the --replot path) to the same rows.
+    let again = study::replot(&out).expect("replot");
+    assert_eq!(again.accuracy.len(), res.accuracy.len());
+    assert_eq!(again.baselines.len(), res.baselines.len());
     // Our kappa = 0 rotation of the ring's blob keeps its peak exactly.
     let otm = res
         .advection
@@ -110,14 +115,17 @@ fn kde_error(n: usize, factor: f64, smoothed: bool) -> f64 {
 #[test]
 fn kde_recovers_a_gaussian() {
     // 20000 samples, Silverman's h = 0.24: the noise of a 3-D Gaussian KDE is
-    // sqrt(R(K) / (n h^3 rho)) ~ 4 % of the peak there; the bias against the unsmoothed
-    // density is ~h^2 = 6 %. Measured: see the assertion messages.
+    // sqrt(R(K) / (n h^3 rho)) ~ 4 % of the peak at the peak (less on average); the bias against
+    // the unsmoothed density adds ~h^2 = 6 % at the peak. Measured (seed 11): 0.025 against the
+    // kernel-smoothed Gaussian, 0.040 against the Gaussian, 0.22 with a 4x bandwidth; the bounds
+    // leave ~1.5-2x for the seed, and the 4x-bandwidth case shows the bound can fail.
     let noise = kde_error(20_000, 1.0, true);
     assert!(noise < 0.04, "KDE vs the kernel-smoothed Gaussian: {noise}");
     let total = kde_error(20_000, 1.0, false);
     assert!(total < 0.08, "KDE vs the Gaussian: {total}");
     // A four times too wide kernel must fail the same bound (the test can see a bad KDE).
     let wide = kde_error(20_000, 4.0, false);
+    eprintln!("kde errors: noise {noise:.4}, total {total:.4}, 4x bandwidth {wide:.4}");
     assert!(wide > 0.08, "over-smoothed KDE vs the Gaussian: {wide}");
 }
 
@@ -133,8 +141,10 @@ fn pareto_front_and_interpolation() {
     assert_eq!(study::pareto(&pts), vec![0, 2]);
     // y = x^-1 through (1, 1) and (10, 0.1): exact in log-log.
     let curve = [(1.0, 1.0), (10.0, 0.1)];
-    let (y, ex) = study::loglog_interp(&curve, 3.0).unwrap();
-    assert!((y - 1.0 / 3.0).abs() < 1e-12 && !ex);
-    let (x, ex) = study::loglog_solve(&curve, 0.01).unwrap();
-    assert!((x - 100.0).abs() < 1e-9 && ex);
+    let y = study::loglog_interp(&curve, 3.0).unwrap();
+    assert!((y - 1.0 / 3.0).abs() < 1e-12);
+    let x = study::loglog_solve(&curve, 0.5).unwrap();
+    assert!((x - 2.0).abs() < 1e-12);
+    // No extrapolation.
+    assert!(study::loglog_interp(&curve, 20.0).is_none());
 }

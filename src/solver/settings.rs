@@ -145,21 +145,26 @@ pub const PRESETS: [&str; 3] = ["draft", "balanced", "precise"];
 impl Settings {
     /// The settings of a named accuracy preset (`draft`, `balanced`, `precise`), or None.
     ///
-    /// Chosen from the measured speed/accuracy map (docs/accuracy.md): `draft` takes large steps
-    /// with the paper's scheme; `balanced` is the default; `precise` takes small steps and the
-    /// mass floor that removes the front's runaway nodes.
+    /// Chosen from the measured speed/accuracy map (`otm_sim study`, docs/accuracy.md; expanding
+    /// sphere, kappa t = 0.2, density RMS / position error):
+    /// * `draft`: longer steps (displacement limit 1.0), a 1e-4 cutoff (37 instead of 61
+    ///   neighbours per MP) and rare rebuilds: 0.65-0.7x the steps at the same bulk error
+    ///   (medium 0.067 / 0.061), a larger max error at the front.
+    /// * `balanced`: the defaults (medium 0.068 / 0.060, fine 0.046 / 0.073).
+    /// * `precise`: gamma 1.2 and the mass floor: fine 0.034 / 0.047 (density max 0.14 instead
+    ///   of 0.28) at about 2x the cost of `balanced`.
     pub fn preset(name: &str) -> Option<Self> {
         let base = Self::default();
         match name {
             "draft" => Some(Self {
-                dt_factor: 0.5,
+                max_displacement: 1.0,
+                neighbor_tolerance: 1e-4,
                 rebuild_tolerance: 0.3,
                 ..base
             }),
             "balanced" => Some(base),
             "precise" => Some(Self {
-                dt_factor: 0.1,
-                rebuild_tolerance: 0.0,
+                gamma: 1.2,
                 scheme: Scheme::LumpedFloor { floor: 0.1 },
                 ..base
             }),

@@ -4,6 +4,6 @@
 pub mod bag_output;
 pub mod cli;
 pub mod headless;
-pub mod node_recording;
 pub mod histories;
+pub mod node_recording;
 pub mod replay;

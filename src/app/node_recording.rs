@@ -38,10 +38,7 @@ impl RecorderTap {
             (format!("{node}/status"), QosProfile::reliable(10)),
             ("/diagnostics".to_owned(), QosProfile::reliable(10)),
             ("/clock".to_owned(), QosProfile::best_effort(1)),
-            (
-                "/parameter_events".to_owned(),
-                QosProfile::reliable(1000),
-            ),
+            ("/parameter_events".to_owned(), QosProfile::reliable(1000)),
         ];
         for (t, q) in qos {
             config.topic_qos.insert(t, q);

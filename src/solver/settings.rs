@@ -172,3 +172,23 @@ impl Settings {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_exists_and_is_valid() {
+        for name in PRESETS {
+            let s = Settings::preset(name).unwrap_or_else(|| panic!("preset {name}"));
+            s.validate()
+                .unwrap_or_else(|e| panic!("preset {name}: {e}"));
+        }
+        assert_eq!(Settings::preset("balanced"), Some(Settings::default()));
+        assert!(Settings::preset("fast").is_none());
+        // The presets differ where the study says they should.
+        let precise = Settings::preset("precise").unwrap();
+        assert!(matches!(precise.scheme, Scheme::LumpedFloor { .. }));
+        assert!(Settings::preset("draft").unwrap().neighbor_tolerance > precise.neighbor_tolerance);
+    }
+}

@@ -3,6 +3,7 @@
 mod accuracy;
 mod extremes;
 mod headless;
+mod node_bag;
 mod recorder;
 mod replay;
 mod ros;

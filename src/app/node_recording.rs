@@ -70,6 +70,7 @@ impl Tap for RecorderTap {
                 path: s.dir.display().to_string(),
                 messages: s.messages_written,
                 bytes: s.bytes_written,
+                dropped: s.dropped,
             },
             RecorderState::Failed(reason) => NodeRecorderState::Failed(reason),
             RecorderState::Finished => NodeRecorderState::Disabled,

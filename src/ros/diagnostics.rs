@@ -23,6 +23,8 @@ pub enum RecorderState {
         messages: u64,
         /// Bytes written.
         bytes: u64,
+        /// Messages dropped because the writer fell behind (its queue was full).
+        dropped: u64,
     },
     /// Stopped by a fault (full disk, unwritable path); the simulation goes on.
     Failed(String),
@@ -293,15 +295,25 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
             path,
             messages,
             bytes,
+            dropped,
         } => status(
             "recorder",
-            diagnostic_level::OK,
-            format!("recording to {path}"),
+            if *dropped > 0 {
+                diagnostic_level::WARN
+            } else {
+                diagnostic_level::OK
+            },
+            if *dropped > 0 {
+                format!("recorder falling behind: {dropped} messages dropped ({path})")
+            } else {
+                format!("recording to {path}")
+            },
             vec![
                 kv("state", "recording"),
                 kv("bag", path),
                 kv("messages", messages),
                 kv("size [bytes]", bytes),
+                kv("dropped messages", dropped),
             ],
         ),
         RecorderState::Failed(reason) => status(

@@ -38,6 +38,40 @@ fn spacing_for(n: f64) -> f64 {
 }
 
 fn ball(n: f64) -> Discretisation<3> {
+    let d = ball_as_meshed(n);
+    if std::env::var_os("OTM_BENCH_MORTON").is_some() {
+        morton_sorted(d)
+    } else {
+        d
+    }
+}
+
+/// 30-bit Morton key of a point of the unit ball's bounding cube.
+fn morton(x: &Vector<3>) -> u32 {
+    let spread = |v: f64| {
+        let mut b = ((v + 1.0) * 0.5 * 1023.0).clamp(0.0, 1023.0) as u32;
+        b = (b | (b << 16)) & 0x0300_00ff;
+        b = (b | (b << 8)) & 0x0300_f00f;
+        b = (b | (b << 4)) & 0x030c_30c3;
+        (b | (b << 2)) & 0x0924_9249
+    };
+    spread(x[0]) | (spread(x[1]) << 1) | (spread(x[2]) << 2)
+}
+
+/// The same discretisation with MPs and nodes in Morton order (locality of the gathers).
+fn morton_sorted(d: Discretisation<3>) -> Discretisation<3> {
+    let mut nodes = d.nodes;
+    nodes.sort_by_key(morton);
+    let mut mps: Vec<(Vector<3>, f64)> = d.points.into_iter().zip(d.volumes).collect();
+    mps.sort_by_key(|m| morton(&m.0));
+    Discretisation {
+        nodes,
+        points: mps.iter().map(|m| m.0).collect(),
+        volumes: mps.iter().map(|m| m.1).collect(),
+    }
+}
+
+fn ball_as_meshed(n: f64) -> Discretisation<3> {
     mesh::ball::<3>(
         Vector::<3>::zeros(),
         1.0,
@@ -276,10 +310,16 @@ fn bench_step(c: &mut Criterion) {
             group.measurement_time(Duration::from_secs(4));
         }
         for (name, scheme) in schemes {
-            let settings = Settings {
+            let mut settings = Settings {
                 scheme,
                 ..Settings::default()
             };
+            if let Some(rb) = std::env::var("OTM_BENCH_RB")
+                .ok()
+                .and_then(|v| v.parse().ok())
+            {
+                settings.rebuild_tolerance = rb;
+            }
             let mut s = Solver::new(Setup {
                 discretisation: disc.clone(),
                 density: 1.0,
@@ -296,6 +336,7 @@ fn bench_step(c: &mut Criterion) {
             s.step().expect("first step");
             if std::env::var_os("OTM_BENCH_CPU").is_some() {
                 // Load-robust A/B numbers: process CPU time over all threads, median of 9 steps.
+                let rebuilds = s.report().rebuilds;
                 let runs: Vec<f64> = (0..9)
                     .map(|_| {
                         let t = cpu_seconds();
@@ -303,11 +344,16 @@ fn bench_step(c: &mut Criterion) {
                         cpu_seconds() - t
                     })
                     .collect();
-                let st = s.report().stage_seconds;
+                let r = s.report();
+                let st = r.stage_seconds;
                 println!(
-                    "step/{name}/{points}: {:.0} ns CPU per MP-step (median of 9); last step's \
-                     stages [s]: neighbors {:.4} shape {:.4} fluxes {:.4} update {:.4}",
+                    "step/{name}/{points}: {:.0} ns CPU per MP-step (median of 9; {} rebuilds, \
+                     K {:.1}, Newton {:.2}); last step's stages [s]: neighbors {:.4} shape \
+                     {:.4} fluxes {:.4} update {:.4}",
                     median(runs) * 1e9 / points as f64,
+                    r.rebuilds - rebuilds,
+                    r.neighbors_mean,
+                    r.newton_iterations_mean,
                     st.neighbors,
                     st.shape_functions,
                     st.fluxes,

@@ -280,9 +280,9 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
     }
     let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     exp_shifted(q, emax);
-    for v in &mut q[..] {
+    for (v, wi) in q.iter_mut().zip(w) {
         // The padding's -inf exponents came out as exp(-708); make them exactly 0.
-        if *v <= f64::MIN_POSITIVE {
+        if *wi == f64::NEG_INFINITY {
             *v = 0.0;
         }
     }
@@ -352,8 +352,9 @@ fn exp_shifted(v: &mut [f64], shift: f64) {
 fn exp_nonpositive(x: f64) -> f64 {
     const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
     const LOG2E: f64 = std::f64::consts::LOG2_E;
-    const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1; // fdlibm: low 32 bits zero
-    const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+    // fdlibm's split of ln 2: LN2_HI has its low 32 bits zero, LN2_HI + LN2_LO = ln 2 to ~1e-26.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
     let x = if x < -708.0 { -708.0 } else { x };
     let t = x * LOG2E + MAGIC;
     let n = t - MAGIC;

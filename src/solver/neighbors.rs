@@ -54,7 +54,7 @@ impl<const D: usize> NodeTree<D> {
             .query(&q)
             .within::<SquaredEuclidean<f64>>(radius * radius)
             .unsorted()
-            .visit(|r| out.push(r.item as u32));
+            .visit(|r| out.push(r.item));
         out[start..].sort_unstable();
     }
 

@@ -186,7 +186,7 @@ fn evaluate_impl<const D: usize>(
         if iterations >= settings.max_iterations {
             break;
         }
-        let Some(chol) = state.j.cholesky() else {
+        let Some(chol) = Cholesky::new(&state.j) else {
             break;
         };
         let step = -chol.solve(&state.r);
@@ -222,7 +222,7 @@ fn evaluate_impl<const D: usize>(
     // `q` holds the weights at the accepted mu: every exit above leaves the evaluation of
     // `state` as the last one.
     if converged {
-        match state.j.cholesky() {
+        match Cholesky::new(&state.j) {
             Some(chol) => {
                 let j_inv = chol.inverse();
                 for i in 0..k {
@@ -240,6 +240,73 @@ fn evaluate_impl<const D: usize>(
         iterations,
         converged,
         residual,
+    }
+}
+
+/// `J = L L^T` of a small symmetric positive definite matrix, unrolled for the const `D`
+/// (nalgebra's general routine was ~9 % of the kernel).
+struct Cholesky<const D: usize> {
+    l: [[f64; D]; D],
+}
+
+// Index loops: the textbook form of the factorisation and the substitutions.
+#[allow(clippy::needless_range_loop)]
+impl<const D: usize> Cholesky<D> {
+    /// None unless every pivot is > 0 (J not positive definite, or NaN).
+    #[inline(always)]
+    fn new(a: &Matrix<D>) -> Option<Self> {
+        let mut l = [[0.0; D]; D];
+        for i in 0..D {
+            for j in 0..=i {
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= l[i][k] * l[j][k];
+                }
+                if i == j {
+                    if s.is_nan() || s <= 0.0 {
+                        return None;
+                    }
+                    l[i][i] = s.sqrt();
+                } else {
+                    l[i][j] = s / l[j][j];
+                }
+            }
+        }
+        Some(Self { l })
+    }
+
+    /// `J^-1 b`.
+    #[inline(always)]
+    fn solve(&self, b: &Vector<D>) -> Vector<D> {
+        let l = &self.l;
+        let mut y = [0.0; D];
+        for i in 0..D {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= l[i][k] * y[k];
+            }
+            y[i] = s / l[i][i];
+        }
+        let mut x = [0.0; D];
+        for i in (0..D).rev() {
+            let mut s = y[i];
+            for k in i + 1..D {
+                s -= l[k][i] * x[k];
+            }
+            x[i] = s / l[i][i];
+        }
+        Vector::<D>::from_fn(|i, _| x[i])
+    }
+
+    /// `J^-1`, column by column.
+    #[inline(always)]
+    fn inverse(&self) -> Matrix<D> {
+        let mut inv = Matrix::<D>::zeros();
+        for c in 0..D {
+            let col = self.solve(&Vector::<D>::from_fn(|i, _| if i == c { 1.0 } else { 0.0 }));
+            inv.set_column(c, &col);
+        }
+        inv
     }
 }
 

@@ -54,7 +54,9 @@ pub struct Settings {
     pub courant: f64,
     /// Rebuild the neighbour lists when the largest stretch since the last rebuild,
     /// `max_p |F_p^T F_p - I|`, passes this (dimensionless, >= 0; 0 rebuilds every step).
-    /// Default 0.05.
+    /// Default 0.3: every density and position error of the accuracy table agrees within
+    /// 3e-4 from 0.05 to 1.0, and 0.3 costs ~25 % less CPU than 0.05, which rebuilt every step
+    /// (docs/performance.md).
     pub rebuild_tolerance: f64,
     /// Mass matrix / velocity scheme. Default [`Scheme::Lumped`] (the paper's).
     pub scheme: Scheme,
@@ -75,7 +77,7 @@ impl Default for Settings {
             dt_factor: 0.25,
             max_displacement: 0.5,
             courant: 0.5,
-            rebuild_tolerance: 0.05,
+            rebuild_tolerance: 0.3,
             scheme: Scheme::Lumped,
             volume_update: VolumeUpdate::PointJacobian,
             newton: Default::default(),
@@ -159,7 +161,7 @@ impl Settings {
             "draft" => Some(Self {
                 max_displacement: 1.0,
                 neighbor_tolerance: 1e-4,
-                rebuild_tolerance: 0.3,
+                rebuild_tolerance: 1.0,
                 ..base
             }),
             "balanced" => Some(base),

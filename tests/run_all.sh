@@ -10,11 +10,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
-include_ignored=(--include-ignored)
+long=1
 extra=()
 while (($#)); do
   case "$1" in
-    --quick) include_ignored=() ;;
+    --quick) long=0 ;;
     --) shift; extra=("$@"); break ;;
     *) echo "run_all.sh: unknown argument '$1'" >&2; exit 2 ;;
   esac
@@ -42,12 +42,18 @@ export OTM_PYTHON="$venv/bin/python"
 cargo build --release --locked --bin otm_sim
 cargo test --release --locked --no-run
 
-# 4. The tests, inside a loopback-only network namespace.
+# 4. The tests, inside a loopback-only network namespace: first everything but the #[ignore]d
+#    long tests, in parallel; then the long ones alone, one at a time, so that the load test's
+#    tick rate is not measured against the rest of the suite running on the same 2 cores.
 export OTM_NETNS_ISOLATED=1
 exec unshare -rn bash -c '
   set -euo pipefail
   ip link set lo up
   ip link set lo multicast on
   ip route add 224.0.0.0/4 dev lo
-  exec cargo test --release --locked --offline -- "$@"
-' run_all "${include_ignored[@]}" "${extra[@]}"
+  long=$1; shift
+  cargo test --release --locked --offline -- "$@"
+  if [[ $long == 1 ]]; then
+    cargo test --release --locked --offline --lib --test integration -- --ignored --test-threads=1 "$@"
+  fi
+' run_all "$long" "${extra[@]}"

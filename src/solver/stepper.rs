@@ -137,9 +137,8 @@ fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     s.points = points;
     if let Some(j) = jac {
         // A non-rigid incompressible field: volumes follow det of the integrated Jacobian.
-        for (v, (det, f)) in s.volumes.iter_mut().zip(j) {
+        for (v, (det, _)) in s.volumes.iter_mut().zip(j) {
             *v *= det;
-            let _ = f;
         }
     }
     s.time = if t_max.is_finite() { t_max } else { t1 };
@@ -551,23 +550,18 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
 
         // Commit.
         let mut min_det = f64::INFINITY;
-        let adv_f: Option<Vec<Matrix<D>>> =
-            adv_jac.as_ref().map(|j| j.iter().map(|x| x.1).collect());
         for (p, (x, f, det)) in updated.into_iter().enumerate() {
             s.points[p] = x;
             let mut v = s.volumes[p] * volume_factor[p];
-            let mut fa = Matrix::<D>::identity();
+            // A non-rigid field's own volume change and stretch (rigid: det 1, and F^T F is
+            // blind to the rotation).
+            let mut stretch = f * s.stretch[p];
             if let Some(j) = &adv_jac {
                 v *= j[p].0;
-                fa = j[p].1;
+                stretch = f * j[p].1 * s.stretch[p];
             }
             s.volumes[p] = v;
-            s.stretch[p] = if let Some(af) = &adv_f {
-                let _ = fa;
-                f * af[p] * s.stretch[p]
-            } else {
-                f * s.stretch[p]
-            };
+            s.stretch[p] = stretch;
             min_det = min_det.min(det);
         }
         s.nodes = new_nodes;
@@ -613,7 +607,6 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         s.work.flux = flux;
         s.work.dt_diffusive = Some(dt_diff);
         s.work.dt_displacement = Some(dt_disp);
-        let _ = last_reason;
         // walls.rs: MPs that a concave wall let through go back onto it.
         super::walls::after_step(s);
         return Ok(());

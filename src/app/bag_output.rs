@@ -1,5 +1,5 @@
 //! What the headless runner records: the node's topics, built from the solver's state the same way
-//! (the same PointCloud2 layout), so studies and CI read results through the
+//! (the cloud by the node's own [`crate::ros::node::points_cloud`]), so studies and CI read results through the
 //! format users replay.
 
 use crate::msgs::{
@@ -123,28 +123,6 @@ pub fn solver_diagnostic(r: &StepReport, hardware_id: &str) -> DiagnosticStatus 
     }
 }
 
-/// The PointCloud2 of the MPs: x y z density volume mass as FLOAT32, stamped with sim time.
-pub fn points_cloud(snap: &crate::solver::Snapshot, frame_id: &str) -> PointCloud2 {
-    let col = |k: usize| snap.points.iter().map(|p| p[k]).collect::<Vec<f64>>();
-    let (x, y, z) = (col(0), col(1), col(2));
-    PointCloud2::from_columns(
-        Header {
-            stamp: Time::from_seconds(snap.time),
-            frame_id: frame_id.to_owned(),
-        },
-        &[
-            ("x", &x),
-            ("y", &y),
-            ("z", &z),
-            ("density", &snap.densities),
-            ("volume", &snap.volumes),
-            ("mass", &snap.masses),
-        ],
-    )
-    // Columns of one solver state have equal lengths: only an absurd size could fail.
-    .unwrap_or_default()
-}
-
 /// A bag written by the headless runner.
 pub struct HeadlessBag {
     recorder: Recorder,
@@ -191,7 +169,7 @@ impl HeadlessBag {
             status: vec![solver_diagnostic(r, "otm_sim")],
         };
         self.recorder.record(&self.diagnostics, &diag, stamps);
-        let cloud = points_cloud(&solver.snapshot(), "world");
+        let cloud = crate::ros::node::points_cloud(&solver.snapshot(), "world");
         self.recorder.record(&self.points, &cloud, stamps);
     }
 

@@ -59,22 +59,8 @@ pub struct LoopParams {
     pub publish_every: u64,
 }
 
-/// A copy of the state for publishing: one array per field.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Snapshot {
-    /// Simulation time \[s\].
-    pub time: f64,
-    /// MP positions \[m\] (z = 0 in 2-D).
-    pub points: Vec<[f64; 3]>,
-    /// MP densities \[kg/m^D\].
-    pub densities: Vec<f64>,
-    /// MP volumes \[m^D\].
-    pub volumes: Vec<f64>,
-    /// MP masses \[kg\].
-    pub masses: Vec<f64>,
-    /// Node positions \[m\] (z = 0 in 2-D).
-    pub nodes: Vec<[f64; 3]>,
-}
+/// A copy of the state for publishing: the solver's own snapshot (one array per field).
+pub use crate::solver::Snapshot;
 
 /// The numbers of the last solver step that the node reports (a copy of the solver's step report).
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -171,15 +171,7 @@ impl Simulation for SolverSim {
     }
 
     fn snapshot(&self) -> Snapshot {
-        let s = self.solver.snapshot();
-        Snapshot {
-            time: s.time,
-            points: s.points,
-            densities: s.densities,
-            volumes: s.volumes,
-            masses: s.masses,
-            nodes: s.nodes,
-        }
+        self.solver.snapshot()
     }
 
     fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {

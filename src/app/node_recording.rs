@@ -1,5 +1,7 @@
 //! The node's recording: a [`crate::ros::node::Tap`] that hands every published message to the
-//! [`crate::recorder::Recorder`] (its own writer thread; `record_named` never blocks the node).
+//! [`crate::recorder::Recorder`] (its own writer thread; `record_named` never blocks the node):
+//! the clouds, `/diagnostics`, `/clock`, `~/status`, `/parameter_events` and the node's `/rosout`
+//! (`rcl_interfaces/msg/Log`), each under its name after remapping.
 //! The bag goes to `<recording.directory>/<node>_<UTC time>/`, as `ros2 bag record` names bags.
 
 use std::path::PathBuf;
@@ -16,8 +18,14 @@ pub struct RecorderTap {
 impl RecorderTap {
     /// Starts a bag for node `node` (its full name, e.g. `/otm_sim`) under `directory`, with the
     /// QoS the node offers on each of its topics. `compression` is the `recording.compression`
-    /// parameter (`none`, `lz4`, `zstd`).
-    pub fn start(directory: &str, node: &str, compression: &str) -> anyhow::Result<Self> {
+    /// parameter (`none`, `lz4`, `zstd`). `topics` maps the node's topic names without
+    /// remapping to those it publishes on (empty: no remapping).
+    pub fn start(
+        directory: &str,
+        node: &str,
+        compression: &str,
+        topics: &[(String, String)],
+    ) -> anyhow::Result<Self> {
         let preset = match compression {
             "none" => Preset::None,
             "lz4" => Preset::Lz4,
@@ -39,9 +47,18 @@ impl RecorderTap {
             ("/diagnostics".to_owned(), QosProfile::reliable(10)),
             ("/clock".to_owned(), QosProfile::best_effort(1)),
             ("/parameter_events".to_owned(), QosProfile::reliable(1000)),
+            // ros2-client's /rosout writer.
+            (
+                crate::ros::rosout::ROSOUT.to_owned(),
+                QosProfile::reliable(1000).transient_local(),
+            ),
         ];
         for (t, q) in qos {
-            config.topic_qos.insert(t, q);
+            let name = topics
+                .iter()
+                .find(|(from, _)| *from == t)
+                .map_or(t.clone(), |(_, to)| to.clone());
+            config.topic_qos.insert(name, q);
         }
         let recorder = Recorder::start(config);
         Ok(Self { recorder })
@@ -119,10 +136,13 @@ pub fn tap_for(setup: &crate::ros::node::NodeSetup) -> anyhow::Result<Option<Box
     } else {
         format!("{}/{}", setup.namespace.trim_end_matches('/'), setup.name)
     };
+    let topics = crate::ros::remap::topic_table(&setup.remaps, &setup.namespace, &setup.name)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let tap = RecorderTap::start(
         p.string("recording.directory"),
         &fqn,
         p.string("recording.compression"),
+        &topics,
     )?;
     Ok(Some(Box::new(tap)))
 }

@@ -5,7 +5,9 @@
 //!   node's name): a parameter override, typed as ROS 2 types YAML scalars;
 //! - `--params-file FILE`: a ROS 2 parameter file (see [`super::params_file`]);
 //! - `-r FROM:=TO` / `--remap FROM:=TO`: `__node:=NAME` (also `__name`), `__ns:=/NS`, each optionally
-//!   prefixed by `NODE:`; other remaps are kept as topic remaps;
+//!   prefixed by `NODE:`; other remaps are topic remapping rules (`material_points:=cloud`,
+//!   `/diagnostics:=/diag`, `~/status:=/sim/status`, `otm_sim:clock:=/sim_clock`), applied by
+//!   [`remap_name`] with the ROS 2 rules;
 //! - `--log-level LEVEL`, `--enclave E`, `--disable-rosout-logs`, `--enable-rosout-logs`,
 //!   `--disable-stdout-logs`, `--enable-stdout-logs`, `--disable-external-lib-logs`: accepted.
 //!
@@ -44,13 +46,78 @@ pub enum RosArgsError {
     Params(#[from] ParamsFileError),
 }
 
-/// A `-r FROM:=TO` that is not a node-name or namespace remap.
+/// A `-r [NODE:]FROM:=TO` that is not a node-name or namespace remap: a topic (or service)
+/// name remapping rule, applied as ROS 2 does (see [`remap_name`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Remap {
-    /// The name remapped.
+    /// `NODE:` prefix: the rule applies to that node only.
+    pub node: Option<String>,
+    /// The name remapped (relative, absolute or `~`-private).
     pub from: String,
-    /// Its replacement.
+    /// Its replacement (relative, absolute or `~`-private).
     pub to: String,
+}
+
+/// Expands a topic name to its fully qualified form as rcl does: `/a/b` stays, `~` is the
+/// node's fully qualified name (`~/x` is `<ns>/<node>/x`), a relative `a/b` goes under the
+/// namespace, and `{node}` / `{ns}` / `{namespace}` are substituted. `Err` says why the name is
+/// not a valid ROS 2 topic name (tokens of letters, digits and `_`, not starting with a digit,
+/// separated by single `/`).
+pub fn expand_name(name: &str, namespace: &str, node: &str) -> Result<String, String> {
+    let ns = namespace.trim_end_matches('/');
+    let fqn = format!("{ns}/{node}");
+    let subst = name
+        .replace("{node}", node)
+        .replace("{namespace}", ns)
+        .replace("{ns}", ns);
+    let full = if subst == "~" {
+        fqn
+    } else if let Some(rest) = subst.strip_prefix("~/") {
+        format!("{fqn}/{rest}")
+    } else if subst.starts_with('/') {
+        subst
+    } else {
+        format!("{ns}/{subst}")
+    };
+    let ok = full.len() > 1 && full.starts_with('/') && full[1..].split('/').all(valid_base_name);
+    if ok {
+        Ok(full)
+    } else {
+        Err(format!(
+            "'{name}' expands to '{full}', which is not a valid topic name (tokens of letters, \
+             digits and '_', not starting with a digit, separated by single '/')"
+        ))
+    }
+}
+
+/// The fully qualified name `name` has in node `node` (base name after remapping; `original`
+/// is its name before `__node` remapping) in `namespace`, after the remapping rules: as in rcl,
+/// the first rule whose expanded FROM equals the expanded name wins and gives its expanded TO;
+/// a `NODE:` rule applies only when NODE is the node's name (remapped or original). `Err` names
+/// an invalid name or rule.
+pub fn remap_name(
+    rules: &[Remap],
+    name: &str,
+    namespace: &str,
+    node: &str,
+    original: &str,
+) -> Result<String, String> {
+    let full = expand_name(name, namespace, node)?;
+    for r in rules {
+        if r.node
+            .as_deref()
+            .is_some_and(|n| n != node && n != original)
+        {
+            continue;
+        }
+        let from = expand_name(&r.from, namespace, node)
+            .map_err(|e| format!("remap {}:={}: {e}", r.from, r.to))?;
+        if from == full {
+            return expand_name(&r.to, namespace, node)
+                .map_err(|e| format!("remap {}:={}: {e}", r.from, r.to));
+        }
+    }
+    Ok(full)
 }
 
 /// The parsed ROS 2 arguments.
@@ -134,7 +201,13 @@ impl RosArgs {
             .ok_or_else(|| bad("expected FROM:=TO"))?;
         // `node:__ns:=x` applies to `node` only; this process has one node, so accept it when the
         // prefix is present (the caller checks it against the node's original name).
-        let from = from.rsplit_once(':').map_or(from, |(_, f)| f);
+        let (node, from) = match from.rsplit_once(':') {
+            Some((n, f)) => (Some(n.to_owned()), f),
+            None => (None, from),
+        };
+        if from.is_empty() || to.is_empty() {
+            return Err(bad("expected FROM:=TO with non-empty names"));
+        }
         match from {
             "__node" | "__name" => {
                 if !valid_base_name(to) {
@@ -159,10 +232,17 @@ impl RosArgs {
                 }
                 self.namespace = Some(ns);
             }
-            _ => self.remaps.push(Remap {
-                from: from.to_owned(),
-                to: to.to_owned(),
-            }),
+            _ => {
+                // Checked with a placeholder node so that a typo fails at start-up, not later.
+                for n in [from, to] {
+                    expand_name(n, "/", "node").map_err(|e| bad(&e))?;
+                }
+                self.remaps.push(Remap {
+                    node,
+                    from: from.to_owned(),
+                    to: to.to_owned(),
+                })
+            }
         }
         Ok(())
     }
@@ -262,6 +342,7 @@ mod tests {
         assert_eq!(
             ros.remaps,
             [Remap {
+                node: None,
                 from: "chatter".into(),
                 to: "talk".into()
             }]
@@ -296,6 +377,64 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("kappa:=[1, 2.0]"), "{e}");
+    }
+
+    #[test]
+    fn topic_remapping_follows_the_ros2_rules() {
+        let (ros, _) = split(&[
+            "--ros-args",
+            "-r",
+            "material_points:=cloud",
+            "--remap",
+            "/diagnostics:=/diag",
+            "-r",
+            "~/status:=/sim/status",
+            "-r",
+            "other:clock:=/never",
+            "-r",
+            "otm_sim:clock:=/sim_clock",
+            "-r",
+            "/otm_sim/nodes:=~/mesh",
+        ]);
+        let r = |name: &str, ns: &str, node: &str| {
+            remap_name(&ros.remaps, name, ns, node, "otm_sim").unwrap()
+        };
+        // A relative FROM expands in the node's namespace: `material_points` is
+        // `/material_points`, not the private `~/material_points`.
+        assert_eq!(
+            r("~/material_points", "/", "otm_sim"),
+            "/otm_sim/material_points"
+        );
+        assert_eq!(r("material_points", "/", "otm_sim"), "/cloud");
+        assert_eq!(r("/diagnostics", "/", "otm_sim"), "/diag");
+        assert_eq!(r("/diagnostics", "/lab", "sim2"), "/diag");
+        assert_eq!(r("~/status", "/", "otm_sim"), "/sim/status");
+        // `~` follows the node: in /lab as sim2 the rule's FROM is /lab/sim2/status.
+        assert_eq!(r("~/status", "/lab", "sim2"), "/sim/status");
+        // Node-specific rules: `other:` never applies; `otm_sim:` applies to the node whose
+        // original name is otm_sim, whatever __node renamed it to.
+        assert_eq!(r("/clock", "/", "otm_sim"), "/sim_clock");
+        assert_eq!(r("/clock", "/", "renamed"), "/sim_clock");
+        assert_eq!(r("/otm_sim/nodes", "/", "otm_sim"), "/otm_sim/mesh");
+        // Untouched names are only expanded.
+        assert_eq!(r("~/nodes", "/lab", "sim2"), "/lab/sim2/nodes");
+        assert_eq!(r("clock", "/lab", "sim2"), "/lab/clock");
+        // The first matching rule wins.
+        let (two, _) = split(&["--ros-args", "-r", "a:=b", "-r", "a:=c"]);
+        assert_eq!(remap_name(&two.remaps, "a", "/", "n", "n").unwrap(), "/b");
+        assert_eq!(ros.remaps[3].node.as_deref(), Some("other"));
+    }
+
+    #[test]
+    fn bad_remaps_name_the_problem() {
+        for bad in ["points:=9cloud", "points:=", ":=x", "a//b:=c", "x:=y/"] {
+            let e = RosArgs::split(["--ros-args", "-r", bad])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+        assert!(expand_name("{node}/x", "/ns", "n").unwrap() == "/ns/n/x");
+        assert!(expand_name("~", "/", "n").unwrap() == "/n");
     }
 
     #[test]

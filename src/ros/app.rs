@@ -1,8 +1,10 @@
 //! `otm_sim [--ros-args ...]`: the node as an application.
 //!
 //! Start-up order of parameter values (later wins): declared defaults, the scene's (`kappa`,
-//! `advection.*`), `config/otm_sim.yaml` if present, each `--params-file` in order, each `-p` in
-//! order. The scene is the `scene` parameter (read-only at run time; `-p scene:=FILE`), default
+//! `advection.*`, `accuracy` and the `solver.*` values of its preset and `solver:` overrides),
+//! `config/otm_sim.yaml` if present, each `--params-file` in order, each `-p` in order; an
+//! explicit `solver.*` value wins over an `accuracy` given after it. Topic remaps (`-r FROM:=TO`)
+//! go to the node. The scene is the `scene` parameter (read-only at run time; `-p scene:=FILE`), default
 //! `config/scenes/bucket.yaml`, else `config/scenes/expanding_sphere_coarse.yaml`. Node name and
 //! namespace from `-r __node:=NAME -r __ns:=/NS`, domain from `ROS_DOMAIN_ID`. SIGINT/SIGTERM stop
 //! the node cleanly (the simulation thread is joined, the recorder tap is dropped in order).
@@ -95,6 +97,13 @@ pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepa
     let unknown = params
         .apply_overrides(&overrides)
         .map_err(|e| anyhow!("{e}"))?;
+    // An explicit `solver.*` value wins over the preset whatever the order they were given in
+    // (an `accuracy` override resets every `solver.*` value), as in the headless runner.
+    for o in overrides.iter().filter(|o| o.name.starts_with("solver.")) {
+        params
+            .set_initial(&o.name, o.value.clone())
+            .map_err(|e| anyhow!("{e}"))?;
+    }
     params
         .set_initial(
             "scene",
@@ -117,6 +126,7 @@ pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepa
             tap,
             // The solver has its own pool.
             threads: 0,
+            remaps: ros.remaps.clone(),
         },
         unknown,
     })

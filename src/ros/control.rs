@@ -10,7 +10,7 @@ use std::sync::mpsc::{self, Receiver, TryRecvError};
 
 use rustdds::DomainParticipant;
 
-use super::service::{Incoming, RequestToken, Server, ServerStats};
+use super::service::{Incoming, RequestToken, Server, ServerStats, ServiceError};
 use super::sim::{Command, PhysicsParams, Simulation};
 use crate::msgs::sim_srv::*;
 
@@ -18,6 +18,8 @@ use crate::msgs::sim_srv::*;
 struct Waiting {
     token: RequestToken,
     rx: Receiver<SimResult>,
+    /// The success message (LoadScene: what was loaded).
+    note: String,
 }
 
 /// Builds a new simulation and its physics parameters from a scene path (LoadScene).
@@ -43,16 +45,16 @@ impl ControlServices {
     pub fn new(
         participant: &DomainParticipant,
         publisher: &rustdds::Publisher,
-        subscriber: &rustdds::Subscriber,
+        node: &mut ros2_client::Node,
         node_fqn: &str,
-    ) -> rustdds::dds::CreateResult<Self> {
+    ) -> Result<Self, ServiceError> {
         let name = |s: &str| format!("{node_fqn}/{s}");
         let si = "simulation_interfaces";
         Ok(Self {
             get_state: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("get_simulation_state"),
                 si,
                 "GetSimulationState",
@@ -60,7 +62,7 @@ impl ControlServices {
             set_state: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("set_simulation_state"),
                 si,
                 "SetSimulationState",
@@ -68,7 +70,7 @@ impl ControlServices {
             reset: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("reset_simulation"),
                 si,
                 "ResetSimulation",
@@ -76,7 +78,7 @@ impl ControlServices {
             step: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("step_simulation"),
                 si,
                 "StepSimulation",
@@ -84,7 +86,7 @@ impl ControlServices {
             load: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("load_scene"),
                 "otm_msgs",
                 "LoadScene",
@@ -126,7 +128,9 @@ impl ControlServices {
         for _ in 0..MAX_PER_POLL {
             match self.get_state.take() {
                 None => break,
-                Some(Incoming::Malformed(m)) => malformed.push(m),
+                Some(Incoming::Malformed(m)) => {
+                    malformed.push(format!("dropped a malformed request: {m}"))
+                }
                 Some(Incoming::Request(token, _)) => self.get_state.reply(
                     token,
                     &GetSimulationStateResponse {
@@ -143,12 +147,18 @@ impl ControlServices {
                 for _ in 0..MAX_PER_POLL {
                     match self.$server.take() {
                         None => break,
-                        Some(Incoming::Malformed(m)) => malformed.push(m),
+                        Some(Incoming::Malformed(m)) => {
+                            malformed.push(format!("dropped a malformed request: {m}"))
+                        }
                         Some(Incoming::Request(token, $req)) => {
                             let ($tx, rx) = mpsc::channel();
                             let cmd: Result<Command, String> = $cmd;
                             match cmd.map(|c| send(c)) {
-                                Ok(true) => self.$waiting.push(Waiting { token, rx }),
+                                Ok(true) => self.$waiting.push(Waiting {
+                                    token,
+                                    rx,
+                                    note: String::new(),
+                                }),
                                 Ok(false) => self.$server.reply(
                                     token,
                                     &ResultResponse {
@@ -203,12 +213,27 @@ impl ControlServices {
         for _ in 0..MAX_PER_POLL {
             match self.load.take() {
                 None => break,
-                Some(Incoming::Malformed(m)) => malformed.push(m),
+                Some(Incoming::Malformed(m)) => {
+                    malformed.push(format!("dropped a malformed request: {m}"))
+                }
                 Some(Incoming::Request(token, req)) => match load(&req.scene) {
                     Ok((sim, physics)) => {
+                        let s = sim.summary();
+                        let note = format!(
+                            "loaded {}: {} nodes, {} material points",
+                            req.scene, s.node_count, s.point_count
+                        );
                         let (tx, rx) = mpsc::channel();
                         if send(Command::Replace(sim, physics, tx)) {
-                            self.waiting_load.push(Waiting { token, rx });
+                            self.waiting_load.push(Waiting { token, rx, note });
+                        } else {
+                            self.load.reply(
+                                token,
+                                &LoadSceneResponse {
+                                    success: false,
+                                    message: "the simulation thread has stopped".into(),
+                                },
+                            );
                         }
                     }
                     Err(e) => self.load.reply(
@@ -229,7 +254,7 @@ impl ControlServices {
                     &LoadSceneResponse {
                         success: r.result == result_code::OK,
                         message: if r.result == result_code::OK {
-                            "scene loaded".into()
+                            w.note
                         } else {
                             r.error_message
                         },

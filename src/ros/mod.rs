@@ -6,6 +6,8 @@ pub mod diagnostics;
 pub mod node;
 pub mod param_services;
 pub mod params;
+pub mod remap;
+pub mod rosout;
 pub mod service;
 pub mod sim;
 pub mod solver_sim;

@@ -40,11 +40,10 @@ use crate::msgs::{
 };
 
 /// Something that sees every message the node publishes (the recorder). `topic` is the full ROS
-/// name (`/otm_sim/material_points`, `/diagnostics`, `/clock`, `/otm_sim/status`,
-/// `/parameter_events`), `ros_type` `pkg/msg/Type`, `cdr` the serialized message with its 4-byte
-/// encapsulation header, `time_ns` the publish time \[ns since the Unix epoch\]. Called on the node
-/// thread: it must not block for long (hand the bytes to a writer thread). `/rosout` is written
-/// by ros2-client and not tapped.
+/// name after remapping (`/otm_sim/material_points`, `/diagnostics`, `/clock`, `/otm_sim/status`,
+/// `/parameter_events`, `/rosout`), `ros_type` `pkg/msg/Type`, `cdr` the serialized message with
+/// its 4-byte encapsulation header, `time_ns` the publish time \[ns since the Unix epoch\]. Called
+/// on the node thread: it must not block for long (hand the bytes to a writer thread).
 pub trait Tap: Send {
     /// One published message.
     fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64);
@@ -65,6 +64,8 @@ pub struct SceneDefaults {
     pub advection: AdvectionParams,
     /// The accuracy preset.
     pub accuracy: String,
+    /// The solver settings (the preset with the scene's overrides): the `solver.*` values.
+    pub solver: crate::solver::Settings,
 }
 
 /// Everything the node needs to start.
@@ -85,6 +86,8 @@ pub struct NodeSetup {
     pub tap: Option<Box<dyn Tap>>,
     /// Workers of the simulation thread's rayon pool (0: none, the simulation has its own).
     pub threads: usize,
+    /// Topic remapping rules (`-r FROM:=TO`).
+    pub remaps: Vec<crate::config::ros_args::Remap>,
 }
 
 /// `ROS_DOMAIN_ID` as ROS 2 reads it (unset or empty = 0; 0..=232).
@@ -119,6 +122,7 @@ pub fn physics_params(p: &ParamStore) -> PhysicsParams {
             scale: p.double("advection.scale"),
         },
         accuracy: p.string("accuracy").to_owned(),
+        solver: super::params::solver_settings(p),
     }
 }
 
@@ -152,6 +156,7 @@ pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(),
     p.set_initial("advection.amplitude", V::Double(d.advection.amplitude))?;
     p.set_initial("advection.scale", V::Double(d.advection.scale))?;
     p.set_initial("accuracy", V::String(d.accuracy.clone()))?;
+    super::params::set_solver_initial(p, &d.solver)?;
     Ok(())
 }
 
@@ -207,9 +212,16 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         )
         .map_err(|e| anyhow!("creating node {fqn}: {e:?}"))?;
 
-    let private =
-        |base: &str| Name::new(&fqn, base).map_err(|e| anyhow!("name {fqn}/{base}: {e:?}"));
-    let absolute = |base: &str| Name::new("/", base).map_err(|e| anyhow!("name /{base}: {e:?}"));
+    // Topic names after the `-r` rules (super::remap).
+    let topic_name = |name: &str| -> anyhow::Result<Name> {
+        let full = super::remap::resolve(&setup.remaps, &setup.namespace, &setup.name, name)
+            .map_err(|e| anyhow!("{e}"))?;
+        let (ns, base) = full.rsplit_once('/').unwrap_or(("", &full));
+        Name::new(if ns.is_empty() { "/" } else { ns }, base)
+            .map_err(|e| anyhow!("name {full}: {e:?}"))
+    };
+    let private = |base: &str| topic_name(&format!("~/{base}"));
+    let absolute = |base: &str| topic_name(&format!("/{base}"));
     let publisher = |name: Name, pkg: &str, ty: &str, q: QosProfile| {
         let topic = node
             .create_topic(&name, MessageTypeName::new(pkg, ty), &q)
@@ -267,13 +279,10 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let dds_pub = participant
         .create_publisher(&dds_qos)
         .context("DDS publisher for services")?;
-    let dds_sub = participant
-        .create_subscriber(&dds_qos)
-        .context("DDS subscriber for services")?;
-    let mut param_services =
-        ParamServices::new(&participant, &dds_pub, &dds_sub, &fqn).context("parameter services")?;
-    let mut control =
-        ControlServices::new(&participant, &dds_pub, &dds_sub, &fqn).context("control services")?;
+    let mut param_services = ParamServices::new(&participant, &dds_pub, &mut node, &fqn)
+        .context("parameter services")?;
+    let mut control = ControlServices::new(&participant, &dds_pub, &mut node, &fqn)
+        .context("control services")?;
 
     let mut physics = physics_params(&setup.params);
     let mut looping = loop_params(&setup.params);
@@ -285,32 +294,34 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     )
     .context("starting the simulation thread")?;
 
-    let logger = node.logging_handle();
-    ros2_client::rosout!(
-        logger,
-        ros2_client::ros2::LogLevel::Info,
-        "{fqn} started (domain {}): {} Hz, real-time factor {}",
-        setup.domain_id,
-        looping.rate_hz,
-        looping.real_time_factor
+    let table = super::remap::topic_table(&setup.remaps, &setup.namespace, &setup.name)
+        .map_err(|e| anyhow!("{e}"))?;
+    let mut tap = setup
+        .tap
+        .take()
+        .map(|t| Box::new(super::remap::RemappedTap::new(t, table)) as Box<dyn Tap>);
+    let rosout = super::rosout::Rosout::new(node.logging_handle());
+    use crate::msgs::log_level::{ERROR, INFO, WARN};
+    rosout.log(
+        &mut tap,
+        INFO,
+        &format!(
+            "{fqn} started (domain {}): {} Hz, real-time factor {}",
+            setup.domain_id, looping.rate_hz, looping.real_time_factor
+        ),
     );
 
     let mut last: Option<TickOutput> = None;
     let mut stats = PublisherStats::default();
     let mut next_diag = Instant::now();
-    let mut tap = setup.tap.take();
     let mut loader = setup.loader.take();
     let mut params = setup.params;
 
     while !shutdown.load(Ordering::SeqCst) {
         // 1. Services.
-        let (changes, malformed) = param_services.poll(&mut params);
-        for m in malformed {
-            ros2_client::rosout!(
-                logger,
-                ros2_client::ros2::LogLevel::Warn,
-                "dropped a malformed request: {m}"
-            );
+        let (changes, warnings) = param_services.poll(&mut params);
+        for m in warnings {
+            rosout.log(&mut tap, WARN, &m);
         }
         if !changes.is_empty() {
             publish_event(&pubs, &mut tap, &fqn, &changes);
@@ -346,12 +357,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             Ok((new_sim, physics.clone()))
         };
         let current = sim.state.load(Ordering::SeqCst);
-        for m in control.poll(current, &mut send, &mut load) {
-            ros2_client::rosout!(
-                logger,
-                ros2_client::ros2::LogLevel::Warn,
-                "dropped a malformed request: {m}"
-            );
+        let warnings = control.poll(current, &mut send, &mut load);
+        for m in warnings {
+            rosout.log(&mut tap, WARN, &m);
         }
 
         // 2. Tick outputs (bounded wait: also paces this loop).
@@ -360,10 +368,10 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                 let quitting = out.state == simulation_state::QUITTING;
                 publish_tick(&pubs, &mut tap, &fqn, &params, &out, &mut stats);
                 if let Some(e) = &out.error {
-                    ros2_client::rosout!(
-                        logger,
-                        ros2_client::ros2::LogLevel::Error,
-                        "solver error (simulation paused): {e}"
+                    rosout.log(
+                        &mut tap,
+                        ERROR,
+                        &format!("solver error (simulation paused): {e}"),
                     );
                 }
                 last = Some(out);
@@ -373,11 +381,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             }
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-                ros2_client::rosout!(
-                    logger,
-                    ros2_client::ros2::LogLevel::Error,
-                    "the simulation thread ended"
-                );
+                rosout.log(&mut tap, ERROR, "the simulation thread ended");
                 break;
             }
         }
@@ -413,11 +417,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             }
         }
     }
-    ros2_client::rosout!(
-        logger,
-        ros2_client::ros2::LogLevel::Info,
-        "{fqn} shutting down"
-    );
+    rosout.log(&mut tap, INFO, &format!("{fqn} shutting down"));
     sim.shutdown();
     Ok(())
 }

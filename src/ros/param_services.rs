@@ -5,7 +5,7 @@
 use rustdds::DomainParticipant;
 
 use super::params::{Change, ParamStore, ParamType, Range};
-use super::service::{Incoming, Server, ServerStats};
+use super::service::{Incoming, Server, ServerStats, ServiceError};
 use crate::config::params_file::ParamValue;
 use crate::msgs::rcl_srv::*;
 use crate::msgs::{Parameter, ParameterValue, parameter_type};
@@ -128,8 +128,8 @@ pub fn handle_set(
         .map(|(name, v)| match v {
             Err(reason) => failed(reason),
             Ok(v) => match store.set(&[(name, v)]).pop() {
-                Some(Ok(change)) => {
-                    changes.push(change);
+                Some(Ok(mut c)) => {
+                    changes.append(&mut c);
                     SetParametersResult {
                         successful: true,
                         reason: String::new(),
@@ -199,16 +199,16 @@ impl ParamServices {
     pub fn new(
         participant: &DomainParticipant,
         publisher: &rustdds::Publisher,
-        subscriber: &rustdds::Subscriber,
+        node: &mut ros2_client::Node,
         node_fqn: &str,
-    ) -> rustdds::dds::CreateResult<Self> {
+    ) -> Result<Self, ServiceError> {
         let name = |s: &str| format!("{node_fqn}/{s}");
         let pkg = "rcl_interfaces";
         Ok(Self {
             describe: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("describe_parameters"),
                 pkg,
                 "DescribeParameters",
@@ -216,7 +216,7 @@ impl ParamServices {
             get: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("get_parameters"),
                 pkg,
                 "GetParameters",
@@ -224,7 +224,7 @@ impl ParamServices {
             types: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("get_parameter_types"),
                 pkg,
                 "GetParameterTypes",
@@ -232,7 +232,7 @@ impl ParamServices {
             list: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("list_parameters"),
                 pkg,
                 "ListParameters",
@@ -240,7 +240,7 @@ impl ParamServices {
             set: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("set_parameters"),
                 pkg,
                 "SetParameters",
@@ -248,7 +248,7 @@ impl ParamServices {
             set_atomically: Server::new(
                 participant,
                 publisher,
-                subscriber,
+                node,
                 &name("set_parameters_atomically"),
                 pkg,
                 "SetParametersAtomically",
@@ -273,17 +273,20 @@ impl ParamServices {
         })
     }
 
-    /// Answers what has arrived; returns the changes made (to publish and apply) and the
-    /// messages about malformed requests (to log).
+    /// Answers what has arrived; returns the changes made (to publish and apply) and warnings
+    /// to log (malformed requests dropped, parameter sets rejected, with the reason).
     pub fn poll(&mut self, store: &mut ParamStore) -> (Vec<Change>, Vec<String>) {
         let mut changes = Vec::new();
         let mut malformed = Vec::new();
+        let mut rejected = Vec::new();
         macro_rules! serve {
             ($server:expr, |$req:ident| $body:expr) => {
                 for _ in 0..MAX_PER_POLL {
                     match $server.take() {
                         None => break,
-                        Some(Incoming::Malformed(m)) => malformed.push(m),
+                        Some(Incoming::Malformed(m)) => {
+                            malformed.push(format!("dropped a malformed request: {m}"))
+                        }
                         Some(Incoming::Request(token, $req)) => {
                             let resp = $body;
                             $server.reply(token, &resp);
@@ -321,13 +324,29 @@ impl ParamServices {
         serve!(self.set, |req| {
             let (resp, mut c) = handle_set(store, &req);
             changes.append(&mut c);
+            for (p, r) in req.parameters.iter().zip(&resp.results) {
+                if !r.successful {
+                    rejected.push(format!(
+                        "set_parameters: '{}' rejected: {}",
+                        p.name, r.reason
+                    ));
+                }
+            }
             resp
         });
         serve!(self.set_atomically, |req| {
             let (resp, mut c) = handle_set_atomically(store, &req);
             changes.append(&mut c);
+            if !resp.result.successful {
+                let names: Vec<&str> = req.parameters.iter().map(|p| p.name.as_str()).collect();
+                rejected.push(format!(
+                    "set_parameters_atomically: {names:?} rejected (nothing changed): {}",
+                    resp.result.reason
+                ));
+            }
             resp
         });
+        malformed.append(&mut rejected);
         (changes, malformed)
     }
 }

@@ -11,6 +11,7 @@
 use std::collections::BTreeMap;
 
 use crate::config::params_file::{ParamOverride, ParamValue};
+use crate::solver::{PRESETS, Scheme, Settings, VolumeUpdate};
 
 /// The `rcl_interfaces/msg/ParameterType` constants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,6 +120,9 @@ pub struct ParamSpec {
     pub length: Option<usize>,
     /// For strings: whether the empty string is allowed.
     pub allow_empty: bool,
+    /// Parameters that setting this one also sets (e.g. `accuracy` sets `solver.*` to the
+    /// preset's values): `(name, value)` pairs for a given new value.
+    pub sets_also: Option<fn(&ParamValue) -> Vec<(String, ParamValue)>>,
 }
 
 impl ParamSpec {
@@ -134,6 +138,7 @@ impl ParamSpec {
             choices: Vec::new(),
             length: None,
             allow_empty: true,
+            sets_also: None,
         }
     }
     /// A double parameter.
@@ -188,6 +193,11 @@ impl ParamSpec {
     /// Makes the parameter read-only at run time.
     pub fn read_only(mut self) -> Self {
         self.read_only = true;
+        self
+    }
+    /// Setting this parameter also sets the parameters `f` names (to the values it gives).
+    pub fn sets_also(mut self, f: fn(&ParamValue) -> Vec<(String, ParamValue)>) -> Self {
+        self.sets_also = Some(f);
         self
     }
 
@@ -282,6 +292,7 @@ impl ParamSpec {
 /// `kappa` and the advection parameters start from the scene: the node sets them from the scene
 /// before it applies parameter files and `-p` (see [`ParamStore::set_initial`]).
 pub fn otm_sim_specs() -> Vec<ParamSpec> {
+    let base = Settings::default();
     vec![
         ParamSpec::double(
             "kappa",
@@ -346,9 +357,71 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
         ParamSpec::string(
             "accuracy",
             "balanced",
-            "Accuracy preset of the solver (time-step factor, rebuild tolerance, scheme): 'draft', 'balanced' or 'precise'.",
+            "Accuracy preset of the solver: 'draft', 'balanced' or 'precise'. Setting it sets every solver.* parameter to the preset's value (the scene's solver overrides apply only at start-up); set solver.* afterwards to fine-tune.",
         )
-        .choices(&["draft", "balanced", "precise"]),
+        .choices(&PRESETS)
+        .sets_also(preset_values),
+        ParamSpec::double(
+            "solver.gamma",
+            base.gamma,
+            "Locality of the max-ent shape functions, beta = gamma / h^2 [1]. Applies at the next step.",
+        )
+        .float_range(0.1, 20.0),
+        ParamSpec::double(
+            "solver.dt_factor",
+            base.dt_factor,
+            "Diffusive time-step factor c in dt <= c h_min^2 / kappa [1] (paper eq. 46). Applies at the next step.",
+        )
+        .float_range(1.0e-4, 10.0),
+        ParamSpec::double(
+            "solver.max_displacement",
+            base.max_displacement,
+            "Largest nodal displacement per step as a fraction of the node's nearest-node distance [1].",
+        )
+        .float_range(1.0e-3, 10.0),
+        ParamSpec::double(
+            "solver.courant",
+            base.courant,
+            "Advective Courant number: dt <= courant * h_min / max |u| when diffusion and a non-rigid field are both active [1].",
+        )
+        .float_range(1.0e-3, 10.0),
+        ParamSpec::double(
+            "solver.neighbor_tolerance",
+            base.neighbor_tolerance,
+            "Neighbour cutoff: nodes with exp(-beta r^2) below it are dropped from an MP's support [1].",
+        )
+        .float_range(1.0e-12, 0.5),
+        ParamSpec::double(
+            "solver.rebuild_tolerance",
+            base.rebuild_tolerance,
+            "Rebuild the neighbour lists when the stretch max |F^T F - I| since the last rebuild passes it [1]; 0 rebuilds every step.",
+        )
+        .float_range(0.0, 100.0),
+        ParamSpec::string(
+            "solver.scheme",
+            "lumped",
+            "Nodal velocity scheme: 'lumped' (the paper's row-sum mass, eq. 45) or 'lumped_floor' (the lumped mass floored at solver.mass_floor times the median nodal mass).",
+        )
+        .choices(&["lumped", "lumped_floor"]),
+        ParamSpec::double(
+            "solver.mass_floor",
+            0.1,
+            "Floor of the 'lumped_floor' scheme as a fraction of the median nodal mass [1]; unused with 'lumped'.",
+        )
+        .float_range(1.0e-6, 1.0),
+        ParamSpec::string(
+            "solver.volume_update",
+            "point_jacobian",
+            "MP volume update: 'point_jacobian' (the paper's v_p *= det F_p) or 'nodal_average' (det F averaged at the nodes).",
+        )
+        .choices(&["point_jacobian", "nodal_average"]),
+        ParamSpec::integer(
+            "solver.threads",
+            0,
+            "Worker threads of the solver's pool [threads]; 0 = one per core. Start-up only.",
+        )
+        .int_range(0, 1024)
+        .read_only(),
         ParamSpec::string(
             "frame_id",
             "world",
@@ -404,6 +477,85 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
             "ROS 2 standard parameter; the node's own stamps are always simulation time.",
         ),
     ]
+}
+
+/// The `solver.*` parameter values of solver settings (the names the headless runner takes as
+/// `-p solver.X:=...`). `solver.threads` is not included: it is start-up only.
+pub fn solver_values(s: &Settings) -> Vec<(String, ParamValue)> {
+    let d = |name: &str, v: f64| (format!("solver.{name}"), ParamValue::Double(v));
+    let t = |name: &str, v: &str| (format!("solver.{name}"), ParamValue::String(v.to_owned()));
+    let (scheme, floor) = match s.scheme {
+        Scheme::Lumped => ("lumped", None),
+        Scheme::LumpedFloor { floor } => ("lumped_floor", Some(floor)),
+    };
+    let mut out = vec![
+        d("gamma", s.gamma),
+        d("dt_factor", s.dt_factor),
+        d("max_displacement", s.max_displacement),
+        d("courant", s.courant),
+        d("neighbor_tolerance", s.neighbor_tolerance),
+        d("rebuild_tolerance", s.rebuild_tolerance),
+        t("scheme", scheme),
+        t(
+            "volume_update",
+            match s.volume_update {
+                VolumeUpdate::PointJacobian => "point_jacobian",
+                VolumeUpdate::NodalAverage => "nodal_average",
+            },
+        ),
+    ];
+    // The floor of a 'lumped' preset is left as it is (it only matters with 'lumped_floor').
+    if let Some(f) = floor {
+        out.push(d("mass_floor", f));
+    }
+    out
+}
+
+/// What setting `accuracy` also sets: the preset's `solver.*` values (nothing for an unknown
+/// name, which the choices check rejects first).
+fn preset_values(value: &ParamValue) -> Vec<(String, ParamValue)> {
+    match value {
+        ParamValue::String(name) => Settings::preset(name)
+            .map(|s| solver_values(&s))
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    }
+}
+
+/// The solver settings the parameters describe: the `accuracy` preset (for what the parameters
+/// do not expose, e.g. the Newton settings) with every `solver.*` value applied.
+pub fn solver_settings(p: &ParamStore) -> Settings {
+    let mut s = Settings::preset(p.string("accuracy")).unwrap_or_default();
+    s.gamma = p.double("solver.gamma");
+    s.dt_factor = p.double("solver.dt_factor");
+    s.max_displacement = p.double("solver.max_displacement");
+    s.courant = p.double("solver.courant");
+    s.neighbor_tolerance = p.double("solver.neighbor_tolerance");
+    s.rebuild_tolerance = p.double("solver.rebuild_tolerance");
+    s.scheme = match p.string("solver.scheme") {
+        "lumped_floor" => Scheme::LumpedFloor {
+            floor: p.double("solver.mass_floor"),
+        },
+        _ => Scheme::Lumped,
+    };
+    s.volume_update = match p.string("solver.volume_update") {
+        "nodal_average" => VolumeUpdate::NodalAverage,
+        _ => VolumeUpdate::PointJacobian,
+    };
+    s.threads = p.integer("solver.threads").max(0) as usize;
+    s
+}
+
+/// Sets solver settings (a scene's preset and overrides) as start-up values of `solver.*`,
+/// `solver.threads` included.
+pub fn set_solver_initial(p: &mut ParamStore, s: &Settings) -> Result<(), String> {
+    for (name, value) in solver_values(s) {
+        p.set_initial(&name, value)?;
+    }
+    p.set_initial(
+        "solver.threads",
+        ParamValue::Integer(i64::try_from(s.threads).unwrap_or(i64::MAX)),
+    )
 }
 
 /// What a successful set changed: `(name, old value, new value)`.
@@ -495,8 +647,22 @@ impl ParamStore {
     /// limit.
     pub fn set_initial(&mut self, name: &str, value: ParamValue) -> Result<(), String> {
         self.check(name, &value, false)?;
+        let derived = self.derived(name, &value);
         self.values.insert(name.to_owned(), value);
+        for (n, v) in derived {
+            self.check(&n, &v, false)?;
+            self.values.insert(n, v);
+        }
         Ok(())
+    }
+
+    /// What setting `name` to `value` also sets (its declaration's `sets_also`).
+    fn derived(&self, name: &str, value: &ParamValue) -> Vec<(String, ParamValue)> {
+        self.specs
+            .get(name)
+            .and_then(|s| s.sets_also)
+            .map(|f| f(value))
+            .unwrap_or_default()
     }
 
     /// Applies start-up overrides in order. Undeclared names are returned (to be logged), as
@@ -513,9 +679,14 @@ impl ParamStore {
         Ok(unknown)
     }
 
-    /// `SetParameters`: each parameter on its own; one result per parameter, in order. A value
-    /// of `None` (`PARAMETER_NOT_SET`) would undeclare, which the node does not allow.
-    pub fn set(&mut self, params: &[(String, Option<ParamValue>)]) -> Vec<Result<Change, String>> {
+    /// `SetParameters`: each parameter on its own, in order; one result per parameter: the
+    /// change of the parameter itself first, then those of the parameters it also sets (see
+    /// [`ParamSpec::sets_also`]) whose value changed. A value of `None` (`PARAMETER_NOT_SET`)
+    /// would undeclare, which the node does not allow.
+    pub fn set(
+        &mut self,
+        params: &[(String, Option<ParamValue>)],
+    ) -> Vec<Result<Vec<Change>, String>> {
         params
             .iter()
             .map(|(name, value)| {
@@ -523,11 +694,24 @@ impl ParamStore {
                     format!("parameter '{name}' cannot be undeclared (PARAMETER_NOT_SET)")
                 })?;
                 self.check(name, value, true)?;
+                let derived = self.derived(name, value);
+                // Derived values come from the node's own tables: check them before anything
+                // changes, so that a bad table cannot leave half a set behind.
+                for (n, v) in &derived {
+                    self.check(n, v, false)?;
+                }
                 let old = self
                     .values
                     .insert(name.clone(), value.clone())
                     .unwrap_or_else(|| value.clone());
-                Ok((name.clone(), old, value.clone()))
+                let mut changes = vec![(name.clone(), old, value.clone())];
+                for (n, v) in derived {
+                    let old = self.values.insert(n.clone(), v.clone());
+                    if old.as_ref() != Some(&v) {
+                        changes.push((n.clone(), old.unwrap_or_else(|| v.clone()), v));
+                    }
+                }
+                Ok(changes)
             })
             .collect()
     }
@@ -544,12 +728,12 @@ impl ParamStore {
             self.check(name, value, true)?;
         }
         let mut trial = self.clone();
-        let changes: Vec<Change> = trial
+        let changes: Vec<Vec<Change>> = trial
             .set(params)
             .into_iter()
             .collect::<Result<_, String>>()?;
         *self = trial;
-        Ok(changes)
+        Ok(changes.into_iter().flatten().collect())
     }
 
     /// `ListParameters` as rclcpp answers it: `depth = 0` is unlimited; `prefixes` empty lists
@@ -687,6 +871,79 @@ mod tests {
             }])
             .unwrap();
         assert_eq!(unknown, ["bogus"]);
+    }
+
+    #[test]
+    fn solver_parameters_round_trip_every_preset() {
+        let mut s = store();
+        for name in PRESETS {
+            let preset = Settings::preset(name).unwrap();
+            set_solver_initial(&mut s, &preset).unwrap();
+            s.set_initial("accuracy", ParamValue::String(name.into()))
+                .unwrap();
+            assert_eq!(solver_settings(&s), preset, "{name}");
+        }
+        // The declared defaults are the default settings.
+        assert_eq!(solver_settings(&store()), Settings::default());
+    }
+
+    #[test]
+    fn a_preset_change_sets_the_finer_settings_and_reports_them() {
+        let mut s = store();
+        let r = s.set(&[(
+            "accuracy".into(),
+            Some(ParamValue::String("precise".into())),
+        )]);
+        let changes = r[0].as_ref().unwrap();
+        let names: Vec<&str> = changes.iter().map(|c| c.0.as_str()).collect();
+        // accuracy itself, then what differs from balanced: gamma and the scheme (mass_floor is
+        // already 0.1).
+        assert_eq!(names, ["accuracy", "solver.gamma", "solver.scheme"]);
+        assert_eq!(s.double("solver.gamma"), 1.2);
+        assert_eq!(solver_settings(&s), Settings::preset("precise").unwrap());
+        // A finer value set after the preset (same request, later) wins.
+        let r = s.set(&[
+            ("accuracy".into(), Some(ParamValue::String("draft".into()))),
+            ("solver.gamma".into(), d(2.5)),
+        ]);
+        assert!(r.iter().all(Result::is_ok));
+        assert_eq!(s.double("solver.gamma"), 2.5);
+        assert_eq!(s.double("solver.max_displacement"), 1.0, "draft's");
+    }
+
+    #[test]
+    fn solver_values_are_checked_and_atomic() {
+        let mut s = store();
+        let cases: Vec<(&str, Option<ParamValue>, &str)> = vec![
+            ("solver.dt_factor", d(-0.1), "[0.0001, 10]"),
+            ("solver.dt_factor", d(f64::INFINITY), "finite"),
+            ("solver.gamma", d(0.0), "[0.1, 20]"),
+            ("solver.neighbor_tolerance", d(1.0), "[0.000000000001, 0.5]"),
+            (
+                "solver.scheme",
+                Some(ParamValue::String("consistent".into())),
+                "lumped, lumped_floor",
+            ),
+            ("solver.threads", Some(ParamValue::Integer(2)), "read-only"),
+        ];
+        for (name, value, needle) in cases {
+            let r = s.set(&[(name.to_owned(), value.clone())]);
+            let reason = r[0].as_ref().unwrap_err();
+            assert!(reason.contains(needle), "{name} {value:?}: {reason}");
+        }
+        assert_eq!(solver_settings(&s), Settings::default());
+        let e = s
+            .set_atomically(&[
+                (
+                    "accuracy".into(),
+                    Some(ParamValue::String("precise".into())),
+                ),
+                ("solver.courant".into(), d(100.0)),
+            ])
+            .unwrap_err();
+        assert!(e.contains("solver.courant"), "{e}");
+        assert_eq!(s.string("accuracy"), "balanced", "nothing changed");
+        assert_eq!(solver_settings(&s), Settings::default());
     }
 
     #[test]

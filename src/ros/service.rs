@@ -33,7 +33,7 @@ use rustdds::{
     GUID, QosPolicies, QosPolicyBuilder, RepresentationIdentifier, SequenceNumber, StatusEvented,
     Timestamp, TopicKind,
     dds::adapters::no_key as adapters,
-    no_key::{DataWriter, SimpleDataReader},
+    no_key::DataWriter,
     policy::{Durability, History, Reliability},
     rpc::SampleIdentity,
     serialization::{deserialize_from_cdr_with_rep_id, to_writer_with_rep_id},
@@ -159,10 +159,50 @@ pub struct ServerStats {
     pub unmatched_replies: u64,
 }
 
+/// A request payload as it arrived: every byte after the 4-byte encapsulation header.
+///
+/// Deserialised by reading bytes until the CDR input ends (the deserializer reports the end as
+/// an error, which here only means "done"), so that the request reader can be a ros2-client
+/// [`Subscription`](ros2_client::Subscription): ros2-client then lists it among the node's
+/// readers in `ros_discovery_info`, where `ros2 node info` finds the node's services. The
+/// encapsulation's byte order is not visible through that API: bodies are decoded as
+/// little-endian, which every ROS 2 RMW on a little-endian host writes.
+#[derive(Clone, Debug, Default)]
+pub struct RawBody(pub Vec<u8>);
+
+impl<'de> serde::Deserialize<'de> for RawBody {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Bytes;
+        impl<'de> serde::de::Visitor<'de> for Bytes {
+            type Value = RawBody;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("the raw bytes of a request")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<RawBody, A::Error> {
+                let mut out = Vec::new();
+                while let Ok(Some(b)) = seq.next_element::<u8>() {
+                    out.push(b);
+                }
+                Ok(RawBody(out))
+            }
+        }
+        d.deserialize_tuple(usize::MAX, Bytes)
+    }
+}
+
 /// One service: a request reader and a reply writer on `rq/<name>Request` / `rr/<name>Reply`.
+///
+/// The request reader is created through the ros2-client node, so the node's entry in
+/// `ros_discovery_info` lists it (and `ros2 node info` the service). The reply writer is a raw
+/// RustDDS writer: replies need the related-sample-identity inline QoS and a single-reader
+/// target, which ros2-client's public `Publisher` cannot write; ROS 2 tools take a node's
+/// services from its readers only, so the listing is complete without it.
 pub struct Server<Req, Resp> {
     name: String,
-    reader: SimpleDataReader<RawSample, RawAdapter>,
+    reader: ros2_client::Subscription<RawBody>,
     writer: DataWriter<RawSample, RawAdapter>,
     pending: Vec<Pending>,
     matched: Vec<GUID>,
@@ -184,34 +224,56 @@ pub fn service_qos() -> QosPolicies {
         .build()
 }
 
+/// A service whose endpoints could not be created.
+#[derive(Debug, thiserror::Error)]
+#[error("service {service}: {message}")]
+pub struct ServiceError {
+    /// The service name.
+    pub service: String,
+    /// What DDS or ros2-client said.
+    pub message: String,
+}
+
 impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
     /// Creates the endpoints for the service `service_name` (fully qualified, e.g.
     /// `/otm_sim/get_parameters`) of type `package/srv/Type`.
     pub fn new(
         participant: &DomainParticipant,
         publisher: &rustdds::Publisher,
-        subscriber: &rustdds::Subscriber,
+        node: &mut ros2_client::Node,
         service_name: &str,
         package: &str,
         type_name: &str,
-    ) -> rustdds::dds::CreateResult<Self> {
+    ) -> Result<Self, ServiceError> {
+        let err = |e: &dyn std::fmt::Display| ServiceError {
+            service: service_name.to_owned(),
+            message: e.to_string(),
+        };
         let qos = service_qos();
         let trimmed = service_name.trim_start_matches('/');
-        let rq = participant.create_topic(
-            format!("rq/{trimmed}Request"),
-            format!("{package}::srv::dds_::{type_name}_Request_"),
-            &qos,
-            TopicKind::NoKey,
-        )?;
-        let rr = participant.create_topic(
-            format!("rr/{trimmed}Reply"),
-            format!("{package}::srv::dds_::{type_name}_Response_"),
-            &qos,
-            TopicKind::NoKey,
-        )?;
-        let reader = subscriber
-            .create_simple_datareader_no_key::<RawSample, RawAdapter>(&rq, Some(qos.clone()))?;
-        let writer = publisher.create_datawriter_no_key::<RawSample, RawAdapter>(&rr, Some(qos))?;
+        let rq = participant
+            .create_topic(
+                format!("rq/{trimmed}Request"),
+                format!("{package}::srv::dds_::{type_name}_Request_"),
+                &qos,
+                TopicKind::NoKey,
+            )
+            .map_err(|e| err(&e))?;
+        let rr = participant
+            .create_topic(
+                format!("rr/{trimmed}Reply"),
+                format!("{package}::srv::dds_::{type_name}_Response_"),
+                &qos,
+                TopicKind::NoKey,
+            )
+            .map_err(|e| err(&e))?;
+        // The topic carries the QoS (None: the topic's).
+        let reader = node
+            .create_subscription::<RawBody>(&rq, None)
+            .map_err(|e| err(&e))?;
+        let writer = publisher
+            .create_datawriter_no_key::<RawSample, RawAdapter>(&rr, Some(qos))
+            .map_err(|e| err(&e))?;
         Ok(Self {
             name: service_name.to_owned(),
             reader,
@@ -240,19 +302,21 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
 
     /// Takes the next request, if any (bounded: call in a loop until `None`).
     pub fn take(&mut self) -> Option<Incoming<Req>> {
-        self.reader.drain_read_notifications();
-        let dcc = match self.reader.try_take_one() {
-            Ok(Some(dcc)) => dcc,
+        let (body, info) = match self.reader.take() {
+            Ok(Some(x)) => x,
             Ok(None) => return None,
             Err(e) => {
                 self.stats.malformed += 1;
                 return Some(Incoming::Malformed(format!("{}: {e}", self.name)));
             }
         };
-        let writer_guid = dcc.writer_guid();
-        let seq = i64::from(dcc.sequence_number);
-        let related = dcc.related_sample_identity();
-        let sample = dcc.into_value();
+        let writer_guid = GUID::from(info.publisher_gid());
+        let seq = info.sequence_number();
+        let related = info.related_request_id().map(SampleIdentity::from);
+        let sample = RawSample {
+            bytes: body.0,
+            encoding: RepresentationIdentifier::CDR_LE,
+        };
         match decode_request::<Req>(&sample, writer_guid, seq, related) {
             Ok((token, req)) => Some(Incoming::Request(token, req)),
             Err(problem) => {

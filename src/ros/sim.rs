@@ -46,6 +46,8 @@ pub struct PhysicsParams {
     pub advection: AdvectionParams,
     /// Accuracy preset name.
     pub accuracy: String,
+    /// The solver settings (the preset's, with the `solver.*` parameters applied).
+    pub solver: crate::solver::Settings,
 }
 
 /// The parameters of the tick loop.
@@ -538,6 +540,7 @@ pub(crate) mod tests {
                 scale: 1.0,
             },
             accuracy: "balanced".into(),
+            solver: crate::solver::Settings::default(),
         }
     }
 

@@ -5,17 +5,15 @@ use std::path::Path;
 
 use super::node::SceneDefaults;
 use super::sim::{AdvectionParams, PhysicsParams, Simulation, Snapshot, Summary};
-use crate::config::scene::{AdvectionSpec, Scene, SolverOverrides};
+use crate::config::scene::{AdvectionSpec, Scene, SceneError};
 use crate::solver::advection::Advection;
 use crate::solver::any::AnySolver;
 
-use crate::solver::{Settings, Solver, Vector};
+use crate::solver::{Solver, Vector};
 
 /// A scene's solver, driven by the node.
 pub struct SolverSim {
     solver: AnySolver,
-    overrides: SolverOverrides,
-    accuracy: String,
     advection: Option<AdvectionParams>,
 }
 
@@ -24,13 +22,10 @@ impl SolverSim {
     pub fn from_scene(path: &Path) -> Result<(Self, SceneDefaults), String> {
         let scene = Scene::load(path).map_err(|e| e.to_string())?;
         let solver = scene.build().map_err(|e| e.to_string())?;
-        let defaults = scene_defaults(&scene);
-        let accuracy = defaults.accuracy.clone();
+        let defaults = scene_defaults(&scene).map_err(|e| e.to_string())?;
         Ok((
             Self {
                 solver,
-                overrides: scene.file.solver.clone(),
-                accuracy,
                 advection: Some(defaults.advection.clone()),
             },
             defaults,
@@ -43,8 +38,8 @@ impl SolverSim {
     }
 }
 
-/// The `kappa` and `advection.*` values a scene sets.
-pub fn scene_defaults(scene: &Scene) -> SceneDefaults {
+/// The `kappa`, `advection.*`, `accuracy` and `solver.*` values a scene sets.
+pub fn scene_defaults(scene: &Scene) -> Result<SceneDefaults, SceneError> {
     let v3 = |v: &[f64]| {
         let mut o = [0.0; 3];
         for (o, v) in o.iter_mut().zip(v) {
@@ -88,7 +83,7 @@ pub fn scene_defaults(scene: &Scene) -> SceneDefaults {
             ..none
         },
     };
-    SceneDefaults {
+    Ok(SceneDefaults {
         kappa: scene.file.kappa,
         advection,
         accuracy: scene
@@ -96,7 +91,8 @@ pub fn scene_defaults(scene: &Scene) -> SceneDefaults {
             .accuracy
             .clone()
             .unwrap_or_else(|| "balanced".into()),
-    }
+        solver: scene.settings()?,
+    })
 }
 
 /// The field of the parameters in `D` dimensions; `Err` names the problem.
@@ -182,14 +178,9 @@ impl Simulation for SolverSim {
                 AnySolver::D3(_) => advection::<3>(&p.advection).map(|_| ())?,
             }
         }
-        let settings = if p.accuracy != self.accuracy {
-            let mut s = Settings::preset(&p.accuracy)
-                .ok_or_else(|| format!("unknown accuracy preset '{}'", p.accuracy))?;
-            s.threads = self.solver.settings().threads;
-            self.overrides
-                .apply(&mut s)
-                .map_err(|(k, e)| format!("{k}: {e}"))?;
-            Some(s)
+        let settings = if p.solver != *self.solver.settings() {
+            p.solver.validate().map_err(|e| e.to_string())?;
+            Some(p.solver.clone())
         } else {
             None
         };
@@ -205,7 +196,6 @@ impl Simulation for SolverSim {
         }
         if let Some(s) = settings {
             self.solver.set_settings(s).map_err(|e| e.to_string())?;
-            self.accuracy = p.accuracy.clone();
         }
         Ok(())
     }

@@ -132,6 +132,7 @@ impl RunningNode {
             loader: None,
             tap: None,
             threads: 1,
+            remaps: vec![],
         };
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();

@@ -1,0 +1,71 @@
+//! Topic remapping (`-r FROM:=TO`) at run time: the names the node's topics get, and a
+//! [`Tap`] wrapper so that the recorder sees every message under the name it was published on.
+//! The rules themselves are [`crate::config::ros_args::remap_name`]'s.
+
+use std::collections::HashMap;
+
+use super::diagnostics::RecorderState;
+use super::node::Tap;
+use crate::config::ros_args::{Remap, remap_name};
+
+/// The node's base name before `__node` remapping (`NODE:` rules may name it).
+pub const ORIGINAL_NAME: &str = "otm_sim";
+
+/// The topic names the node publishes, as written in its code (`~` = the node's private
+/// namespace); the recorder's QoS table and the tap wrapper use the same list.
+pub const TOPICS: [&str; 6] = [
+    "~/material_points",
+    "~/nodes",
+    "~/status",
+    "/diagnostics",
+    "/clock",
+    "/parameter_events",
+];
+
+/// The fully qualified name of `name` in node `node` of `namespace` under `rules`.
+pub fn resolve(rules: &[Remap], namespace: &str, node: &str, name: &str) -> Result<String, String> {
+    remap_name(rules, name, namespace, node, ORIGINAL_NAME)
+}
+
+/// `(name without remapping, name after remapping)` of each of [`TOPICS`], fully qualified.
+pub fn topic_table(
+    rules: &[Remap],
+    namespace: &str,
+    node: &str,
+) -> Result<Vec<(String, String)>, String> {
+    TOPICS
+        .iter()
+        .map(|t| {
+            Ok((
+                resolve(&[], namespace, node, t)?,
+                resolve(rules, namespace, node, t)?,
+            ))
+        })
+        .collect()
+}
+
+/// Passes every message on under its remapped name.
+pub struct RemappedTap {
+    inner: Box<dyn Tap>,
+    names: HashMap<String, String>,
+}
+
+impl RemappedTap {
+    /// Wraps `inner`; `table` as [`topic_table`] gives it.
+    pub fn new(inner: Box<dyn Tap>, table: Vec<(String, String)>) -> Self {
+        Self {
+            inner,
+            names: table.into_iter().filter(|(a, b)| a != b).collect(),
+        }
+    }
+}
+
+impl Tap for RemappedTap {
+    fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64) {
+        let name = self.names.get(topic).map_or(topic, String::as_str);
+        self.inner.message(name, ros_type, cdr, time_ns);
+    }
+    fn state(&self) -> RecorderState {
+        self.inner.state()
+    }
+}

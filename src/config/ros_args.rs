@@ -418,7 +418,10 @@ mod tests {
         assert_eq!(r("/otm_sim/nodes", "/", "otm_sim"), "/otm_sim/mesh");
         // Untouched names are only expanded.
         assert_eq!(r("~/nodes", "/lab", "sim2"), "/lab/sim2/nodes");
-        assert_eq!(r("clock", "/lab", "sim2"), "/lab/clock");
+        assert_eq!(r("other", "/lab", "sim2"), "/lab/other");
+        // `otm_sim:clock` is relative: it matches `clock` in the node's namespace, and applies
+        // to this node (original name otm_sim) under any name.
+        assert_eq!(r("clock", "/lab", "sim2"), "/sim_clock");
         // The first matching rule wins.
         let (two, _) = split(&["--ros-args", "-r", "a:=b", "-r", "a:=c"]);
         assert_eq!(remap_name(&two.remaps, "a", "/", "n", "n").unwrap(), "/b");

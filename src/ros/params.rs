@@ -656,8 +656,13 @@ impl ParamStore {
         Ok(())
     }
 
-    /// What setting `name` to `value` also sets (its declaration's `sets_also`).
+    /// What setting `name` to `value` also sets (its declaration's `sets_also`); nothing when
+    /// the value does not change (setting `accuracy` to the preset in use keeps fine-tuned
+    /// `solver.*` values, e.g. a scene's overrides under a parameter file naming the same preset).
     fn derived(&self, name: &str, value: &ParamValue) -> Vec<(String, ParamValue)> {
+        if self.values.get(name) == Some(value) {
+            return Vec::new();
+        }
         self.specs
             .get(name)
             .and_then(|s| s.sets_also)
@@ -878,9 +883,9 @@ mod tests {
         let mut s = store();
         for name in PRESETS {
             let preset = Settings::preset(name).unwrap();
-            set_solver_initial(&mut s, &preset).unwrap();
             s.set_initial("accuracy", ParamValue::String(name.into()))
                 .unwrap();
+            set_solver_initial(&mut s, &preset).unwrap();
             assert_eq!(solver_settings(&s), preset, "{name}");
         }
         // The declared defaults are the default settings.
@@ -909,6 +914,10 @@ mod tests {
         assert!(r.iter().all(Result::is_ok));
         assert_eq!(s.double("solver.gamma"), 2.5);
         assert_eq!(s.double("solver.max_displacement"), 1.0, "draft's");
+        // Setting the preset in use changes nothing else (fine-tuning is kept).
+        let r = s.set(&[("accuracy".into(), Some(ParamValue::String("draft".into())))]);
+        assert_eq!(r[0].as_ref().unwrap().len(), 1);
+        assert_eq!(s.double("solver.gamma"), 2.5);
     }
 
     #[test]

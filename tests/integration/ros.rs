@@ -134,6 +134,23 @@ impl RunningNode {
             threads: 1,
             remaps: vec![],
         };
+        Self::run(setup)
+    }
+
+    /// The node as the binary sets it up (`ros::app::prepare`: parameter files, `-p`, `-r`, the
+    /// scene's solver and the scene loader), in `domain`; with the recorder when `record`.
+    fn prepared(ros_args: &[String], domain: u16, record: bool) -> Self {
+        let args = std::iter::once("--ros-args".to_string()).chain(ros_args.iter().cloned());
+        let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
+        let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
+        p.setup.domain_id = domain;
+        if record {
+            p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");
+        }
+        Self::run(p.setup)
+    }
+
+    fn run(setup: NodeSetup) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let handle = std::thread::spawn(move || node::run(setup, s));
@@ -920,4 +937,536 @@ fn solver_run_binary_changes_physics_while_running_and_stops_on_sigint() {
         .read_to_string(&mut err)
         .unwrap();
     assert!(exit.success(), "exit {exit:?}; stderr:\n{err}");
+}
+
+/// `-p NAME:=VALUE` pairs (and other ROS args) as owned strings.
+fn ros_args(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| s.to_string()).collect()
+}
+
+fn scene_arg(file: &str) -> String {
+    format!(
+        "scene:={}",
+        support::root().join("config/scenes").join(file).display()
+    )
+}
+
+/// `count` otm_msgs/SolverStatus messages from `topic` (as received, oldest first).
+fn status(domain: u16, topic: &str, count: usize) -> Vec<Value> {
+    let n = count.to_string();
+    let v = peer(
+        domain,
+        &["status", "--topic", topic, "--count", &n, "--timeout", "30"],
+        Duration::from_secs(45),
+    );
+    v.as_array().expect("a list of status messages").clone()
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// The solver.* parameters over DDS with the real solver: descriptors with ranges, a new
+/// time-step factor changes the diffusive dt limit the node reports on ~/status by exactly that
+/// factor, a rejected value changes nothing, and a preset change sets the finer values.
+#[test]
+fn solver_parameters_from_a_cyclone_client_change_the_step() {
+    require_isolated_netns();
+    let domain = 53;
+    let _node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_coarse.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "real_time_factor:=0.001",
+            "-p",
+            "recording.enabled:=false",
+        ]),
+        domain,
+        false,
+    );
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["set_state", 2],
+            [
+                "describe",
+                [
+                    "solver.dt_factor",
+                    "solver.gamma",
+                    "solver.threads",
+                    "solver.scheme"
+                ]
+            ],
+            ["list", ["solver"], 0],
+            ["get", ["solver.dt_factor", "accuracy"]],
+        ]),
+    );
+    assert_eq!(r[0]["result"], 1, "paused: {r:?}");
+    let d = &r[1];
+    assert_eq!(d[0]["type"], 3);
+    assert_eq!(
+        d[0]["floating_point_range"][0],
+        serde_json::json!([1e-4, 10.0, 0.0])
+    );
+    assert!(
+        d[0]["description"]
+            .as_str()
+            .unwrap()
+            .contains("h_min^2 / kappa"),
+        "{d}"
+    );
+    assert_eq!(
+        d[1]["floating_point_range"][0],
+        serde_json::json!([0.1, 20.0, 0.0])
+    );
+    assert_eq!(d[2]["read_only"], true);
+    assert_eq!(d[2]["integer_range"][0], serde_json::json!([0, 1024, 0]));
+    assert!(
+        d[3]["additional_constraints"]
+            .as_str()
+            .unwrap()
+            .contains("lumped_floor"),
+        "{d}"
+    );
+    assert_eq!(r[2]["names"].as_array().unwrap().len(), 10, "{}", r[2]);
+    assert_eq!(r[3], serde_json::json!([0.25, "balanced"]));
+
+    // Paused: the status repeats the last step's report.
+    let before = status(domain, "/otm_sim/status", 2);
+    let d0 = f(&before[1]["dt_limit_diffusive"]);
+    let step0 = before[1]["step"].as_u64().unwrap();
+    assert!(d0 > 0.0 && d0.is_finite(), "{before:?}");
+
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["set", [["solver.dt_factor", 0.125]]],
+            ["set", [["solver.dt_factor", -1.0]]],
+            ["set", [["solver.dt_factor", 11.0]]],
+            ["get", ["solver.dt_factor"]],
+            ["step", 1],
+        ]),
+    );
+    assert_eq!(r[0][0]["successful"], true, "{r:?}");
+    for i in [1, 2] {
+        assert_eq!(r[i][0]["successful"], false, "{r:?}");
+        let reason = r[i][0]["reason"].as_str().unwrap();
+        assert!(reason.contains("[0.0001, 10]"), "{reason}");
+    }
+    assert_eq!(
+        r[3],
+        serde_json::json!([0.125]),
+        "the rejected sets left it"
+    );
+    assert_eq!(r[4]["result"], 1);
+    let after = status(domain, "/otm_sim/status", 2);
+    let d1 = f(&after[1]["dt_limit_diffusive"]);
+    assert!(after[1]["step"].as_u64().unwrap() > step0, "{after:?}");
+    // dt_limit = c h_min^2 / kappa: one tick of 5e-5 s between the two reports moves the
+    // nodes by ~1e-5 of their spacing, so the ratio is the factors' to ~1e-4.
+    assert!(
+        (d1 / d0 - 0.5).abs() < 1e-3,
+        "diffusive dt limit {d0} -> {d1} after dt_factor 0.25 -> 0.125"
+    );
+    assert!(f(&after[1]["dt"]) <= d1 * (1.0 + 1e-12), "{after:?}");
+
+    // A preset change sets the finer values (and applies them at the next step).
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["set", [["accuracy", "precise"]]],
+            [
+                "get",
+                [
+                    "solver.gamma",
+                    "solver.scheme",
+                    "solver.dt_factor",
+                    "solver.mass_floor"
+                ]
+            ],
+            ["step", 1],
+        ]),
+    );
+    assert_eq!(r[0][0]["successful"], true, "{r:?}");
+    assert_eq!(r[1], serde_json::json!([1.2, "lumped_floor", 0.25, 0.1]));
+    let last = status(domain, "/otm_sim/status", 1);
+    assert_eq!(last[0]["accuracy"], "precise");
+    let d2 = f(&last[0]["dt_limit_diffusive"]);
+    assert!((d2 / d0 - 1.0).abs() < 1e-3, "{d0} -> {d2} back at 0.25");
+}
+
+/// otm_msgs/srv/LoadScene from the Cyclone peer: a good scene replaces the running one (cloud
+/// and ~/status change to it); a missing file and invalid YAML are refused with a message
+/// naming the file and the problem, and the simulation goes on unchanged.
+#[test]
+fn load_scene_over_dds() {
+    require_isolated_netns();
+    let domain = 54;
+    let _node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_coarse.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "real_time_factor:=0.001",
+            "-p",
+            "recording.enabled:=false",
+        ]),
+        domain,
+        false,
+    );
+    let s0 = status(domain, "/otm_sim/status", 1);
+    let p0 = s0[0]["point_count"].as_u64().unwrap();
+    let disc = support::root().join("config/scenes/disc_2d.yaml");
+    let disc_s = disc.display().to_string();
+    let bad_yaml = std::env::temp_dir().join(format!("otm_bad_scene_{}.yaml", std::process::id()));
+    std::fs::write(&bad_yaml, "name: [unclosed\ndimension: 3\n").unwrap();
+    let bad_yaml_s = bad_yaml.display().to_string();
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([["load", disc_s], ["get", ["scene", "kappa"]],]),
+    );
+    assert_eq!(r[0]["success"], true, "{r:?}");
+    let message = r[0]["message"].as_str().unwrap().to_owned();
+    assert!(message.contains("disc_2d.yaml"), "{message}");
+    assert_eq!(r[1][0], disc_s);
+    let s1 = status(domain, "/otm_sim/status", 2);
+    let p1 = s1[1]["point_count"].as_u64().unwrap();
+    assert_ne!(p1, p0, "the point count did not change: {s1:?}");
+    assert!(
+        message.contains(&format!("{p1} material points")),
+        "{message} vs {s1:?}"
+    );
+    let cloud = peer(
+        domain,
+        &["cloud", "--count", "1", "--timeout", "30"],
+        Duration::from_secs(45),
+    );
+    assert_eq!(cloud[0]["width"].as_u64().unwrap(), p1);
+    // A 2-D scene: z = 0.
+    assert!(
+        cloud[0]["columns"]["z"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|z| z.as_f64() == Some(0.0))
+    );
+
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            ["load", "/nonexistent/scene.yaml"],
+            ["load", bad_yaml_s],
+            ["get", ["scene"]],
+        ]),
+    );
+    let _ = std::fs::remove_file(&bad_yaml);
+    assert_eq!(r[0]["success"], false, "{r:?}");
+    let m = r[0]["message"].as_str().unwrap();
+    assert!(
+        m.contains("/nonexistent/scene.yaml") && m.contains("cannot read"),
+        "{m}"
+    );
+    assert_eq!(r[1]["success"], false, "{r:?}");
+    let m = r[1]["message"].as_str().unwrap();
+    assert!(m.contains(&bad_yaml_s), "{m}");
+    assert_eq!(
+        r[2],
+        serde_json::json!([disc_s]),
+        "the scene parameter is unchanged"
+    );
+    // Still the loaded scene, still ticking.
+    let s2 = status(domain, "/otm_sim/status", 3);
+    for s in &s2 {
+        assert_eq!(s["point_count"].as_u64().unwrap(), p1);
+        assert_eq!(s["paused"], false);
+    }
+    assert!(f(&s2[2]["sim_time"]) > f(&s2[0]["sim_time"]), "{s2:?}");
+}
+
+/// `~/nodes` with the real solver: the PointCloud2 layout (x y z FLOAT32), one point per node of
+/// ~/status, every node inside the container (a sphere of radius 7 at the origin).
+#[test]
+fn nodes_cloud_layout_count_and_container() {
+    require_isolated_netns();
+    let domain = 55;
+    let _node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_coarse.yaml"),
+            "-p",
+            "publish.nodes:=true",
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "recording.enabled:=false",
+        ]),
+        domain,
+        false,
+    );
+    let clouds = peer(
+        domain,
+        &[
+            "cloud",
+            "--topic",
+            "/otm_sim/nodes",
+            "--count",
+            "2",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    let s = status(domain, "/otm_sim/status", 1);
+    let nodes = s[0]["node_count"].as_u64().unwrap();
+    assert!(nodes > 100, "{s:?}");
+    for c in clouds.as_array().unwrap() {
+        assert_eq!(c["height"], 1);
+        assert_eq!(c["width"].as_u64().unwrap(), nodes);
+        assert_eq!(c["point_step"], 12);
+        assert_eq!(c["data_len"].as_u64().unwrap(), 12 * nodes);
+        assert_eq!(c["frame_id"], "world");
+        assert_eq!(
+            c["fields"],
+            serde_json::json!([["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1]])
+        );
+        let col =
+            |n: &str| -> Vec<f64> { c["columns"][n].as_array().unwrap().iter().map(f).collect() };
+        let (x, y, z) = (col("x"), col("y"), col("z"));
+        for i in 0..x.len() {
+            let r = (x[i] * x[i] + y[i] * y[i] + z[i] * z[i]).sqrt();
+            // Nodes may sit on the wall; FLOAT32 rounds 7 m to ~4e-7 m.
+            assert!(r <= 7.0 + 1e-5, "node {i} at radius {r}");
+        }
+    }
+}
+
+/// `-r` topic remapping: the peer finds the clouds, /diagnostics and ~/status under their new
+/// DDS names (`rt/<remapped>`), and nothing under the old ones.
+#[test]
+fn remapped_topics_over_dds() {
+    require_isolated_netns();
+    let domain = 56;
+    let _node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_coarse.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "recording.enabled:=false",
+            "-p",
+            "diagnostic_updater.period:=0.2",
+            "-r",
+            "~/material_points:=cloud",
+            "--remap",
+            "/diagnostics:=/diag",
+            "-r",
+            "otm_sim:~/status:=/sim/status",
+            "-r",
+            "other_node:/clock:=/not_this",
+        ]),
+        domain,
+        false,
+    );
+    let c = peer(
+        domain,
+        &[
+            "cloud",
+            "--topic",
+            "/cloud",
+            "--count",
+            "1",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    assert!(c[0]["width"].as_u64().unwrap() > 100);
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--topic",
+            "/diag",
+            "--require",
+            "otm_sim: solver",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(45),
+    );
+    assert_eq!(d["otm_sim: solver"]["hardware_id"], "/otm_sim");
+    let s = status(domain, "/sim/status", 1);
+    assert!(s[0]["point_count"].as_u64().unwrap() > 100);
+    let t = peer(
+        domain,
+        &[
+            "topics",
+            "--wait",
+            "20",
+            "--until",
+            "rt/cloud",
+            "rt/diag",
+            "rt/sim/status",
+            "rt/clock",
+        ],
+        Duration::from_secs(30),
+    );
+    let names: Vec<&str> = t
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for want in [
+        "rt/cloud",
+        "rt/diag",
+        "rt/sim/status",
+        "rt/clock",
+        "rt/otm_sim/nodes",
+    ] {
+        assert!(names.contains(&want), "{want} missing from {names:?}");
+    }
+    for gone in [
+        "rt/otm_sim/material_points",
+        "rt/diagnostics",
+        "rt/otm_sim/status",
+        "rt/not_this",
+    ] {
+        assert!(!names.contains(&gone), "{gone} still offered: {names:?}");
+    }
+}
+
+/// The node's /rosout goes into its bag: a rejected parameter is logged as WARN (with the
+/// reason) on /rosout, and the bag read back holds it as rcl_interfaces/msg/Log.
+#[test]
+fn rosout_is_recorded_in_the_bag() {
+    use otm_sim::msgs::{Log, RosMessage};
+    require_isolated_netns();
+    let domain = 57;
+    let dir = std::env::temp_dir().join(format!("otm_rosout_bag_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_coarse.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            &format!("recording.directory:={}", dir.display()),
+        ]),
+        domain,
+        true,
+    );
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([["set", [["kappa", -1.0]]], ["get", ["kappa"]]]),
+    );
+    assert_eq!(r[0][0]["successful"], false);
+    drop(node); // SIGINT path: the bag is finished.
+    let bags: Vec<_> = std::fs::read_dir(&dir)
+        .expect("bag directory")
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(bags.len(), 1, "{bags:?}");
+    let reader = otm_sim::recorder::BagReader::open(&bags[0]).expect("bag");
+    let logs: Vec<Log> = reader
+        .messages()
+        .map(|m| m.expect("message"))
+        .filter(|m| m.topic == "/rosout")
+        .map(|m| {
+            assert_eq!(m.type_name, "rcl_interfaces/msg/Log");
+            Log::from_cdr(&m.data).expect("Log CDR")
+        })
+        .collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        logs.iter()
+            .any(|l| l.level == 20 && l.msg.contains("started") && l.name == "otm_sim"),
+        "{logs:?}"
+    );
+    assert!(
+        logs.iter().any(|l| l.level == 30
+            && l.msg.contains("'kappa' rejected")
+            && l.msg.contains("[0, 1000]")),
+        "no WARN for the rejected kappa: {logs:?}"
+    );
+    assert!(
+        logs.iter().any(|l| l.msg.contains("shutting down")),
+        "{logs:?}"
+    );
+}
+
+/// `ros2 node info` takes a node's services from its readers in ros_discovery_info: every
+/// service's request reader is listed in the node's entry (found through DDS discovery).
+#[test]
+fn ros_discovery_info_lists_the_services() {
+    require_isolated_netns();
+    let domain = 58;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let g = peer(
+        domain,
+        &[
+            "graph",
+            "--node",
+            "otm_sim",
+            "--namespace",
+            "/",
+            "--min-readers",
+            "11",
+            "--timeout",
+            "40",
+        ],
+        Duration::from_secs(50),
+    );
+    let readers: Vec<&str> = g["readers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for s in [
+        "describe_parameters",
+        "get_parameters",
+        "get_parameter_types",
+        "list_parameters",
+        "set_parameters",
+        "set_parameters_atomically",
+        "get_simulation_state",
+        "set_simulation_state",
+        "reset_simulation",
+        "step_simulation",
+        "load_scene",
+    ] {
+        let want = format!("rq/otm_sim/{s}Request");
+        assert!(
+            readers.contains(&want.as_str()),
+            "{want} missing: {readers:?}"
+        );
+    }
+    let writers: Vec<&str> = g["writers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for w in [
+        "rt/otm_sim/material_points",
+        "rt/diagnostics",
+        "rt/rosout",
+        "rt/otm_sim/status",
+    ] {
+        assert!(writers.contains(&w), "{w} missing: {writers:?}");
+    }
 }

@@ -10,6 +10,9 @@ loopback-only network namespace (tests/run_all.sh).
     ros_peer.py cloud --topic /otm_sim/material_points --count 3 --timeout 20
     ros_peer.py params --node /otm_sim --ops '[["list", [], 0], ["get", ["kappa"]]]'
     ros_peer.py malformed --node /otm_sim
+    ros_peer.py status --topic /otm_sim/status --count 3
+    ros_peer.py graph --node otm_sim --namespace / --min-readers 11
+    ros_peer.py topics --wait 5
 """
 
 import argparse
@@ -162,6 +165,58 @@ class SimResult(IdlStruct, typename="simulation_interfaces::msg::dds_::Result_")
 @dataclass
 class SimulationState(IdlStruct, typename="simulation_interfaces::msg::dds_::SimulationState_"):
     state: uint8
+
+
+@dataclass
+class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
+    header: Header
+    sim_time: float64
+    step: uint64
+    dt: float64
+    dt_limit_diffusive: float64
+    dt_limit_advective: float64
+    dt_limit_displacement: float64
+    substeps: uint32
+    kappa: float64
+    node_count: uint64
+    point_count: uint64
+    total_mass: float64
+    mass_drift: float64
+    mean_density: float64
+    occupied_volume: float64
+    max_node_radius: float64
+    second_moment: float64
+    min_det_f: float64
+    newton_iterations_max: uint32
+    newton_fallbacks: uint64
+    neighbourhood_growths: uint64
+    rebuilds: uint64
+    rejected_steps: uint64
+    under_resolved: bool
+    step_wall_time: float64
+    real_time_factor: float64
+    paused: bool
+    accuracy: str
+
+
+# rmw_dds_common (Iron and later: 16-byte GIDs), as on the ros_discovery_info topic.
+@dataclass
+class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: array[uint8, 16]
+
+
+@dataclass
+class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: str
+    node_name: str
+    reader_gid_seq: sequence[Gid]
+    writer_gid_seq: sequence[Gid]
+
+
+@dataclass
+class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: Gid
+    node_entities_info_seq: sequence[NodeEntitiesInfo]
 
 
 # Service requests and replies as rmw_cyclonedds puts them on the wire: the header first.
@@ -358,6 +413,9 @@ def cmd_params(args):
         elif kind == "step":
             r = client("step_simulation").call(steps=op[1])
             out.append({"result": r.result.result, "message": r.result.error_message})
+        elif kind == "load":
+            r = client("load_scene").call(scene=op[1])
+            out.append({"success": r.success, "message": r.message})
         elif kind == "hammer":
             # Set and get for op[1] seconds; every call must be answered (Client.call fails on a
             # missing reply). Returns the number of round trips.
@@ -389,7 +447,7 @@ def cmd_diagnostics(args):
     deadline = time.monotonic() + args.timeout
     dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
     # `ros2 topic echo /diagnostics` with the publisher's (reliable, volatile) QoS.
-    reader = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray, qos=RELIABLE), qos=RELIABLE)
+    reader = DataReader(dp, Topic(dp, f"rt/{dds_name(args.topic)}", DiagnosticArray, qos=RELIABLE), qos=RELIABLE)
     want = set(args.require or [])
     seen = {}
     while time.monotonic() < deadline:
@@ -462,6 +520,107 @@ def cmd_cloud(args):
         print(json.dumps(clouds))
 
 
+def cmd_status(args):
+    """Collect `count` otm_msgs/SolverStatus messages from `topic`."""
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    reader = DataReader(dp, Topic(dp, f"rt/{dds_name(args.topic)}", SolverStatus, qos=RELIABLE), qos=RELIABLE)
+    out = []
+    while time.monotonic() < deadline and len(out) < args.count:
+        for m in reader.take(N=10):
+            out.append(
+                {
+                    k: getattr(m, k)
+                    for k in (
+                        "sim_time",
+                        "step",
+                        "dt",
+                        "dt_limit_diffusive",
+                        "dt_limit_advective",
+                        "dt_limit_displacement",
+                        "substeps",
+                        "kappa",
+                        "node_count",
+                        "point_count",
+                        "paused",
+                        "accuracy",
+                    )
+                }
+            )
+        time.sleep(0.005)
+    if len(out) < args.count:
+        fail(f"received {len(out)} of {args.count} status messages")
+    # JSON has no inf: the limits that do not apply are inf.
+    for m in out:
+        for k, v in m.items():
+            if isinstance(v, float) and v != v or v in (float("inf"), float("-inf")):
+                m[k] = str(v)
+    print(json.dumps(out[: args.count]))
+
+
+def guid_bytes(key):
+    return bytes(key.bytes) if hasattr(key, "bytes") else bytes(key)
+
+
+def cmd_graph(args):
+    """What `ros2 node info` sees of a node: its ros_discovery_info entry (rmw_dds_common), with
+    each reader and writer GID mapped to its DDS topic through DDS discovery (the builtin
+    DCPSSubscription / DCPSPublication topics). Waits until the entry lists at least
+    `--min-readers` readers whose topics are known."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription
+
+    deadline = time.monotonic() + args.timeout
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    qos = Qos(
+        Policy.Reliability.Reliable(max_blocking_time=duration(seconds=1)),
+        Policy.Durability.TransientLocal,
+        Policy.History.KeepLast(1),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+    )
+    info = DataReader(dp, Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo, qos=qos), qos=qos)
+    subs = BuiltinDataReader(dp, BuiltinTopicDcpsSubscription)
+    pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
+    readers, writers = {}, {}
+    entry = None
+    while time.monotonic() < deadline:
+        for s in subs.take(N=200):
+            readers[guid_bytes(s.key)] = s.topic_name
+        for p in pubs.take(N=200):
+            writers[guid_bytes(p.key)] = p.topic_name
+        for m in info.take(N=20):
+            for n in m.node_entities_info_seq:
+                if n.node_name == args.node and n.node_namespace == args.namespace:
+                    entry = n
+        if entry is not None:
+            rd = [readers.get(bytes(g.data)) for g in entry.reader_gid_seq]
+            wr = [writers.get(bytes(g.data)) for g in entry.writer_gid_seq]
+            if len([t for t in rd if t]) >= args.min_readers and None not in rd:
+                print(json.dumps({"readers": sorted(rd), "writers": sorted(t for t in wr if t)}))
+                return
+        time.sleep(0.05)
+    if entry is None:
+        fail(f"no ros_discovery_info entry for {args.namespace} {args.node}")
+    rd = [readers.get(bytes(g.data)) for g in entry.reader_gid_seq]
+    fail(f"node entry readers: {rd}")
+
+
+def cmd_topics(args):
+    """The DDS topic names of every writer discovered within `--wait` seconds."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
+
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    pubs = BuiltinDataReader(dp, BuiltinTopicDcpsPublication)
+    names = set()
+    end = time.monotonic() + args.wait
+    while time.monotonic() < end:
+        for p in pubs.take(N=200):
+            names.add(p.topic_name)
+        if args.until and set(args.until) <= names:
+            break
+        time.sleep(0.05)
+    print(json.dumps(sorted(names)))
+
+
 def cmd_events(args):
     """Collect /parameter_events for a node until `count` events arrived."""
     deadline = time.monotonic() + args.timeout
@@ -529,6 +688,7 @@ def main():
     p.add_argument("--ops", required=True)
     p.add_argument("--timeout", type=float, default=30)
     p = sub.add_parser("diagnostics")
+    p.add_argument("--topic", default="/diagnostics")
     p.add_argument("--require", nargs="*")
     p.add_argument("--hardware-id")
     p.add_argument("--timeout", type=float, default=30)
@@ -542,6 +702,18 @@ def main():
     p.add_argument("--node", default="/otm_sim")
     p.add_argument("--count", type=int, default=1)
     p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("status")
+    p.add_argument("--topic", default="/otm_sim/status")
+    p.add_argument("--count", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("graph")
+    p.add_argument("--node", default="otm_sim")
+    p.add_argument("--namespace", default="/")
+    p.add_argument("--min-readers", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=30)
+    p = sub.add_parser("topics")
+    p.add_argument("--wait", type=float, default=5)
+    p.add_argument("--until", nargs="*", help="stop as soon as these DDS topics have writers")
     p = sub.add_parser("malformed")
     p.add_argument("--node", default="/otm_sim")
     p.add_argument("--timeout", type=float, default=60)
@@ -552,6 +724,9 @@ def main():
         "cloud": cmd_cloud,
         "events": cmd_events,
         "malformed": cmd_malformed,
+        "status": cmd_status,
+        "graph": cmd_graph,
+        "topics": cmd_topics,
     }[args.cmd](args)
 
 

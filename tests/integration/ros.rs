@@ -1067,10 +1067,11 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
     let after = status(domain, "/otm_sim/status", 2);
     let d1 = f(&after[1]["dt_limit_diffusive"]);
     assert!(after[1]["step"].as_u64().unwrap() > step0, "{after:?}");
-    // dt_limit = c h_min^2 / kappa: one tick of 5e-5 s between the two reports moves the
-    // nodes by ~1e-5 of their spacing, so the ratio is the factors' to ~1e-4.
+    // dt_limit = c h_min^2 / kappa: the closest nodes move between the reports (one tick of
+    // 5e-5 s each, near t = 0 where the front moves fastest; measured: h_min^2 changed by 2e-3
+    // over two ticks), so the ratio is the factors' to 5e-3.
     assert!(
-        (d1 / d0 - 0.5).abs() < 1e-3,
+        (d1 / d0 - 0.5).abs() < 5e-3,
         "diffusive dt limit {d0} -> {d1} after dt_factor 0.25 -> 0.125"
     );
     assert!(f(&after[1]["dt"]) <= d1 * (1.0 + 1e-12), "{after:?}");
@@ -1098,7 +1099,7 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
     let last = status(domain, "/otm_sim/status", 1);
     assert_eq!(last[0]["accuracy"], "precise");
     let d2 = f(&last[0]["dt_limit_diffusive"]);
-    assert!((d2 / d0 - 1.0).abs() < 1e-3, "{d0} -> {d2} back at 0.25");
+    assert!((d2 / d0 - 1.0).abs() < 5e-3, "{d0} -> {d2} back at 0.25");
 }
 
 /// otm_msgs/srv/LoadScene from the Cyclone peer: a good scene replaces the running one (cloud
@@ -1333,7 +1334,7 @@ fn remapped_topics_over_dds() {
         "rt/diag",
         "rt/sim/status",
         "rt/clock",
-        "rt/otm_sim/nodes",
+        "rt/parameter_events",
     ] {
         assert!(names.contains(&want), "{want} missing from {names:?}");
     }

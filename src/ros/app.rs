@@ -193,6 +193,61 @@ mod tests {
     }
 
     #[test]
+    fn explicit_solver_values_win_over_the_preset_in_any_order() {
+        let scene = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenes/expanding_sphere_coarse.yaml");
+        let (ros, _) = RosArgs::split([
+            "--ros-args".to_string(),
+            "-p".into(),
+            format!("scene:={}", scene.display()),
+            "-p".into(),
+            "solver.gamma:=1.5".into(),
+            "-p".into(),
+            "accuracy:=precise".into(),
+            "-p".into(),
+            "solver.threads:=2".into(),
+        ])
+        .unwrap();
+        let p = prepare(&ros, None).unwrap();
+        let s = crate::ros::params::solver_settings(&p.setup.params);
+        let precise = crate::solver::Settings::preset("precise").unwrap();
+        assert_eq!(
+            s.gamma, 1.5,
+            "the explicit value, though given before the preset"
+        );
+        assert_eq!(s.scheme, precise.scheme, "the rest is the preset's");
+        assert_eq!(s.threads, 2);
+        assert_eq!(super::node::physics_params(&p.setup.params).solver, s);
+    }
+
+    /// One parameter file serves the node and the headless runner: every `solver.*` parameter
+    /// of the node is a `-p` name the headless runner takes (at its default value).
+    #[test]
+    fn every_solver_parameter_is_a_headless_override() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenes/expanding_sphere_coarse.yaml");
+        let mut scene = crate::config::scene::Scene::load(&path).unwrap();
+        let specs = otm_sim_specs();
+        let solver: Vec<_> = specs
+            .iter()
+            .filter(|s| s.name.starts_with("solver.") || s.name == "accuracy")
+            .collect();
+        assert_eq!(solver.len(), 11);
+        for spec in solver {
+            scene
+                .apply_override(&ParamOverride {
+                    name: spec.name.clone(),
+                    value: spec.default.clone(),
+                })
+                .unwrap_or_else(|e| panic!("{}: {e}", spec.name));
+        }
+        assert_eq!(
+            scene.settings().unwrap(),
+            crate::solver::Settings::default()
+        );
+    }
+
+    #[test]
     fn errors_name_the_problem() {
         let (ros, _) =
             RosArgs::split(["--ros-args", "-p", "scene:=/nonexistent/scene.yaml"]).unwrap();

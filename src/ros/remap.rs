@@ -69,3 +69,49 @@ impl Tap for RemappedTap {
         self.inner.state()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+
+    use super::*;
+    use crate::config::ros_args::RosArgs;
+
+    struct Names(Arc<Mutex<Vec<String>>>);
+    impl Tap for Names {
+        fn message(&mut self, topic: &str, _: &str, _: &[u8], _: i64) {
+            self.0.lock().unwrap().push(topic.to_owned());
+        }
+        fn state(&self) -> RecorderState {
+            RecorderState::Disabled
+        }
+    }
+
+    #[test]
+    fn the_tap_sees_the_remapped_names() {
+        let (ros, _) = RosArgs::split([
+            "--ros-args",
+            "-r",
+            "~/material_points:=cloud",
+            "-r",
+            "/diagnostics:=/diag",
+        ])
+        .unwrap();
+        let table = topic_table(&ros.remaps, "/lab", "sim2").unwrap();
+        assert!(table.contains(&("/lab/sim2/status".into(), "/lab/sim2/status".into())));
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let mut tap = RemappedTap::new(Box::new(Names(seen.clone())), table);
+        for t in [
+            "/lab/sim2/material_points",
+            "/diagnostics",
+            "/clock",
+            "/rosout",
+        ] {
+            tap.message(t, "x/msg/Y", &[], 0);
+        }
+        assert_eq!(
+            *seen.lock().unwrap(),
+            ["/lab/cloud", "/diag", "/clock", "/rosout"]
+        );
+    }
+}

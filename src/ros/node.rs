@@ -341,6 +341,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         }
         let commands = sim.commands.clone();
         let mut send = |c: Command| commands.send(c).is_ok();
+        let mut scene_changes: Vec<Change> = Vec::new();
         let mut load = |path: &str| -> Result<(Box<dyn Simulation>, PhysicsParams), String> {
             let loader = loader
                 .as_mut()
@@ -352,6 +353,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                 "scene",
                 crate::config::params_file::ParamValue::String(path.to_owned()),
             )?;
+            scene_changes.extend(trial.changes_since(&params));
             params = trial;
             physics = physics_params(&params);
             Ok((new_sim, physics.clone()))
@@ -360,6 +362,10 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         let warnings = control.poll(current, &mut send, &mut load);
         for m in warnings {
             rosout.log(&mut tap, WARN, &m);
+        }
+        if !scene_changes.is_empty() {
+            // LoadScene set the new scene's values.
+            publish_event(&pubs, &mut tap, &fqn, &scene_changes);
         }
 
         // 2. Tick outputs (bounded wait: also paces this loop).

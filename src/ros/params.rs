@@ -122,8 +122,11 @@ pub struct ParamSpec {
     pub allow_empty: bool,
     /// Parameters that setting this one also sets (e.g. `accuracy` sets `solver.*` to the
     /// preset's values): `(name, value)` pairs for a given new value.
-    pub sets_also: Option<fn(&ParamValue) -> Vec<(String, ParamValue)>>,
+    pub sets_also: Option<SetsAlso>,
 }
+
+/// For a new value of a parameter, the `(name, value)` pairs of the parameters it also sets.
+pub type SetsAlso = fn(&ParamValue) -> Vec<(String, ParamValue)>;
 
 impl ParamSpec {
     fn new(name: &str, default: ParamValue, description: &str) -> Self {
@@ -196,7 +199,7 @@ impl ParamSpec {
         self
     }
     /// Setting this parameter also sets the parameters `f` names (to the values it gives).
-    pub fn sets_also(mut self, f: fn(&ParamValue) -> Vec<(String, ParamValue)>) -> Self {
+    pub fn sets_also(mut self, f: SetsAlso) -> Self {
         self.sets_also = Some(f);
         self
     }
@@ -741,6 +744,18 @@ impl ParamStore {
         Ok(changes.into_iter().flatten().collect())
     }
 
+    /// What differs from `before` (same declarations): `(name, value in before, value here)`,
+    /// for `/parameter_events` after a change made outside the parameter services (LoadScene).
+    pub fn changes_since(&self, before: &ParamStore) -> Vec<Change> {
+        self.values
+            .iter()
+            .filter_map(|(name, v)| match before.values.get(name) {
+                Some(old) if old != v => Some((name.clone(), old.clone(), v.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// `ListParameters` as rclcpp answers it: `depth = 0` is unlimited; `prefixes` empty lists
     /// everything. Returns `(names, prefixes)`.
     pub fn list(&self, prefixes: &[String], depth: u64) -> (Vec<String>, Vec<String>) {
@@ -918,6 +933,10 @@ mod tests {
         let r = s.set(&[("accuracy".into(), Some(ParamValue::String("draft".into())))]);
         assert_eq!(r[0].as_ref().unwrap().len(), 1);
         assert_eq!(s.double("solver.gamma"), 2.5);
+        let before = store();
+        let names: Vec<String> = s.changes_since(&before).into_iter().map(|c| c.0).collect();
+        assert!(names.contains(&"accuracy".to_string()) && names.contains(&"solver.gamma".into()));
+        assert!(!names.contains(&"kappa".to_string()));
     }
 
     #[test]

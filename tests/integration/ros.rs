@@ -1471,3 +1471,81 @@ fn ros_discovery_info_lists_the_services() {
         assert!(writers.contains(&w), "{w} missing: {writers:?}");
     }
 }
+
+/// A preset change over DDS announces the finer values it set on /parameter_events, in the same
+/// event as `accuracy` itself.
+#[test]
+fn a_preset_change_announces_the_solver_values_on_parameter_events() {
+    require_isolated_netns();
+    let domain = 59;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/ros_peer.py"))
+        .args(["events", "--count", "2", "--timeout", "40"])
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut events = support::Guarded(cmd.spawn().expect("spawn events peer"));
+    let stderr = events.0.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    let ready_by = Instant::now() + Duration::from_secs(30);
+    loop {
+        let left = ready_by.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) if line.trim() == "ready" => break,
+            Ok(_) => {}
+            Err(_) => panic!("events peer not ready within 30 s"),
+        }
+    }
+    // Alternate presets (each change differs in several solver values), spread over the time
+    // the events reader needs to match.
+    let mut ops = Vec::new();
+    for i in 0..10 {
+        let preset = if i % 2 == 0 { "precise" } else { "draft" };
+        ops.push(serde_json::json!(["set", [["accuracy", preset]]]));
+        ops.push(serde_json::json!(["get", ["accuracy"]]));
+    }
+    params(domain, "/otm_sim", Value::Array(ops));
+    let deadline = Instant::now() + Duration::from_secs(45);
+    let status = loop {
+        if let Some(s) = events.0.try_wait().expect("try_wait") {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "events peer did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut out = String::new();
+    use std::io::Read;
+    events
+        .0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    assert!(status.success(), "events peer: {out}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    for e in v.as_array().unwrap() {
+        match e["accuracy"].as_str() {
+            Some("precise") => {
+                assert_eq!(e["solver.gamma"], 1.2, "{e}");
+                assert_eq!(e["solver.scheme"], "lumped_floor", "{e}");
+            }
+            Some("draft") => {
+                assert_eq!(e["solver.gamma"], 1.8, "{e}");
+                assert_eq!(e["solver.max_displacement"], 1.0, "{e}");
+                assert_eq!(e["solver.scheme"], "lumped", "{e}");
+            }
+            _ => panic!("an event without accuracy: {e}"),
+        }
+    }
+}

@@ -610,6 +610,19 @@ mod tests {
     }
 
     #[test]
+    fn raw_body_takes_every_byte_as_it_came() {
+        for len in [0usize, 1, 3, 16, 17, 1000] {
+            let bytes: Vec<u8> = (0..len).map(|i| (i * 7 % 256) as u8).collect();
+            for enc in ENCODINGS {
+                let (body, used) =
+                    deserialize_from_cdr_with_rep_id::<RawBody>(&bytes, enc).unwrap();
+                assert_eq!(body.0, bytes, "{len} bytes");
+                assert_eq!(used, len);
+            }
+        }
+    }
+
+    #[test]
     fn malformed_requests_are_errors_not_panics() {
         let short = RawSample {
             bytes: vec![1, 2, 3],

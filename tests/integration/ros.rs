@@ -1391,7 +1391,34 @@ fn rosout_is_recorded_in_the_bag() {
             Log::from_cdr(&m.data).expect("Log CDR")
         })
         .collect();
+    // An independent reader: rosbags registers rcl_interfaces/msg/Log from the schema in the
+    // bag and checks its RIHS01 hash against the channel's topic_type_hash.
+    let out = dir.join("rb.json");
+    let r = support::run_python(
+        "bag_rosbags.py",
+        &["--out", out.to_str().unwrap(), bags[0].to_str().unwrap()],
+        Duration::from_secs(120),
+    );
+    assert!(
+        r.status.success(),
+        "bag_rosbags.py: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let rb: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
+    let t = &rb["topics"]["/rosout"];
+    assert_eq!(t["type"], "rcl_interfaces/msg/Log", "{}", rb["topics"]);
+    assert_eq!(t["hash"], rb["hash_checked"]["/rosout"]);
+    assert_eq!(t["qos"][0]["durability"], "transient_local", "{t}");
+    let warned = rb["messages"].as_array().unwrap().iter().any(|m| {
+        m["topic"] == "/rosout"
+            && m["value"]["level"] == 30
+            && m["value"]["msg"]
+                .as_str()
+                .unwrap()
+                .contains("'kappa' rejected")
+    });
+    assert!(warned, "rosbags found no WARN on /rosout");
     assert!(
         logs.iter()
             .any(|l| l.level == 20 && l.msg.contains("started") && l.name == "otm_sim"),

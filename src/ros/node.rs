@@ -273,7 +273,8 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     };
     let mut pubs = pubs;
 
-    // The services, on raw RustDDS endpoints of the same participant.
+    // The services: request readers through the ros2-client node (so they are in its
+    // ros_discovery_info entry), reply writers raw RustDDS (see super::service).
     let participant = context.domain_participant();
     let dds_qos = rustdds::QosPolicyBuilder::new().build();
     let dds_pub = participant

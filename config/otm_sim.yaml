@@ -6,7 +6,7 @@ otm_sim:
   ros__parameters:
     rate_hz: 30.0                  # tick rate [Hz]
     real_time_factor: 1.0          # simulated seconds per wall second [1]
-    accuracy: balanced             # draft | balanced | precise
+    # accuracy: balanced           # draft | balanced | precise; unset: the scene's preset
     frame_id: world                # header.frame_id of the point clouds
     publish:
       every_n_ticks: 1             # publish ~/material_points every N ticks

@@ -11,13 +11,15 @@ use crate::config::scene::Scene;
 use crate::solver::{AnySolver, StepReport};
 
 /// Column names of the diagnostics CSV, in order (units in brackets).
-pub const DIAGNOSTICS_COLUMNS: [&str; 24] = [
+pub const DIAGNOSTICS_COLUMNS: [&str; 31] = [
     "time [s]",
     "step",
     "dt [s]",
     "dt_limit_diffusive [s]",
     "dt_limit_displacement [s]",
     "dt_limit_advective [s]",
+    "dt_limit_wall [s]",
+    "dt_limited_by",
     "h_min [m]",
     "kappa [m^2/s]",
     "total_mass [kg]",
@@ -35,6 +37,11 @@ pub const DIAGNOSTICS_COLUMNS: [&str; 24] = [
     "rebuilds",
     "rejected_steps",
     "points_outside",
+    "nodes_projected",
+    "points_projected",
+    "max_spill [m]",
+    "spill_ratio",
+    "under_resolved",
     "wall_time [s]",
 ];
 
@@ -46,6 +53,8 @@ fn diagnostics_row(r: &StepReport, wall: f64) -> Vec<String> {
         format!("{:e}", r.dt_limit_diffusive),
         format!("{:e}", r.dt_limit_displacement),
         format!("{:e}", r.dt_limit_advective),
+        format!("{:e}", r.dt_limit_wall),
+        r.dt_limited_by.as_str().to_string(),
         format!("{:e}", r.h_min),
         format!("{:e}", r.kappa),
         format!("{:e}", r.total_mass),
@@ -63,6 +72,11 @@ fn diagnostics_row(r: &StepReport, wall: f64) -> Vec<String> {
         r.rebuilds.to_string(),
         r.rejected_steps.to_string(),
         r.points_outside.to_string(),
+        r.nodes_projected.to_string(),
+        r.points_projected.to_string(),
+        format!("{:e}", r.max_spill),
+        format!("{:e}", r.spill_ratio),
+        u8::from(r.under_resolved).to_string(),
         format!("{wall:.6}"),
     ]
 }

@@ -31,7 +31,7 @@ pub mod walls;
 use nalgebra::{SMatrix, SVector};
 
 pub use any::{AnySolver, Snapshot};
-pub use report::{StageTimes, StepReport, TickReport};
+pub use report::{DtLimit, StageTimes, StepReport, TickReport};
 pub use settings::{PRESETS, Scheme, Settings, VolumeUpdate};
 
 use advection::Advection;
@@ -412,6 +412,7 @@ impl<const D: usize> Solver<D> {
             r.dt_limit_diffusive = f64::INFINITY;
             r.dt_limit_advective = f64::INFINITY;
             r.dt_limit_displacement = f64::INFINITY;
+            r.dt_limit_wall = f64::INFINITY;
         }
     }
 }

@@ -14,7 +14,28 @@
 //! one task per node, summed in ascending slot order: results do not depend on the thread count.
 //!
 //! The cutoff of MP p is the radius where `exp(-beta_p r^2)` falls to `tolerance`:
-//! `r_p = h_p sqrt(ln(1 / tolerance) / gamma)`, with `h_p` the distance to the k-th nearest node.
+//! `r_p = h_p sqrt(ln(1 / tolerance) / gamma)`, with `h_p` the distance to the k-th nearest
+//! **distinct** node.
+//!
+//! # Why distinct nodes (clustered nodes)
+//!
+//! Under diffusion, two nodes that come within about half a spacing of each other attract: the
+//! separation of such a pair decays exponentially at a rate of order `kappa / h^2` (measured on
+//! the 2-D annulus at kappa = 0.01, h = 0.02 m: 30 /s, from 1e-2 m to 3e-9 m in 0.6 s), and once
+//! two nodes coincide their shape functions, hence their velocities, are identical at every MP,
+//! so they stay together. This happens in convex containers as well as concave ones (2-D disc at
+//! kappa = 0.01: 17 pairs closer than 1e-4 m by t = 3 s). A cluster of `k = D + 1` nearly
+//! coincident nodes made the k-th nearest node distance `h_p` the distance to **one point**: the
+//! locality `beta = gamma / h_p^2` then saw the rest of the neighbourhood at 3.6 spacings or more
+//! (weights `exp(-1.8 * 3.6^2)` ~ 1e-10 of the cluster's), the MP lay outside the hull of what it
+//! effectively saw, and Newton failed even at the neighbours' centroid (the StepFailed of the
+//! hollow cylinder at t = 7.4-8.4 s and of the annulus at t = 2.2-2.5 s, kappa = 0.01).
+//!
+//! So `h_p` counts a node only if it is farther than [`DISTINCT_FRACTION`] times its own
+//! distance from every nearer node already counted: nodes that the MP cannot tell apart at the
+//! scale it sees them count once. Where no two of the k nearest nodes are that close (every
+//! mesh that has not clustered: the initial meshes, the accuracy scenes) the result is the plain
+//! k-th nearest distance, bitwise.
 
 use std::num::NonZeroUsize;
 
@@ -23,9 +44,15 @@ use rayon::prelude::*;
 
 use super::Vector;
 
+/// Two nodes count as one for the spacing `h_p` when they are closer to each other than this
+/// fraction of the farther one's distance from the MP (dimensionless; module doc). Seen from the
+/// MP they then differ in weight by `exp(gamma * 2 * 0.05)` ~ 20 % at most: one node to max-ent.
+pub const DISTINCT_FRACTION: f64 = 0.05;
+
 /// A k-d tree over node positions.
 pub struct NodeTree<const D: usize> {
     tree: ImmutableKdTree<f64, D>,
+    positions: Vec<Vector<D>>,
 }
 
 impl<const D: usize> NodeTree<D> {
@@ -33,7 +60,38 @@ impl<const D: usize> NodeTree<D> {
     pub fn new(nodes: &[Vector<D>]) -> Self {
         let pts: Vec<[f64; D]> = nodes.iter().map(|x| (*x).into()).collect();
         let tree = ImmutableKdTree::new_from_slice(&pts).expect("finite node coordinates");
-        Self { tree }
+        Self {
+            tree,
+            positions: nodes.to_vec(),
+        }
+    }
+
+    /// The `n` nearest nodes as (squared distance, index), ascending in distance.
+    pub fn nearest(&self, x: &Vector<D>, n: usize) -> Vec<(f64, u32)> {
+        let q: [f64; D] = (*x).into();
+        let n = NonZeroUsize::new(n.max(1)).expect("n >= 1");
+        self.tree
+            .query(&q)
+            .nearest_n::<SquaredEuclidean<f64>>(n)
+            .execute()
+            .into_iter()
+            .map(|r| (r.distance, r.item))
+            .collect()
+    }
+
+    /// The spacing `h_p` of a point: distance to its `k`-th nearest distinct node (module doc;
+    /// [`DISTINCT_FRACTION`]), or to the farthest distinct node if there are fewer than `k`.
+    pub fn kth_distinct_distance(&self, x: &Vector<D>, k: usize) -> f64 {
+        let count = self.positions.len();
+        let mut n = k.max(1).min(count);
+        loop {
+            let near = self.nearest(x, n);
+            match kth_distinct(&self.positions, &near, k) {
+                Ok(h2) => return h2.sqrt(),
+                Err(h2) if n >= count => return h2.sqrt(),
+                Err(_) => n = (2 * n).min(count),
+            }
+        }
     }
 
     /// Indices of the nodes within `radius` of `x` (closed ball), ascending.
@@ -157,8 +215,44 @@ impl Adjacency {
     }
 }
 
-/// The local spacing `h_p`: distance from `x` to its `k`-th nearest node among `nbrs`
-/// (`nbrs.len() >= k`), using `buf` as scratch.
+/// Whether two nodes at squared distances `da2 <= db2` from the MP, `ab2` apart, count as one
+/// ([`DISTINCT_FRACTION`]).
+#[inline]
+fn same_node(ab2: f64, db2: f64) -> bool {
+    ab2 <= DISTINCT_FRACTION * DISTINCT_FRACTION * db2
+}
+
+/// Greedy distinct count over candidates sorted by (squared distance, index): `Ok` with the
+/// squared distance of the `k`-th distinct one, or `Err` with that of the farthest distinct one
+/// when there are fewer than `k`.
+fn kth_distinct<const D: usize>(
+    nodes: &[Vector<D>],
+    sorted: &[(f64, u32)],
+    k: usize,
+) -> Result<f64, f64> {
+    let k = k.max(1);
+    let mut chosen: Vec<u32> = Vec::with_capacity(k);
+    let mut last = 0.0;
+    for &(d2, a) in sorted {
+        let xa = nodes[a as usize];
+        if chosen
+            .iter()
+            .all(|&b| !same_node((xa - nodes[b as usize]).norm_squared(), d2))
+        {
+            chosen.push(a);
+            last = d2;
+            if chosen.len() == k {
+                return Ok(d2);
+            }
+        }
+    }
+    Err(last)
+}
+
+/// The local spacing `h_p`: distance from `x` to its `k`-th nearest distinct node among `nbrs`
+/// (module doc; the farthest distinct one when there are fewer than `k`), using `buf` as
+/// scratch. Equal, bitwise, to the plain k-th nearest distance when no two of the `k` nearest
+/// nodes count as one.
 pub fn kth_distance<const D: usize>(
     x: &Vector<D>,
     nodes: &[Vector<D>],
@@ -168,9 +262,52 @@ pub fn kth_distance<const D: usize>(
 ) -> f64 {
     buf.clear();
     buf.extend(nbrs.iter().map(|&a| (x - nodes[a as usize]).norm_squared()));
+    if buf.is_empty() {
+        return 0.0;
+    }
     let k = k.min(buf.len()).max(1);
     let (_, kth, _) = buf.select_nth_unstable_by(k - 1, f64::total_cmp);
-    kth.sqrt()
+    let kth = *kth;
+    // Fast path: the nodes within the k-th distance, checked pairwise (k = D + 1: at most 6
+    // pairs); only a clustered neighbourhood takes the sorted greedy count.
+    let mut near = [0u32; 8];
+    let mut m = 0;
+    let mut clustered = false;
+    for &a in nbrs {
+        if (x - nodes[a as usize]).norm_squared() <= kth {
+            if m == near.len() {
+                clustered = true;
+                break;
+            }
+            near[m] = a;
+            m += 1;
+        }
+    }
+    if !clustered {
+        'pairs: for i in 0..m {
+            let xi = nodes[near[i] as usize];
+            let di = (x - xi).norm_squared();
+            for &b in &near[i + 1..m] {
+                let xb = nodes[b as usize];
+                let far = di.max((x - xb).norm_squared());
+                if same_node((xi - xb).norm_squared(), far) {
+                    clustered = true;
+                    break 'pairs;
+                }
+            }
+        }
+    }
+    if !clustered {
+        return kth.sqrt();
+    }
+    let mut sorted: Vec<(f64, u32)> = nbrs
+        .iter()
+        .map(|&a| ((x - nodes[a as usize]).norm_squared(), a))
+        .collect();
+    sorted.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+    match kth_distinct(nodes, &sorted, k) {
+        Ok(d2) | Err(d2) => d2.sqrt(),
+    }
 }
 
 /// MPs per task of [`build_adjacency`]: large enough that a task's buffers amortise, small
@@ -193,8 +330,7 @@ pub fn build_adjacency<const D: usize>(
             let mut flat = Vec::with_capacity(xs.len() * 64);
             let mut lens = Vec::with_capacity(xs.len());
             for x in xs {
-                let d2 = tree.nearest_sq(x, k);
-                let h = d2.last().copied().unwrap_or(0.0).sqrt();
+                let h = tree.kth_distinct_distance(x, k);
                 let before = flat.len();
                 tree.within_into(x, h * cutoff_factor, &mut flat);
                 lens.push((flat.len() - before) as u32);
@@ -231,8 +367,7 @@ pub fn build_lists<const D: usize>(
     points
         .par_iter()
         .map(|x| {
-            let d2 = tree.nearest_sq(x, k);
-            let h = d2.last().copied().unwrap_or(0.0).sqrt();
+            let h = tree.kth_distinct_distance(x, k);
             (tree.within(x, h * cutoff_factor), h)
         })
         .unzip()

@@ -15,6 +15,42 @@ pub struct StageTimes {
     pub update: f64,
 }
 
+/// Which bound set the time step of the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DtLimit {
+    /// No step yet, or a step with nothing to bound it.
+    #[default]
+    None,
+    /// The end of the interval asked for (a tick, a snapshot time).
+    Interval,
+    /// The diffusive limit `c h^2 / kappa` (eq. 46).
+    Diffusive,
+    /// The nodal displacement limit.
+    Displacement,
+    /// The advective Courant limit.
+    Advective,
+    /// The concave-wall limit `kappa dt <= 0.01 R^2` (eq. 48, `solver::walls`): handled by
+    /// substepping, **not** a sign of under-resolution.
+    Wall,
+    /// A shorter step after a rejected attempt (an MP would have inverted).
+    Rejection,
+}
+
+impl DtLimit {
+    /// Lower-case name (CSV, diagnostics).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DtLimit::None => "none",
+            DtLimit::Interval => "interval",
+            DtLimit::Diffusive => "diffusive",
+            DtLimit::Displacement => "displacement",
+            DtLimit::Advective => "advective",
+            DtLimit::Wall => "wall",
+            DtLimit::Rejection => "rejection",
+        }
+    }
+}
+
 /// The state of the solver after a step. Counts are cumulative since construction.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepReport {
@@ -30,6 +66,10 @@ pub struct StepReport {
     pub dt_limit_advective: f64,
     /// Nodal displacement limit \[s\] (infinite without diffusion).
     pub dt_limit_displacement: f64,
+    /// Concave-wall limit of eq. 48 \[s\] (infinite without a concave wall or diffusion).
+    pub dt_limit_wall: f64,
+    /// The bound that set the last step's dt.
+    pub dt_limited_by: DtLimit,
     /// Smallest distance between two mass-carrying nodes \[m\] (eq. 46's Delta x).
     pub h_min: f64,
     /// Smallest max-ent support spacing h_p over the MPs \[m\] (the length of the diffusive limit).
@@ -79,7 +119,12 @@ pub struct StepReport {
     pub points_projected: u64,
     /// Largest distance an MP was moved back onto the wall in the last step \[m\].
     pub max_spill: f64,
-    /// Whether the discretisation under-resolves a concave wall (eqs. 47-48).
+    /// Largest predicted spill depth of the last step over the MPs near a concave wall, as a
+    /// fraction of each MP's support spacing (dimensionless; `solver::walls::spill_ratio`).
+    pub spill_ratio: f64,
+    /// Whether the discretisation under-resolves a concave wall: the predicted spill exceeds
+    /// `solver::walls::MAX_SPILL_FRACTION` (eq. 47). A step cut by the wall's dt limit (eq. 48)
+    /// is not under-resolved: substepping handles it; it shows in `dt_limited_by`.
     pub under_resolved: bool,
     /// Mean neighbours per MP.
     pub neighbors_mean: f64,

@@ -28,7 +28,7 @@ use rayon::prelude::*;
 
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
-use super::{Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
+use super::{DtLimit, Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
@@ -149,6 +149,10 @@ fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     r.dt_limit_diffusive = f64::INFINITY;
     r.dt_limit_displacement = f64::INFINITY;
     r.dt_limit_advective = f64::INFINITY;
+    r.dt_limit_wall = f64::INFINITY;
+    r.dt_limited_by = DtLimit::Interval;
+    r.spill_ratio = 0.0;
+    r.under_resolved = false;
     r.stage_seconds = super::StageTimes {
         advection: started.elapsed().as_secs_f64(),
         ..Default::default()
@@ -364,6 +368,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     }
     let mut attempts = 0;
     let mut last_reason = String::new();
+    let mut rejected = false;
     loop {
         attempts += 1;
         if attempts > MAX_ATTEMPTS || dt.is_nan() || dt <= 0.0 {
@@ -388,6 +393,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             last_reason = reason;
             dt *= 0.5;
             s.report.rejected_steps += 1;
+            rejected = true;
             continue;
         }
         times.advection += started.elapsed().as_secs_f64();
@@ -524,6 +530,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             );
             dt *= 0.5;
             s.report.rejected_steps += 1;
+            rejected = true;
             continue;
         }
 
@@ -545,6 +552,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             );
             dt *= 0.5;
             s.report.rejected_steps += 1;
+            rejected = true;
             continue;
         }
 
@@ -587,19 +595,32 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .unwrap_or(0);
         r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
         r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
-        // walls.rs: eqs. 47-48 (predicted spill depth, and whether eq. 48 cut the step).
-        r.under_resolved = super::walls::under_resolved(
-            super::walls::spill_ratio(
-                &s.container,
-                &adv_points,
-                &adv_nodes,
-                &s.work.adjacency.offsets,
-                &s.work.adjacency.nodes,
-                &shape.n,
-                &shape.h,
-            ),
-            dt_wall < dt_diff.min(dt_disp) && dt >= dt_wall * (1.0 - 1e-9),
+        // walls.rs: eq. 47 (predicted spill depth). Eq. 48 is a dt limit like the others.
+        r.spill_ratio = super::walls::spill_ratio(
+            &s.container,
+            &adv_points,
+            &adv_nodes,
+            &s.work.adjacency.offsets,
+            &s.work.adjacency.nodes,
+            &shape.n,
+            &shape.h,
         );
+        r.under_resolved = super::walls::under_resolved(r.spill_ratio);
+        r.dt_limit_wall = dt_wall;
+        r.dt_limited_by = if rejected {
+            DtLimit::Rejection
+        } else {
+            [
+                (DtLimit::Interval, remaining),
+                (DtLimit::Diffusive, dt_diff),
+                (DtLimit::Displacement, dt_disp),
+                (DtLimit::Advective, dt_adv),
+                (DtLimit::Wall, dt_wall),
+            ]
+            .into_iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(DtLimit::None, |l| l.0)
+        };
         r.stage_seconds = times;
         s.work.shape_n = shape.n;
         s.work.shape_grad = shape.grad;
@@ -640,10 +661,24 @@ fn velocities<const D: usize>(
 }
 
 /// Shape functions for the MPs whose Newton solve failed (FINDINGS "MP outside the nodal hull"):
-/// (1) grow the neighbourhood (radius x2, x4) and retry; this fixed every case met in runs;
-/// (2) only then evaluate at `x* = c + s (x - c)`, with c the centroid of the neighbours and the
+/// (1) grow the neighbourhood (radius x2, x4) at the same locality and retry; this fixed every
+/// case met in runs before nodes clustered;
+/// (2) widen the support: spacing `h' = 2^g h_p` (g = 1..4), so locality `beta / 4^g`, with the
+/// neighbourhood of the widened cutoff. Why this always ends the failure for an MP inside its
+/// material: `log Z` is strictly convex and bounded below whenever `x` is strictly inside the
+/// hull of the neighbours (Arroyo & Ortiz 2006), and its Hessian at the start is the weighted
+/// covariance of the neighbours about `x`. A too-local `beta` (a cluster of nodes nearer than
+/// the rest: neighbors.rs module doc) makes that covariance that of one point, ill-conditioned
+/// to 1e-10 and beyond, although `x` is inside the hull of the whole neighbourhood; dividing
+/// `beta` by 4^g raises the weights of the other nodes from `exp(-gamma r^2)` to
+/// `exp(-gamma r^2 / 4^g)` (r = 3.6 spacings: 1e-10 -> 3e-3 at g = 1) and the covariance becomes
+/// well conditioned. The widened shape functions are still non-negative, a partition of unity and
+/// linearly reproducing, so the incremental update of the MP stays consistent; they are only
+/// smoother, over the few MPs that need them, for the steps that need them;
+/// (3) only then evaluate at `x* = c + s (x - c)`, with c the centroid of the neighbours and the
 /// largest s in [0, 1] for which Newton converges (bisection), and use those shape functions in
-/// the incremental update: an affine extrapolation of the step map that keeps consistency.
+/// the incremental update: an affine extrapolation of the step map that keeps consistency (an MP
+/// genuinely outside its nodes' hull).
 fn fallback<const D: usize>(
     s: &mut Solver<D>,
     nodes: &[Vector<D>],
@@ -661,13 +696,22 @@ fn fallback<const D: usize>(
     let mut scratch = Scratch::<D>::default();
     let mut grew = false;
     let mut still_failed = Vec::new();
+    // MPs whose support was widened, with the widened spacing [m].
+    let mut widened: Vec<(usize, f64)> = Vec::new();
     for &p in failed {
         let x = &points[p];
         let h = shape.h[p];
         let mut fixed = false;
-        for g in 1..=2 {
-            let list = tree.within(x, h * factor * f64::from(1u32 << g));
-            if list.len() <= lists[p].len() {
+        // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
+        let tries = (1..=2)
+            .map(|g| (h, h * factor * f64::from(1u32 << g)))
+            .chain((1..=4).map(|g| {
+                let hw = h * f64::from(1u32 << g);
+                (hw, hw * factor)
+            }));
+        for (hw, radius) in tries {
+            let list = tree.within(x, radius);
+            if hw == h && list.len() <= lists[p].len() {
                 continue;
             }
             let mut n = vec![0.0; list.len()];
@@ -677,7 +721,7 @@ fn fallback<const D: usize>(
                 x,
                 nodes,
                 &list,
-                h,
+                hw,
                 gamma,
                 &newton,
                 &mut mu,
@@ -687,6 +731,9 @@ fn fallback<const D: usize>(
             );
             if out.converged {
                 lists[p] = list;
+                if hw != h {
+                    widened.push((p, hw));
+                }
                 fixed = true;
                 break;
             }
@@ -704,6 +751,34 @@ fn fallback<const D: usize>(
     } else {
         shape
     };
+    // (2) The widened MPs again with their widened spacing (shape_stage used h_p).
+    for (p, hw) in widened {
+        let nbrs = s.work.adjacency.of(p);
+        let off = s.work.adjacency.offsets[p];
+        let k = nbrs.len();
+        let mut mu = Vector::<D>::zeros();
+        let out = max_ent::evaluate(
+            &points[p],
+            nodes,
+            nbrs,
+            hw,
+            gamma,
+            &newton,
+            &mut mu,
+            &mut shape.n[off..off + k],
+            &mut shape.grad[off..off + k],
+            &mut scratch,
+        );
+        shape.outcomes[p] = out;
+        if out.converged {
+            shape.h[p] = hw;
+            shape.mu[p] = mu;
+        } else {
+            // Deterministic re-evaluation of a converged solve: cannot happen; the centroid
+            // stage below still gets a chance.
+            still_failed.push(p);
+        }
+    }
     for p in still_failed {
         if shape.outcomes[p].converged {
             continue;

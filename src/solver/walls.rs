@@ -150,10 +150,11 @@ pub fn spill_ratio<const D: usize>(
         .reduce(|| 0.0, f64::max)
 }
 
-/// Whether a step with this spill ratio (from [`spill_ratio`]) and this `dt` against the wall
-/// limit [`dt_limit`] under-resolves the concave wall (eqs. 47-48, module doc).
-pub fn under_resolved(spill_ratio: f64, dt_was_cut_by_wall: bool) -> bool {
-    spill_ratio > MAX_SPILL_FRACTION || dt_was_cut_by_wall
+/// Whether a step with this spill ratio (from [`spill_ratio`]) under-resolves the concave wall
+/// (eq. 47, module doc). The time limit (eq. 48) does not enter: a dt cut by [`dt_limit`] is
+/// handled by substepping.
+pub fn under_resolved(spill_ratio: f64) -> bool {
+    spill_ratio > MAX_SPILL_FRACTION
 }
 
 /// Puts every MP (or node) outside the container back at the closest point of it; returns how

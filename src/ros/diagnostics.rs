@@ -390,4 +390,43 @@ mod tests {
         assert_eq!(a.status[4].level, diagnostic_level::ERROR);
         assert!(a.status.iter().all(|s| s.hardware_id == "/otm_sim"));
     }
+
+    /// Issue 3: an under-resolved concave wall turns the solver status WARN and says so.
+    #[test]
+    fn under_resolution_warns_by_name() {
+        let build_with = |under_resolved: bool| {
+            let tick = TickOutput {
+                tick: 1,
+                summary: Summary {
+                    dt_limit_diffusive: 1e-3,
+                    dt_limit_advective: f64::INFINITY,
+                    dt_limit_displacement: 5e-3,
+                    under_resolved,
+                    dimension: 3,
+                    ..Summary::default()
+                },
+                state: simulation_state::PLAYING,
+                ..TickOutput::default()
+            };
+            let a = build(&DiagnosticsInput {
+                node_name: "otm_sim",
+                node_fqn: "/otm_sim",
+                tick: Some(&tick),
+                rate_hz: 30.0,
+                real_time_factor: 1.0,
+                publisher: &PublisherStats::default(),
+                services: ServerStats::default(),
+                recorder: &RecorderState::Failed("x".into()),
+                stamp: Time::default(),
+            });
+            a.status[0].clone()
+        };
+        let s = build_with(true);
+        assert_eq!(s.name, "otm_sim: solver");
+        assert_eq!(s.level, diagnostic_level::WARN);
+        assert!(s.message.contains("under-resolved"), "{}", s.message);
+        let ok = build_with(false);
+        assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
+        assert!(!ok.message.contains("under-resolved"));
+    }
 }

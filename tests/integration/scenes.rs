@@ -3,7 +3,7 @@
 
 use otm_sim::config::scene::Scene;
 use otm_sim::solver::advection::Advection;
-use otm_sim::solver::{AnySolver, Solver, Vector};
+use otm_sim::solver::{AnySolver, DtLimit, Solver, Vector};
 
 pub fn scene(name: &str) -> Scene {
     Scene::load(format!(
@@ -185,12 +185,17 @@ fn rotation_commutes_with_diffusion() {
 fn concave_wall_keeps_everything_inside_at_the_papers_kappa() {
     let mut s = solver3(&with_kappa("hollow_cylinder", 0.01));
     let m0 = s.report().total_mass;
+    let mut flagged = 0;
     while s.time() < 1.0 {
         s.step_until(1.0).unwrap();
         all_inside(&s).unwrap();
         assert_eq!(s.report().points_outside, 0);
+        flagged += usize::from(s.report().under_resolved);
     }
     assert_eq!(s.report().total_mass, m0);
+    // The paper shows spill at this kappa (Fig. 6); the spatial criterion reports it (first at
+    // t = 0.16 s on this mesh).
+    assert!(flagged > 0, "kappa = 0.01 must be reported under-resolved");
     eprintln!(
         "hollow cylinder kappa = 0.01 to t = 1: {} steps, {} MPs put back on the wall (last move {:e} m), under-resolved: {}",
         s.report().step,
@@ -227,4 +232,209 @@ fn under_resolution_is_detected() {
         flagged,
         "a 0.06 m mesh at a 0.1 m concave wall must be flagged"
     );
+}
+
+/// What a long run did (for the messages).
+#[derive(Debug, Default)]
+struct LongRun {
+    steps: u64,
+    under_resolved_steps: u64,
+    wall_limited_steps: u64,
+    max_spill_ratio: f64,
+}
+
+/// Steps `s` to `t_end` one step at a time and checks after **every** step: no node and no MP
+/// outside the container, finite positions, positive finite volumes, no inverted MP
+/// (min det F > 0), total mass bitwise equal to the start's; at the end, masses bitwise
+/// unchanged and the end time reached.
+fn run_with_invariants<const D: usize>(s: &mut Solver<D>, t_end: f64, label: &str) -> LongRun {
+    let m0 = s.report().total_mass;
+    let masses = s.masses().to_vec();
+    let mut run = LongRun::default();
+    while s.time() < t_end {
+        let r = s
+            .step_until(t_end)
+            .unwrap_or_else(|e| panic!("{label}: {e}"))
+            .clone();
+        let at = format!("{label}, step {} at t = {:.4} s", r.step, r.time);
+        all_inside(s).unwrap_or_else(|e| panic!("{at}: {e}"));
+        assert_eq!(r.points_outside, 0, "{at}");
+        assert!(
+            r.min_det_f > 0.0,
+            "{at}: inverted MP (det F {:e})",
+            r.min_det_f
+        );
+        assert_eq!(r.total_mass, m0, "{at}: total mass changed");
+        let finite = s
+            .nodes()
+            .iter()
+            .chain(s.points())
+            .all(|x| x.iter().all(|c| c.is_finite()))
+            && s.volumes().iter().all(|v| v.is_finite() && *v > 0.0);
+        assert!(finite, "{at}: non-finite state or non-positive volume");
+        run.steps += 1;
+        run.under_resolved_steps += u64::from(r.under_resolved);
+        run.wall_limited_steps += u64::from(r.dt_limited_by == DtLimit::Wall);
+        run.max_spill_ratio = run.max_spill_ratio.max(r.spill_ratio);
+    }
+    assert_eq!(s.time(), t_end, "{label}: end time");
+    assert_eq!(s.masses(), &masses[..], "{label}: masses changed");
+    let r = s.report();
+    eprintln!(
+        "{label}: t = {t_end} s in {} steps; MPs put back {} (last move {:e} m), growths {}, \
+         centroid fallbacks {}, rejected {}, under-resolved steps {}, wall-limited steps {}, \
+         max spill ratio {:.3}",
+        run.steps,
+        r.points_projected,
+        r.max_spill,
+        r.neighborhood_growths,
+        r.newton_fallbacks,
+        r.rejected_steps,
+        run.under_resolved_steps,
+        run.wall_limited_steps,
+        run.max_spill_ratio
+    );
+    run
+}
+
+/// Issue 3 robustness: the 2-D annulus at the paper's kappa values and beyond runs to its end
+/// time (20 s). Before the clustered-node fix (solver/neighbors.rs module doc) kappa = 0.01
+/// stopped at t = 2.2-2.5 s with StepFailed (an MP whose 3 nearest nodes had merged into one
+/// point). About 10 s on 2 cores for all four.
+#[test]
+fn annulus_runs_to_its_end_time_at_every_kappa() {
+    for kappa in [0.001, 0.005, 0.01, 0.05] {
+        let mut sc = with_kappa("annulus_2d", kappa);
+        let t_end = sc.file.end_time.expect("end time");
+        assert_eq!(t_end, 20.0);
+        sc.file.kappa = kappa;
+        let mut s = solver2(&sc);
+        run_with_invariants(&mut s, t_end, &format!("annulus_2d kappa = {kappa}"));
+    }
+}
+
+/// The hollow cylinder at the paper's resolved kappa = 0.001 to its end time (20 s; ~10 s).
+#[test]
+fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_001() {
+    let mut s = solver3(&with_kappa("hollow_cylinder", 0.001));
+    run_with_invariants(&mut s, 20.0, "hollow_cylinder kappa = 0.001");
+}
+
+/// The hollow cylinder at the paper's under-resolved kappa = 0.01 (Fig. 6) to its end time,
+/// 20 s. Before the clustered-node fix it stopped at t = 7.4-8.4 s with StepFailed (an MP whose
+/// 4 neighbours had merged into one point, in the interior of the ring). 1-2 min on 2 cores:
+/// ignored in the parallel suite, run alone by tests/run_all.sh.
+#[test]
+#[ignore = "1-2 min: run alone (tests/run_all.sh runs ignored tests one at a time)"]
+fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_01() {
+    let mut s = solver3(&with_kappa("hollow_cylinder", 0.01));
+    let run = run_with_invariants(&mut s, 20.0, "hollow_cylinder kappa = 0.01");
+    // The paper shows spill at this kappa: the criterion reports it.
+    assert!(run.under_resolved_steps > 0);
+}
+
+/// The hollow cylinder at kappa = 0.005 and 0.05 to 20 s (several minutes at 0.05).
+#[test]
+#[ignore = "several minutes: run alone (tests/run_all.sh runs ignored tests one at a time)"]
+fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_005_and_0_05() {
+    for kappa in [0.005, 0.05] {
+        let mut s = solver3(&with_kappa("hollow_cylinder", kappa));
+        run_with_invariants(&mut s, 20.0, &format!("hollow_cylinder kappa = {kappa}"));
+    }
+}
+
+/// Item 2 of issue 3: a step cut by the concave wall's dt limit (eq. 48) is reported as such
+/// (`dt_limited_by == Wall`), not as under-resolved; the paper's mesh at the start is resolved
+/// by the spatial criterion (predicted spill 0.047 h_p < 0.1 h_p). dt_factor and
+/// max_displacement 100 make the wall limit (0.01 R^2 / kappa = 0.625 s at kappa 1e-3) the
+/// binding one at the first step.
+#[test]
+fn a_wall_dt_cut_is_a_dt_limit_not_under_resolution() {
+    let mut sc = with_kappa("hollow_cylinder", 1e-3);
+    sc.file.solver.dt_factor = Some(100.0);
+    sc.file.solver.max_displacement = Some(100.0);
+    sc.file.advection = otm_sim::config::scene::AdvectionSpec::None;
+    let mut s = solver3(&sc);
+    let r = s.step().unwrap().clone();
+    assert_eq!(r.dt_limited_by, DtLimit::Wall, "{r:?}");
+    assert_eq!(r.dt, r.dt_limit_wall);
+    assert!(r.spill_ratio < otm_sim::solver::walls::MAX_SPILL_FRACTION);
+    assert!(!r.under_resolved);
+    // At the paper's default dt_factor the same first step is set by eq. 46, not by the wall.
+    let mut s = solver3(&with_kappa("hollow_cylinder", 1e-3));
+    let r = s.step().unwrap().clone();
+    assert_eq!(r.dt_limited_by, DtLimit::Diffusive);
+    assert!(!r.under_resolved);
+}
+
+/// Issue 3 item 4: the headless diagnostics CSV carries the wall columns, and on the paper's
+/// under-resolved case (hollow cylinder, kappa = 0.01, to t = 1 s) they are not trivial: MPs were
+/// put back on the wall, the spill is a positive distance, under-resolution is reported, and
+/// every step names the dt limit that set it. ~5 s.
+#[test]
+fn headless_csv_has_the_wall_columns_with_values() {
+    use otm_sim::app::headless::{DIAGNOSTICS_COLUMNS, run};
+    let dir = std::env::temp_dir().join(format!("otm_scenes_csv_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv_path = dir.join("diagnostics.csv");
+    let args = otm_sim::app::cli::HeadlessArgs {
+        scene: format!(
+            "{}/config/scenes/hollow_cylinder.yaml",
+            env!("CARGO_MANIFEST_DIR")
+        )
+        .into(),
+        until: Some(1.0),
+        diagnostics_csv: Some(csv_path.clone()),
+        final_csv: None,
+        report_every: 0,
+        bag: None,
+        snapshot_every: None,
+        quiet: true,
+        overrides: vec![otm_sim::config::params_file::parse_override("kappa:=0.01").unwrap()],
+    };
+    run(&args).unwrap();
+    let mut rd = csv::Reader::from_path(&csv_path).unwrap();
+    let header: Vec<String> = rd.headers().unwrap().iter().map(str::to_string).collect();
+    assert_eq!(header, DIAGNOSTICS_COLUMNS);
+    for c in [
+        "points_projected",
+        "max_spill [m]",
+        "spill_ratio",
+        "under_resolved",
+        "dt_limited_by",
+        "dt_limit_wall [s]",
+    ] {
+        assert!(header.iter().any(|h| h == c), "column {c}");
+    }
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = rd.records().map(Result::unwrap).collect();
+    assert!(rows.len() > 10, "{} rows", rows.len());
+    let last = rows.last().unwrap();
+    let projected: u64 = last[col("points_projected")].parse().unwrap();
+    assert!(projected > 0, "no MP put back at kappa = 0.01");
+    let max_spill = rows
+        .iter()
+        .map(|r| r[col("max_spill [m]")].parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
+    // Positive and well below the mesh spacing (0.0275 m): a sliver through the wall.
+    assert!(max_spill > 0.0 && max_spill < 0.0275, "{max_spill:e}");
+    assert!(rows.iter().any(|r| &r[col("under_resolved")] == "1"));
+    let names = [
+        "interval",
+        "diffusive",
+        "displacement",
+        "advective",
+        "wall",
+        "rejection",
+    ];
+    assert!(
+        rows[1..]
+            .iter()
+            .all(|r| names.contains(&&r[col("dt_limited_by")])),
+        "every step names its dt limit"
+    );
+    let wall: f64 = last[col("dt_limit_wall [s]")].parse().unwrap();
+    // 0.01 R^2 / kappa with R = 0.25 m, kappa = 0.01 m^2/s.
+    assert!((wall - 0.0625).abs() < 1e-12, "{wall}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -10,7 +10,7 @@ initial:
   center: [0.25, 0.0, 0.0]
   radius: 0.125
   density: 1.0
-  mesh: {spacing: 0.0275}
+  mesh: {surface_points: 625, interior_spacing: 0.03875, margin: 0.6}
   seed: 1
 kappa: 0.0075
 advection: {type: rigid, angular_velocity: [0.0, 0.0, 4.0], center: [0.0, 0.0, 0.0]}

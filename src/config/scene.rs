@@ -192,6 +192,15 @@ pub enum MeshSpec {
         /// Node spacing \[m\].
         spacing: f64,
     },
+    /// A surface denser than the interior (see [`mesh::BallMesh::Graded`]).
+    Graded {
+        /// Boundary points.
+        surface_points: usize,
+        /// Interior lattice spacing \[m\].
+        interior_spacing: f64,
+        /// Lattice-to-boundary gap in interior spacings (dimensionless).
+        margin: f64,
+    },
 }
 
 /// Advection field of a scene.
@@ -569,6 +578,15 @@ impl Scene {
                 _ => mesh::PaperSize::Fine,
             }),
             MeshSpec::Uniform { spacing } => mesh::BallMesh::Uniform { spacing: *spacing },
+            MeshSpec::Graded {
+                surface_points,
+                interior_spacing,
+                margin,
+            } => mesh::BallMesh::Graded {
+                surface_points: *surface_points,
+                interior_spacing: *interior_spacing,
+                margin: *margin,
+            },
         };
         mesh::ball::<D>(center, i.radius, &kind, i.seed).map_err(|e| SceneError::Mesh {
             path: self.path.clone(),

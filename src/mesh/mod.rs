@@ -199,6 +199,20 @@ pub enum BallMesh {
         /// Target nearest-node distance \[m\]; in (0, R/2].
         spacing: f64,
     },
+    /// A surface denser than the interior, given directly (the sizing of [`BallMesh::Paper`]
+    /// for any counts): `surface_points` boundary points (sphere: Fibonacci; circle: equally
+    /// spaced), an interior lattice of nearest-neighbour distance `interior_spacing` \[m\],
+    /// kept `margin` interior spacings (dimensionless) inside the boundary. The seed paper's
+    /// Secs. 3.2-3.3 discretisation (723 nodes / 2,215 MPs) is one of these
+    /// (`config/scenes/hollow_cylinder.yaml`).
+    Graded {
+        /// Boundary points (>= D + 1).
+        surface_points: usize,
+        /// Interior lattice nearest-neighbour distance \[m\]; in (0, R/2].
+        interior_spacing: f64,
+        /// Gap between the lattice and the boundary, in interior spacings (finite, >= 0).
+        margin: f64,
+    },
 }
 
 /// Jitter amplitude of the interior lattice, per coordinate, in units of the spacing.
@@ -265,6 +279,27 @@ pub fn ball<const D: usize>(
                 (2.0 * std::f64::consts::PI / h).round() as usize
             };
             (n, h, UNIFORM_MARGIN)
+        }
+        BallMesh::Graded {
+            surface_points,
+            interior_spacing,
+            margin,
+        } => {
+            let h = interior_spacing / radius;
+            // Interior nodes ~ volume / h^D: the same node-count limit as a uniform mesh.
+            let min = (MAX_NODES as f64).powf(-1.0 / D as f64);
+            if !(h.is_finite() && h >= min && h <= 0.5)
+                || surface_points > MAX_NODES
+                || !(margin.is_finite() && margin >= 0.0 && margin * h < 1.0)
+            {
+                return Err(MeshError::InvalidSpacing {
+                    spacing: interior_spacing,
+                    radius,
+                    min: min * radius,
+                    max: 0.5 * radius,
+                });
+            }
+            (surface_points, h, margin)
         }
     };
     build(center, radius, n_surface, spacing, margin, seed)

@@ -50,9 +50,12 @@ fn scene_files_build_near_the_papers_counts() {
     for name in ["hollow_cylinder", "bucket"] {
         let s = solver3(&scene(name));
         let (n, m) = (s.nodes().len(), s.points().len());
-        // The paper: 723 / 2,215; a uniform mesh cannot have both (see the scene file's note).
-        assert!((500..=800).contains(&n), "{name}: {n} nodes");
-        assert!((2000..=3300).contains(&m), "{name}: {m} MPs");
+        // The paper: 723 / 2,215. The graded mesh of the scene files (625 surface points,
+        // interior spacing 0.03875 m, margin 0.6) gives 724 / 2,218 with seed 1; the issue asks
+        // for "about" the paper's counts: within 5 %.
+        assert!((n as f64 / 723.0 - 1.0).abs() < 0.05, "{name}: {n} nodes");
+        assert!((m as f64 / 2215.0 - 1.0).abs() < 0.05, "{name}: {m} MPs");
+        eprintln!("{name}: {n} nodes / {m} MPs");
         all_inside(&s).unwrap();
         // The mass is the ball's: rho0 4/3 pi 0.125^3 (the mesh is volume-exact to round-off).
         let ball = 4.0 / 3.0 * std::f64::consts::PI * 0.125_f64.powi(3);

@@ -56,7 +56,7 @@ const FAMILIES: [Family; 5] = [
         scene: "hollow_cylinder",
         title: "Hollow cylinder (paper Sec. 3.2, Fig. 5)",
         kappas: &[0.0, 0.001, 0.01],
-        end_time: 10.0,
+        end_time: 20.0,
         two_regimes: false,
     },
     Family {
@@ -70,7 +70,7 @@ const FAMILIES: [Family; 5] = [
         scene: "annulus_2d",
         title: "2-D annulus",
         kappas: &[0.0, 0.001, 0.01],
-        end_time: 10.0,
+        end_time: 20.0,
         two_regimes: false,
     },
     Family {
@@ -102,6 +102,8 @@ struct History {
     points_projected: u64,
     max_spill: f64,
     under_resolved_samples: usize,
+    neighborhood_growths: u64,
+    newton_fallbacks: u64,
     wall_seconds: f64,
     failure: Option<String>,
 }
@@ -127,6 +129,8 @@ fn run(scene: &Scene, kappa: f64, end: f64, samples: usize) -> Result<History> {
         h.points_projected = r.points_projected;
         h.max_spill = h.max_spill.max(r.max_spill);
         h.under_resolved_samples += usize::from(r.under_resolved);
+        h.neighborhood_growths = r.neighborhood_growths;
+        h.newton_fallbacks = r.newton_fallbacks;
     };
     record(&s, &mut h);
     for _ in 0..samples {
@@ -451,8 +455,15 @@ pub fn main(args: &HistoriesArgs) -> Result<()> {
             let _ = writeln!(
                 part,
                 "{c}  ({} steps, {:.0} s wall; MPs put back on the wall: {}, largest move {:.2e} m; \
-                 under-resolved samples: {})",
-                h.steps, h.wall_seconds, h.points_projected, h.max_spill, h.under_resolved_samples
+                 under-resolved samples: {}; shape-function fallbacks: {} widened or grown, {} at \
+                 the centroid)",
+                h.steps,
+                h.wall_seconds,
+                h.points_projected,
+                h.max_spill,
+                h.under_resolved_samples,
+                h.neighborhood_growths,
+                h.newton_fallbacks
             );
             runs.push(h);
         }

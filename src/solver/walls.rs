@@ -58,6 +58,16 @@
 //! sample). A resolved wall keeps `d_p <= 0.1 h_p`, so the density is attached to a point at most
 //! a tenth of a spacing from where the map put it. The number of MPs moved and the largest
 //! distance are counted in the report (`points_projected`, `max_spill`).
+//!
+//! # What stopped long runs at kappa = 0.01 (and was not the wall)
+//!
+//! The hollow cylinder (t = 7.4-8.4 s) and the 2-D annulus (t = 2.2-2.5 s) used to stop with
+//! a StepFailed whose MP had 3-4 neighbours at one point. Those MPs were in the interior of the
+//! ring (radius 0.37 of 0.25-0.5), not at the concave wall: the cause is that nodes cluster
+//! under diffusion in any container (the 2-D disc, convex, does it too), which collapsed the
+//! support spacing h_p of the MPs next to a cluster. The fix is in the spacing (count clustered
+//! nodes once, `neighbors` module doc) and in the shape-function fallback (widen the support,
+//! `stepper::fallback`), not here.
 
 use rayon::prelude::*;
 

@@ -102,7 +102,8 @@ pub struct StepReport {
     pub newton_iterations_mean: f64,
     /// MPs whose shape functions needed the last-resort fallback (cumulative).
     pub newton_fallbacks: u64,
-    /// MPs whose neighbourhood had to grow for Newton to converge (cumulative).
+    /// MPs whose neighbourhood had to grow, or whose support had to widen, for Newton to
+    /// converge (cumulative; `stepper::fallback`).
     pub neighborhood_growths: u64,
     /// Neighbour-list rebuilds (cumulative).
     pub rebuilds: u64,

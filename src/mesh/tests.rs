@@ -418,3 +418,33 @@ fn paper_counts_over_seeds() {
         );
     }
 }
+
+/// The graded sizing of the hollow-cylinder and bucket scenes: the paper's Sec. 3.2-3.3 counts
+/// (723 / 2,215) to within 0.2 % at seed 1, a valid ball mesh, and bad parameters refused.
+#[test]
+fn graded_mesh_hits_the_channel_counts() {
+    let c = Vector::<3>::new(0.375, 0.0, 0.0);
+    let kind = BallMesh::Graded {
+        surface_points: 625,
+        interior_spacing: 0.03875,
+        margin: 0.6,
+    };
+    let d = ball::<3>(c, 0.125, &kind, 1).unwrap();
+    check_ball(&d, c, 0.125);
+    assert_eq!((d.nodes.len(), d.points.len()), (724, 2218));
+    for bad in [
+        BallMesh::Graded {
+            surface_points: 625,
+            interior_spacing: 0.1,
+            margin: 0.6,
+        },
+        BallMesh::Graded {
+            surface_points: 625,
+            interior_spacing: 0.03875,
+            margin: f64::NAN,
+        },
+    ] {
+        let e = ball::<3>(c, 0.125, &bad, 1).unwrap_err();
+        assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
+    }
+}

@@ -475,4 +475,43 @@ mod tests {
         let mut buf = Vec::new();
         assert_eq!(kth_distance(&x, &nodes, &all, 4, &mut buf), d[3].sqrt());
     }
+
+    /// Clustered nodes count once for h_p (module doc): three nodes within 1e-9 of each other at
+    /// distance 1 and the others at 3.6 give h_p = 3.6 for k = 3, not 1; the tree's spacing at
+    /// rebuild agrees. Without clusters the result is the plain k-th distance, bitwise.
+    #[test]
+    fn clustered_nodes_count_once_for_the_spacing() {
+        let x = Vector::<2>::new(0.0, 0.0);
+        let mut nodes = vec![
+            Vector::<2>::new(1.0, 0.0),
+            Vector::<2>::new(1.0 + 1e-9, 0.0),
+            Vector::<2>::new(1.0, 2e-9),
+        ];
+        for a in [0.5f64, 2.0, 3.5, 5.0] {
+            nodes.push(Vector::<2>::new(3.6 * a.cos(), 3.6 * a.sin()));
+        }
+        let all: Vec<u32> = (0..nodes.len() as u32).collect();
+        let mut buf = Vec::new();
+        let h = kth_distance(&x, &nodes, &all, 3, &mut buf);
+        assert!((h - 3.6).abs() < 1e-12, "{h}");
+        let tree = NodeTree::new(&nodes);
+        assert_eq!(tree.kth_distinct_distance(&x, 3), h);
+        // Fewer distinct nodes than k: the farthest distinct one.
+        assert_eq!(kth_distance(&x, &nodes[..3], &[0, 1, 2], 3, &mut buf), 1.0);
+        // Spread nodes: the plain k-th nearest distance, bitwise.
+        let spread: Vec<Vector<2>> = (0..12)
+            .map(|i| {
+                let a = 0.37 * i as f64;
+                Vector::<2>::new(a.cos(), a.sin()) * (0.5 + 0.1 * i as f64)
+            })
+            .collect();
+        let ids: Vec<u32> = (0..12).collect();
+        let mut d: Vec<f64> = spread.iter().map(|y| (y - x).norm_squared()).collect();
+        d.sort_by(f64::total_cmp);
+        assert_eq!(kth_distance(&x, &spread, &ids, 3, &mut buf), d[2].sqrt());
+        assert_eq!(
+            NodeTree::new(&spread).kth_distinct_distance(&x, 3),
+            d[2].sqrt()
+        );
+    }
 }

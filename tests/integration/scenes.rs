@@ -336,9 +336,9 @@ fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_01() {
     assert!(run.under_resolved_steps > 0);
 }
 
-/// The hollow cylinder at kappa = 0.005 and 0.05 to 20 s (several minutes at 0.05).
+/// The hollow cylinder at kappa = 0.005 and 0.05 to 20 s (380 s on 2 shared cores).
 #[test]
-#[ignore = "several minutes: run alone (tests/run_all.sh runs ignored tests one at a time)"]
+#[ignore = "~6 min: run alone (tests/run_all.sh runs ignored tests one at a time)"]
 fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_005_and_0_05() {
     for kappa in [0.005, 0.05] {
         let mut s = solver3(&with_kappa("hollow_cylinder", kappa));

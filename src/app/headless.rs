@@ -11,7 +11,7 @@ use crate::config::scene::Scene;
 use crate::solver::{AnySolver, StepReport};
 
 /// Column names of the diagnostics CSV, in order (units in brackets).
-pub const DIAGNOSTICS_COLUMNS: [&str; 31] = [
+pub const DIAGNOSTICS_COLUMNS: [&str; 32] = [
     "time [s]",
     "step",
     "dt [s]",
@@ -41,6 +41,7 @@ pub const DIAGNOSTICS_COLUMNS: [&str; 31] = [
     "points_projected",
     "max_spill [m]",
     "spill_ratio",
+    "spill_measured",
     "under_resolved",
     "wall_time [s]",
 ];
@@ -76,6 +77,7 @@ fn diagnostics_row(r: &StepReport, wall: f64) -> Vec<String> {
         r.points_projected.to_string(),
         format!("{:e}", r.max_spill),
         format!("{:e}", r.spill_ratio),
+        format!("{:e}", r.spill_measured),
         u8::from(r.under_resolved).to_string(),
         format!("{wall:.6}"),
     ]

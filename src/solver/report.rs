@@ -121,9 +121,13 @@ pub struct StepReport {
     /// Largest distance an MP was moved back onto the wall in the last step \[m\].
     pub max_spill: f64,
     /// Largest predicted spill depth of the last step over the MPs near a concave wall, as a
-    /// fraction of each MP's support spacing (dimensionless; `solver::walls::spill_ratio`).
+    /// fraction of each MP's support spacing (dimensionless; `solver::walls::spill_ratio`): the
+    /// worst case, with all of an MP's nodes pressed onto the wall.
     pub spill_ratio: f64,
-    /// Whether the discretisation under-resolves a concave wall: the predicted spill exceeds
+    /// Largest distance an MP was actually put back onto the wall in the last step, as a
+    /// fraction of that MP's support spacing h_p (dimensionless; `max_spill` over h_p).
+    pub spill_measured: f64,
+    /// Whether the discretisation under-resolves a concave wall: `spill_ratio` exceeds
     /// `solver::walls::MAX_SPILL_FRACTION` (eq. 47). A step cut by the wall's dt limit (eq. 48)
     /// is not under-resolved: substepping handles it; it shows in `dt_limited_by`.
     pub under_resolved: bool,

@@ -158,7 +158,7 @@ fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         ..Default::default()
     };
     // walls.rs: rounding of the map can leave a wall point an ulp outside; put it back.
-    super::walls::after_step(s);
+    super::walls::after_step(s, None);
     Ok(())
 }
 
@@ -622,6 +622,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .map_or(DtLimit::None, |l| l.0)
         };
         r.stage_seconds = times;
+        let h = shape.h;
         s.work.shape_n = shape.n;
         s.work.shape_grad = shape.grad;
         s.work.nodal_mass = nodal_mass;
@@ -629,7 +630,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         s.work.dt_diffusive = Some(dt_diff);
         s.work.dt_displacement = Some(dt_disp);
         // walls.rs: MPs that a concave wall let through go back onto it.
-        super::walls::after_step(s);
+        super::walls::after_step(s, Some(&h));
         return Ok(());
     }
 }

@@ -31,8 +31,18 @@
 //! wall **resolved** when that is a small part of the MP's own spacing, `d_p <= 0.1 h_p`
 //! ([`MAX_SPILL_FRACTION`]); then moving it changes its neighbourhood and its shape functions
 //! by a small fraction and the density it carries is that of a point a tenth of a spacing away.
-//! With s_p ~ 0.6 h_p this is `h_p <~ R / 2.8`. Under-resolution is reported in
+//! With s_p ~ 0.6 h_p this is `h_p <~ 0.56 R`. Under-resolution is reported in
 //! [`super::StepReport::under_resolved`] (the node turns it into a WARN).
+//!
+//! `d_p` is a worst case (every node of the MP pressed onto the wall; largest for the sparse MPs
+//! of a diffusion front, whose supports are widest). What the projection below actually does is
+//! measured too, [`super::StepReport::spill_measured`] (largest move over h_p in the step). On
+//! the hollow cylinder to t = 10 s (`otm_sim headless --scene config/scenes/hollow_cylinder.yaml
+//! --until 10 --diagnostics-csv F --ros-args -p kappa:=K`): kappa 0.001 / 0.005 / 0.01 predict
+//! at most 0.28 / 0.74 / 2.1 h_p and measure at most 0.005 / 0.03 / 0.04 h_p per step. So the
+//! flag says that the front's spacing is not small against R (true at kappa = 0.001 too once
+//! the ring fills, which the paper calls resolved), and the measured value says how far the
+//! handling relocates MPs: a few percent of a spacing per step.
 //!
 //! # Time (eq. 48)
 //!
@@ -55,9 +65,10 @@
 //! (it moves the quadrature point, not the material it represents: a displacement by d_p of a
 //! point, whose gradient over the MP would be the identity in the tangential directions and a
 //! collapse of the normal one, which is not a deformation of the material but a relocation of a
-//! sample). A resolved wall keeps `d_p <= 0.1 h_p`, so the density is attached to a point at most
-//! a tenth of a spacing from where the map put it. The number of MPs moved and the largest
-//! distance are counted in the report (`points_projected`, `max_spill`).
+//! sample). The number of MPs moved, the largest distance and that distance over the MP's h_p are
+//! counted in the report (`points_projected`, `max_spill`, `spill_measured`): a few percent of a
+//! spacing per step on the paper's scenes (module doc above), so the density is attached to a
+//! point close to where the map put it.
 //!
 //! # What stopped long runs at kappa = 0.01 (and was not the wall)
 //!
@@ -160,9 +171,9 @@ pub fn spill_ratio<const D: usize>(
         .reduce(|| 0.0, f64::max)
 }
 
-/// Whether a step with this spill ratio (from [`spill_ratio`]) under-resolves the concave wall
-/// (eq. 47, module doc). The time limit (eq. 48) does not enter: a dt cut by [`dt_limit`] is
-/// handled by substepping.
+/// Whether a step with this predicted spill ratio (from [`spill_ratio`]) under-resolves the
+/// concave wall (eq. 47, module doc). The time limit (eq. 48) does not enter: a dt cut by
+/// [`dt_limit`] is handled by substepping.
 pub fn under_resolved(spill_ratio: f64) -> bool {
     spill_ratio > MAX_SPILL_FRACTION
 }
@@ -191,13 +202,38 @@ pub fn project_points<const D: usize>(
 /// The walls stage of a step, called once the step is committed: MPs that ended outside the
 /// container go back onto it (only possible at a concave wall or by rounding, see the module
 /// doc), nodes likewise (stage 6 already projected them; this catches the rounding of a pure
-/// advection step). Counts go into the report.
-pub(super) fn after_step<const D: usize>(s: &mut Solver<D>) {
-    let (moved, far) = project_points(&s.container, &mut s.points);
+/// advection step). Counts go into the report; with the MPs' support spacings `h` (a diffusion
+/// step), so does the largest move as a fraction of the MP's own spacing,
+/// [`super::StepReport::spill_measured`].
+pub(super) fn after_step<const D: usize>(s: &mut Solver<D>, h: Option<&[f64]>) {
+    let container = &s.container;
+    let (moved, far, ratio) = s
+        .points
+        .par_iter_mut()
+        .enumerate()
+        .map(|(p, x)| {
+            if container.contains(x) {
+                (0, 0.0, 0.0)
+            } else {
+                let y = container.project(x);
+                let d = (y - *x).norm();
+                *x = y;
+                let ratio = h
+                    .and_then(|h| h.get(p))
+                    .filter(|hp| hp.is_finite() && **hp > 0.0)
+                    .map_or(0.0, |hp| d / hp);
+                (1, d, ratio)
+            }
+        })
+        .reduce(
+            || (0, 0.0, 0.0),
+            |a, b| (a.0 + b.0, a.1.max(b.1), a.2.max(b.2)),
+        );
     let (nodes_moved, _) = project_points(&s.container, &mut s.nodes);
     let r = &mut s.report;
     r.points_projected += moved;
     r.max_spill = far;
+    r.spill_measured = ratio;
     r.nodes_projected += nodes_moved;
 }
 

@@ -403,6 +403,7 @@ fn headless_csv_has_the_wall_columns_with_values() {
         "points_projected",
         "max_spill [m]",
         "spill_ratio",
+        "spill_measured",
         "under_resolved",
         "dt_limited_by",
         "dt_limit_wall [s]",
@@ -422,6 +423,20 @@ fn headless_csv_has_the_wall_columns_with_values() {
     // Positive and well below the mesh spacing (0.0275 m): a sliver through the wall.
     assert!(max_spill > 0.0 && max_spill < 0.0275, "{max_spill:e}");
     assert!(rows.iter().any(|r| &r[col("under_resolved")] == "1"));
+    // The move the projection actually made, over the MP's spacing: positive where MPs went
+    // back, and below the predicted worst case of the same step (all nodes on the wall).
+    let measured: Vec<f64> = rows
+        .iter()
+        .map(|r| r[col("spill_measured")].parse::<f64>().unwrap())
+        .collect();
+    assert!(measured.iter().any(|&m| m > 0.0), "no measured spill");
+    for (r, m) in rows.iter().zip(&measured) {
+        let predicted: f64 = r[col("spill_ratio")].parse().unwrap();
+        assert!(
+            *m <= predicted.max(1e-12),
+            "measured {m:e} > predicted {predicted:e}"
+        );
+    }
     let names = [
         "interval",
         "diffusive",

@@ -6,6 +6,7 @@
 use crate::msgs::sim_srv::simulation_state;
 use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time, diagnostic_level};
 
+use super::delivery::{self, DeliveryReport};
 use super::service::ServerStats;
 use super::sim::TickOutput;
 
@@ -30,17 +31,23 @@ pub enum RecorderState {
     Failed(String),
 }
 
-/// Publisher-side counters.
+/// Publisher-side counters and per-tick timings of `~/material_points`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PublisherStats {
-    /// Point clouds published.
+    /// Point clouds offered to the writer.
     pub clouds: u64,
     /// Size of the last cloud \[bytes\].
     pub last_cloud_bytes: usize,
-    /// Publish calls that failed (e.g. the reliable window stayed full).
-    pub failed: u64,
-    /// Matched subscribers of `~/material_points` (as last seen).
-    pub subscribers: usize,
+    /// Points in the last cloud.
+    pub last_cloud_points: usize,
+    /// Delivery counters and recent outcomes (see [`super::delivery`]).
+    pub delivery: DeliveryReport,
+    /// Building the last cloud from the snapshot: mean and max over recent ticks \[s\].
+    pub build_seconds: (f64, f64),
+    /// The writer's `write` call (serialization, admission): mean and max \[s\].
+    pub write_seconds: (f64, f64),
+    /// Handing the cloud to the recorder (serialization, queueing): mean and max \[s\].
+    pub record_seconds: (f64, f64),
 }
 
 /// Everything a diagnostics message is made from.
@@ -239,25 +246,35 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
     }
 
     let p = input.publisher;
-    let (level, message) = if p.failed > 0 {
-        (
-            diagnostic_level::WARN,
-            format!("{} point-cloud publishes failed", p.failed),
-        )
-    } else {
-        (
-            diagnostic_level::OK,
-            format!("{} clouds published", p.clouds),
-        )
-    };
+    let d = &p.delivery;
+    let (level, message) = delivery::publisher_status(d);
+    let ms = |v: f64| format!("{:.3}", v * 1e3);
     out.push(status(
         "publisher",
         level,
         message,
         vec![
-            kv("clouds published", p.clouds),
+            kv("clouds offered", p.clouds),
+            kv("clouds written", d.written),
+            kv("clouds acknowledged", d.acked),
+            kv("clouds not acknowledged", d.not_acked),
+            kv("clouds skipped", d.skipped),
+            kv("failed writes", d.failed),
+            kv("reliable subscribers", d.reliable_readers),
+            kv("best-effort subscribers", d.best_effort_readers),
+            kv(
+                "last acknowledgement latency [ms]",
+                d.last_ack_latency.map_or("none".to_string(), ms),
+            ),
+            kv("acknowledgement bound [s]", format!("{:.3}", d.ack_bound)),
             kv("last cloud size [bytes]", p.last_cloud_bytes),
-            kv("failed publishes", p.failed),
+            kv("last cloud points", p.last_cloud_points),
+            kv("cloud build mean [ms]", ms(p.build_seconds.0)),
+            kv("cloud build max [ms]", ms(p.build_seconds.1)),
+            kv("cloud write mean [ms]", ms(p.write_seconds.0)),
+            kv("cloud write max [ms]", ms(p.write_seconds.1)),
+            kv("cloud record mean [ms]", ms(p.record_seconds.0)),
+            kv("cloud record max [ms]", ms(p.record_seconds.1)),
         ],
     ));
 

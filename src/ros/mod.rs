@@ -2,6 +2,7 @@
 
 pub mod app;
 pub mod control;
+pub mod delivery;
 pub mod diagnostics;
 pub mod node;
 pub mod param_services;

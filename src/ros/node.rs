@@ -7,7 +7,9 @@
 //!
 //! QoS (so that `ros2 topic echo` and rclpy defaults match; a reliable writer matches both reliable
 //! and best-effort readers, and `ros2 topic echo` adapts to the publisher):
-//! - `~/material_points`, `~/nodes`: reliable, volatile, keep last 2;
+//! - `~/material_points`: reliable, volatile, keep last 2, one cloud in flight until acknowledged
+//!   (see [`super::delivery`]);
+//! - `~/nodes`: reliable, volatile, keep last 2;
 //! - `/diagnostics`, `~/status`: reliable, volatile, keep last 10;
 //! - `/clock`: best effort, volatile, keep last 1 (as `rclcpp::ClockQoS`);
 //! - `/parameter_events`: reliable, volatile, keep last 1000 (`rmw_qos_profile_parameter_events`);
@@ -26,6 +28,7 @@ use ros2_client::{
 use rustdds::TopicDescription as _;
 
 use super::control::ControlServices;
+use super::delivery::{CloudWriter, Recent};
 use super::diagnostics::{self, DiagnosticsInput, PublisherStats, RecorderState};
 use super::param_services::{ParamServices, to_wire};
 use super::params::{Change, ParamStore};
@@ -169,7 +172,7 @@ fn qos(reliable: bool, depth: usize) -> QosProfile {
 }
 
 struct Pubs {
-    points: Publisher<PointCloud2>,
+    points: CloudWriter,
     nodes: Option<Publisher<PointCloud2>>,
     diagnostics: Publisher<DiagnosticArray>,
     clock: Publisher<Clock>,
@@ -247,8 +250,15 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         "ParameterEvent",
         qos(true, 1000),
     )?;
+    // The services and the cloud writer, on raw RustDDS endpoints of the same participant.
+    let participant = context.domain_participant();
+    let dds_qos = rustdds::QosPolicyBuilder::new().build();
+    let dds_pub = participant
+        .create_publisher(&dds_qos)
+        .context("DDS publisher for services")?;
     let pubs = Pubs {
-        points: mk(&mut node, &t_points)?,
+        points: CloudWriter::new(&participant, &dds_pub, &t_points)
+            .context("the ~/material_points writer")?,
         nodes: if setup.params.boolean("publish.nodes") {
             Some(mk(&mut node, &t_nodes)?)
         } else {
@@ -261,12 +271,6 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     };
     let mut pubs = pubs;
 
-    // The services, on raw RustDDS endpoints of the same participant.
-    let participant = context.domain_participant();
-    let dds_qos = rustdds::QosPolicyBuilder::new().build();
-    let dds_pub = participant
-        .create_publisher(&dds_qos)
-        .context("DDS publisher for services")?;
     let dds_sub = participant
         .create_subscriber(&dds_qos)
         .context("DDS subscriber for services")?;
@@ -297,6 +301,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
 
     let mut last: Option<TickOutput> = None;
     let mut stats = PublisherStats::default();
+    let mut timings = CloudTimings::default();
     let mut next_diag = Instant::now();
     let mut tap = setup.tap.take();
     let mut loader = setup.loader.take();
@@ -358,7 +363,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         match sim.outputs.recv_timeout(Duration::from_millis(5)) {
             Ok(out) => {
                 let quitting = out.state == simulation_state::QUITTING;
-                publish_tick(&pubs, &mut tap, &fqn, &params, &out, &mut stats);
+                publish_tick(&mut pubs, &mut tap, &fqn, &params, &out, &mut timings);
                 if let Some(e) = &out.error {
                     ros2_client::rosout!(
                         logger,
@@ -382,8 +387,12 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             }
         }
 
-        // 3. Diagnostics at their period.
+        // 3. The cloud in flight: acknowledged yet? (never blocks)
+        pubs.points.poll(Instant::now());
+
+        // 4. Diagnostics at their period.
         if Instant::now() >= next_diag {
+            timings.fill(&mut stats, pubs.points.report());
             let period = params.double("diagnostic_updater.period");
             next_diag = Instant::now() + Duration::from_secs_f64(period);
             let recorder = tap.as_ref().map_or(RecorderState::Disabled, |t| t.state());
@@ -488,13 +497,36 @@ fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
     .unwrap_or_default()
 }
 
+/// Per-tick timings of the cloud path and the last cloud's size.
+#[derive(Default)]
+struct CloudTimings {
+    clouds: u64,
+    last_bytes: usize,
+    last_points: usize,
+    build: Recent,
+    write: Recent,
+    record: Recent,
+}
+
+impl CloudTimings {
+    fn fill(&self, stats: &mut PublisherStats, report: &super::delivery::DeliveryReport) {
+        stats.clouds = self.clouds;
+        stats.last_cloud_bytes = self.last_bytes;
+        stats.last_cloud_points = self.last_points;
+        stats.delivery = report.clone();
+        stats.build_seconds = (self.build.mean(), self.build.max());
+        stats.write_seconds = (self.write.mean(), self.write.max());
+        stats.record_seconds = (self.record.mean(), self.record.max());
+    }
+}
+
 fn publish_tick(
-    pubs: &Pubs,
+    pubs: &mut Pubs,
     tap: &mut Option<Box<dyn Tap>>,
     fqn: &str,
     params: &ParamStore,
     out: &TickOutput,
-    stats: &mut PublisherStats,
+    timings: &mut CloudTimings,
 ) {
     let stamp = Time::from_seconds(out.summary.time);
     let clock = Clock { clock: stamp };
@@ -540,12 +572,22 @@ fn publish_tick(
 
     if let Some(snap) = &out.snapshot {
         let frame = params.string("frame_id");
+        let t0 = Instant::now();
         let cloud = points_cloud(snap, frame);
-        stats.last_cloud_bytes = cloud.data.len();
+        let t1 = Instant::now();
+        timings.build.push((t1 - t0).as_secs_f64());
+        timings.last_bytes = cloud.data.len();
+        timings.last_points = cloud.width as usize * cloud.height as usize;
         record(tap, &format!("{fqn}/material_points"), &cloud);
-        match pubs.points.publish(cloud) {
-            Ok(()) => stats.clouds += 1,
-            Err(_) => stats.failed += 1,
+        if tap.is_some() {
+            timings.record.push(t1.elapsed().as_secs_f64());
+        }
+        timings.clouds += 1;
+        // Written now, or waiting for the previous cloud's acknowledgement (never blocks).
+        let written = pubs.points.report().written;
+        pubs.points.offer(cloud, Instant::now());
+        if pubs.points.report().written > written {
+            timings.write.push(pubs.points.report().last_write_seconds);
         }
         if let Some(p) = &pubs.nodes
             && params.boolean("publish.nodes")

@@ -7,6 +7,7 @@ mod node_bag;
 mod recorder;
 mod replay;
 mod ros;
+mod ros_delivery;
 mod scenes;
 mod solver;
 mod study;

@@ -1,0 +1,409 @@
+//! Delivery of big point clouds to Cyclone DDS subscribers (tests/python/cloud_peer.py), and
+//! subscribers that vanish or are too slow. Every test opens DDS: each first calls
+//! `require_isolated_netns()` and uses its own ROS domain (60-63; ros.rs uses 41-52).
+//!
+//! The node runs in-process driving a test double whose cloud has a known value pattern
+//! (`Grid`: point i at x = i % 1000, y = i / 1000, z = 0.5, density 1 + i % 7, volume 0.25,
+//! mass density / 4, all exact in FLOAT32), so a received cloud is checked value by value.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use otm_sim::config::params_file::ParamValue;
+use otm_sim::ros::node::{self, NodeSetup};
+use otm_sim::ros::params::{ParamStore, otm_sim_specs};
+use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use serde_json::Value;
+
+use crate::support::{self, Guarded, require_isolated_netns};
+
+/// `n` points in the `Grid` pattern; time advances as asked.
+struct Grid {
+    n: usize,
+    t: f64,
+    steps: u64,
+}
+
+impl Simulation for Grid {
+    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+        self.t += duration;
+        self.steps += 1;
+        Ok(1)
+    }
+    fn summary(&self) -> Summary {
+        Summary {
+            time: self.t,
+            step: self.steps,
+            point_count: self.n,
+            node_count: self.n,
+            dimension: 3,
+            ..Summary::default()
+        }
+    }
+    fn snapshot(&self) -> Snapshot {
+        let points: Vec<[f64; 3]> = (0..self.n)
+            .map(|i| [(i % 1000) as f64, (i / 1000) as f64, 0.5])
+            .collect();
+        let densities: Vec<f64> = (0..self.n).map(|i| 1.0 + (i % 7) as f64).collect();
+        Snapshot {
+            time: self.t,
+            masses: densities.iter().map(|d| d * 0.25).collect(),
+            volumes: vec![0.25; self.n],
+            densities,
+            nodes: vec![],
+            points,
+        }
+    }
+    fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+        Ok(())
+    }
+    fn reset(&mut self) {
+        self.t = 0.0;
+        self.steps = 0;
+    }
+}
+
+/// An in-process node; stopped (the SIGINT path: the shutdown flag) when dropped.
+struct RunningNode {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<anyhow::Result<()>>>,
+}
+
+impl RunningNode {
+    fn start(domain: u16, points: usize, rate_hz: f64) -> Self {
+        let mut params = ParamStore::new(otm_sim_specs());
+        params
+            .set_initial("rate_hz", ParamValue::Double(rate_hz))
+            .unwrap();
+        params
+            .set_initial("diagnostic_updater.period", ParamValue::Double(0.2))
+            .unwrap();
+        let setup = NodeSetup {
+            name: "otm_sim".into(),
+            namespace: "/".into(),
+            domain_id: domain,
+            params,
+            sim: Box::new(Grid {
+                n: points,
+                t: 0.0,
+                steps: 0,
+            }),
+            loader: None,
+            tap: None,
+            threads: 1,
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let handle = std::thread::spawn(move || node::run(setup, s));
+        Self {
+            stop,
+            handle: Some(handle),
+        }
+    }
+}
+
+impl Drop for RunningNode {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let r = h.join().expect("node thread panicked");
+            if !std::thread::panicking() {
+                r.expect("node returned an error");
+            }
+        }
+    }
+}
+
+fn peer_cmd(domain: u16, args: &[&str]) -> Command {
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/cloud_peer.py"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", domain.to_string());
+    cmd
+}
+
+/// Runs cloud_peer.py to completion (bounded) and parses its JSON; panics on failure.
+fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
+    let out = support::run_bounded(&mut peer_cmd(domain, args), limit);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cloud_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+}
+
+/// A subscriber running in the background; `wait_for(line)` blocks (bounded) until it printed
+/// that line on stderr ("ready": matched, "first": first cloud in).
+struct Background {
+    child: Guarded,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Background {
+    fn spawn(domain: u16, args: &[&str]) -> Self {
+        let mut cmd = peer_cmd(domain, args);
+        cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+        let mut child = cmd.spawn().expect("spawn cloud_peer.py");
+        let stderr = child.stderr.take().expect("piped stderr");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            child: Guarded(child),
+            lines,
+        }
+    }
+
+    fn wait_for(&self, want: &str, limit: Duration) {
+        let deadline = Instant::now() + limit;
+        let mut seen = Vec::new();
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            match self.lines.recv_timeout(left) {
+                Ok(l) if l.trim() == want => return,
+                Ok(l) => seen.push(l),
+                Err(_) => break,
+            }
+        }
+        panic!("subscriber did not print {want:?} within {limit:?}; stderr: {seen:?}");
+    }
+}
+
+/// The span of `/clock` samples `[[wall_monotonic, sim_time], ...]`: (wall seconds, sim seconds
+/// advanced, samples per wall second, largest wall gap between samples).
+fn clock_span(clock: &Value) -> (f64, f64, f64, f64) {
+    let s: Vec<(f64, f64)> = clock["samples"]
+        .as_array()
+        .expect("samples")
+        .iter()
+        .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    assert!(s.len() >= 2, "{clock}");
+    let wall = s[s.len() - 1].0 - s[0].0;
+    let sim = s[s.len() - 1].1 - s[0].1;
+    let gap = s.windows(2).map(|w| w[1].0 - w[0].0).fold(0.0, f64::max);
+    (wall, sim, (s.len() - 1) as f64 / wall, gap)
+}
+
+/// /clock keeps coming at the tick rate and simulated time keeps advancing in real time
+/// (real_time_factor 1) while `domain`'s subscriber misbehaves.
+fn assert_the_solver_keeps_ticking(domain: u16, rate_hz: f64) {
+    let clock = peer(
+        domain,
+        &["clock", "--duration", "3", "--timeout", "20"],
+        Duration::from_secs(30),
+    );
+    let (wall, sim, rate, gap) = clock_span(&clock);
+    // Two cores shared with other work: allow 1/3 below the rate and a 0.5 s hiccup, far from
+    // what a blocked node shows (no /clock at all for the acknowledgement bound of >= 1 s, or
+    // the 50 ms of a blocking write in every tick, which halves a 30 Hz rate).
+    assert!(
+        rate > 0.66 * rate_hz,
+        "/clock at {rate:.1} Hz of {rate_hz} over {wall:.2} s"
+    );
+    assert!(gap < 0.5, "/clock paused for {gap:.3} s");
+    // Simulated time advances with wall time (real-time factor 1), within the same slack.
+    assert!(
+        sim > 0.66 * wall,
+        "sim time advanced {sim:.3} s in {wall:.3} s of wall time"
+    );
+}
+
+/// A reliable subscriber with a 64 kB receive buffer cannot take a 7.2 MB cloud: the node says
+/// so on /diagnostics (the publisher status goes WARN naming the unacknowledged clouds).
+#[test]
+fn a_reliable_subscriber_with_a_tiny_buffer_makes_the_publisher_warn() {
+    require_isolated_netns();
+    let domain = 60;
+    let _node = RunningNode::start(domain, 300_000, 5.0);
+    let sub = Background::spawn(
+        domain,
+        &[
+            "sub",
+            "--rcvbuf",
+            "64kB",
+            "--duration",
+            "40",
+            "--timeout",
+            "50",
+        ],
+    );
+    sub.wait_for("ready", Duration::from_secs(20));
+    let d = peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "1",
+            "--contains",
+            "not acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(40),
+    );
+    let msg = d["message"].as_str().unwrap();
+    assert!(msg.starts_with("material_points: "), "{d}");
+    assert!(msg.contains(" of the last "), "{d}");
+    assert_eq!(d["values"]["reliable subscribers"], "1", "{d}");
+    assert_eq!(d["values"]["last cloud points"], "300000", "{d}");
+}
+
+/// With the receive buffer the README advises (Cyclone `SocketReceiveBufferSize` 4 MB), a
+/// 4.8 MB cloud (2e5 points) arrives complete, every value as sent, and the publisher status
+/// is OK with the subscriber acknowledging.
+#[test]
+fn a_tuned_subscriber_gets_big_clouds_complete_and_the_status_is_ok() {
+    require_isolated_netns();
+    let domain = 61;
+    let points = 200_000;
+    let _node = RunningNode::start(domain, points, 5.0);
+    let sub = Background::spawn(
+        domain,
+        &[
+            "sub",
+            "--rcvbuf",
+            "4MB",
+            "--check",
+            "grid",
+            "--duration",
+            "6",
+            "--timeout",
+            "40",
+        ],
+    );
+    sub.wait_for("first", Duration::from_secs(30));
+    let d = peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "0",
+            "--contains",
+            "acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+    assert_eq!(d["values"]["last cloud points"], points.to_string(), "{d}");
+    let Background { child, .. } = sub;
+    let mut child = child;
+    let out = {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if child.0.try_wait().expect("try_wait").is_some() {
+                break;
+            }
+            assert!(Instant::now() < deadline, "subscriber did not finish");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let mut s = String::new();
+        use std::io::Read;
+        child
+            .0
+            .stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut s)
+            .unwrap();
+        s
+    };
+    let v: Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    let clouds = v["clouds"].as_array().expect("clouds");
+    // 6 s at 5 Hz: 30 offered; at least 10 complete ones (a third, for a loaded machine).
+    assert!(clouds.len() >= 10, "{} clouds in 6 s", clouds.len());
+    for c in clouds {
+        assert_eq!(c["width"], points, "{c}");
+        assert_eq!(c["data_len"], 24 * points, "{c}");
+        assert_eq!(c["mismatches"], 0, "{c}");
+    }
+}
+
+/// A reliable subscriber SIGKILLed mid-stream (it stays matched until its lease expires) never
+/// blocks the solver or the node: /clock keeps its rate, and the publisher says the clouds are
+/// not acknowledged.
+#[test]
+fn a_subscriber_killed_mid_stream_never_blocks_the_solver() {
+    require_isolated_netns();
+    let domain = 62;
+    let rate = 30.0;
+    let _node = RunningNode::start(domain, 100_000, rate);
+    let mut sub = Background::spawn(domain, &["sub", "--duration", "60", "--timeout", "60"]);
+    sub.wait_for("first", Duration::from_secs(30));
+    // SIGKILL by its PID (std's Child::kill): no goodbye on the wire.
+    sub.child.0.kill().expect("kill the subscriber");
+    let _ = sub.child.0.wait();
+    assert_the_solver_keeps_ticking(domain, rate);
+    peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "1",
+            "--contains",
+            "not acknowledged",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+}
+
+/// A reliable KEEP_ALL subscriber with room for 2 samples that never takes stops acknowledging:
+/// the node keeps ticking and publishing at its rate, and says the subscriber is behind.
+#[test]
+fn a_subscriber_that_never_takes_never_blocks_the_solver() {
+    require_isolated_netns();
+    let domain = 63;
+    let rate = 30.0;
+    let _node = RunningNode::start(domain, 100_000, rate);
+    let sub = Background::spawn(
+        domain,
+        &[
+            "sub",
+            "--keep-all",
+            "--max-samples",
+            "2",
+            "--never-take",
+            "--duration",
+            "40",
+            "--timeout",
+            "50",
+        ],
+    );
+    sub.wait_for("ready", Duration::from_secs(30));
+    assert_the_solver_keeps_ticking(domain, rate);
+    peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "1",
+            "--contains",
+            "not acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+}

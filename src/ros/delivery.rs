@@ -11,8 +11,8 @@
 //! the reader never completes any (docs/ros_performance.md has the measurements).
 //!
 //! What [`CloudWriter`] does:
-//! - **One cloud in flight.** A cloud is written only when every matched reliable reader has
-//!   acknowledged the previous one, or when the previous one has waited longer than its
+//! - **At most [`MAX_IN_FLIGHT`] clouds in flight.** A cloud is written only while fewer than
+//!   that are unacknowledged by some matched reliable reader and younger than their
 //!   acknowledgement bound ([`ack_bound`]); a cloud that arrives meanwhile replaces the waiting
 //!   one (newest wins, counted as skipped). A slow reliable subscriber thus gets fewer, complete
 //!   clouds, and the writer's repair traffic is not buried under new bursts.
@@ -30,8 +30,9 @@
 //! before.
 //!
 //! Limits of what RustDDS exposes: acknowledgement is known only as "everything written so far
-//! is acknowledged by all matched reliable readers" (`wait_for_acknowledgments`), which with one
-//! cloud in flight is exactly "this cloud is acknowledged". A best-effort reader never
+//! is acknowledged by all matched reliable readers" (`wait_for_acknowledgments`): the clouds in
+//! flight are acknowledged together when it holds, and each one not seen so within its bound
+//! counts as not acknowledged. A best-effort reader never
 //! acknowledges: delivery to it cannot be confirmed, and the report says so. The writer is a raw
 //! RustDDS endpoint of the node's participant (as the services are): ros2-client's `Publisher`
 //! hides its DataWriter, so the cloud writer is not listed in the node's `ros_discovery_info`.
@@ -52,6 +53,12 @@ use crate::msgs::PointCloud2;
 /// Clouds whose outcome the report summarises \[clouds\].
 pub const WINDOW: usize = 10;
 
+/// Clouds written and not yet acknowledged at most: two, so that the next cloud is on its way
+/// while the last one's acknowledgement comes back (with one, the rate was bound by the
+/// acknowledgement latency: 15 against 30 MB/s for 4.8 MB clouds at 10 Hz to a tuned
+/// subscriber), and so that repairs are not buried under new bursts.
+pub const MAX_IN_FLIGHT: usize = 2;
+
 /// Unacknowledged clouds RustDDS may retain for repair (ResourceLimits `max_samples`).
 pub const MAX_UNACKED: i32 = 4;
 
@@ -64,6 +71,28 @@ pub const OFFERED_DEADLINE: Duration = Duration::from_millis(5);
 /// a tuned subscriber in docs/ros_performance.md, stays within it) \[s\].
 pub fn ack_bound(bytes: usize) -> Duration {
     Duration::from_secs_f64(1.0 + 0.1 * bytes as f64 / 1e6)
+}
+
+/// The environment variable that selects the writer's behaviour for measurements:
+/// `OTM_CLOUD_WRITER=plain` writes every cloud at once with RustDDS's defaults (no Deadline, no
+/// resource limit, 50 ms blocking), as the node did before [`CloudWriter`]; `benches/ros.rs`
+/// compares the two. Anything else, or unset: the flow-controlled writer.
+pub const MODE_VAR: &str = "OTM_CLOUD_WRITER";
+
+fn plain_mode() -> bool {
+    std::env::var_os(MODE_VAR).is_some_and(|v| v == "plain")
+}
+
+/// The QoS of the plain writer (`OTM_CLOUD_WRITER=plain`): the node's QoS before
+/// [`CloudWriter`].
+pub fn plain_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable {
+            max_blocking_time: rustdds::Duration::from_millis(50),
+        })
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 2 })
+        .build()
 }
 
 /// The QoS of the cloud writer (see the module docs).
@@ -146,9 +175,12 @@ pub struct CloudWriter {
     participant: DomainParticipant,
     /// Matched readers and whether each is reliable.
     readers: BTreeMap<GUID, bool>,
-    in_flight: Option<InFlight>,
+    /// Written, not yet acknowledged nor past their bound; oldest first.
+    in_flight: VecDeque<InFlight>,
     queued: Option<PointCloud2>,
     report: DeliveryReport,
+    /// `OTM_CLOUD_WRITER=plain`: every cloud written at once (for comparison only).
+    plain: bool,
 }
 
 impl CloudWriter {
@@ -158,15 +190,17 @@ impl CloudWriter {
         publisher: &rustdds::Publisher,
         topic: &Topic,
     ) -> CreateResult<Self> {
-        let writer =
-            publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(cloud_qos()))?;
+        let plain = plain_mode();
+        let qos = if plain { plain_qos() } else { cloud_qos() };
+        let writer = publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(qos))?;
         Ok(Self {
             writer,
             participant: participant.clone(),
             readers: BTreeMap::new(),
-            in_flight: None,
+            in_flight: VecDeque::new(),
             queued: None,
             report: DeliveryReport::default(),
+            plain,
         })
     }
 
@@ -185,26 +219,31 @@ impl CloudWriter {
     /// one when the way is clear. Call often (the node calls it every loop turn); never blocks.
     pub fn poll(&mut self, now: Instant) {
         self.update_readers();
-        if let Some(f) = &self.in_flight {
+        if !self.in_flight.is_empty() {
             // Zero timeout: a poll of "everything written is acknowledged by all reliable
-            // readers"; with one cloud in flight that is this cloud.
+            // readers", i.e. every cloud in flight.
             let acked = matches!(
                 self.writer.wait_for_acknowledgments(Duration::ZERO),
                 Ok(true)
             );
             if acked {
-                let latency = now.saturating_duration_since(f.sent);
-                self.report.acked += 1;
-                self.report.last_ack_latency = Some(latency.as_secs_f64());
-                self.in_flight = None;
-                self.resolve(Outcome::Acked(latency));
-            } else if now.saturating_duration_since(f.sent) > f.bound {
-                self.report.not_acked += 1;
-                self.in_flight = None;
-                self.resolve(Outcome::NotAcked);
+                while let Some(f) = self.in_flight.pop_front() {
+                    let latency = now.saturating_duration_since(f.sent);
+                    self.report.acked += 1;
+                    self.report.last_ack_latency = Some(latency.as_secs_f64());
+                    self.resolve(Outcome::Acked(latency));
+                }
+            } else {
+                while let Some(f) = self.in_flight.front()
+                    && now.saturating_duration_since(f.sent) > f.bound
+                {
+                    self.in_flight.pop_front();
+                    self.report.not_acked += 1;
+                    self.resolve(Outcome::NotAcked);
+                }
             }
         }
-        if self.in_flight.is_none()
+        if (self.in_flight.len() < MAX_IN_FLIGHT || self.plain)
             && let Some(cloud) = self.queued.take()
         {
             self.write(cloud, now);
@@ -225,7 +264,7 @@ impl CloudWriter {
                 if self.report.reliable_readers == 0 {
                     self.resolve(Outcome::Unconfirmed);
                 } else {
-                    self.in_flight = Some(InFlight { sent: now, bound });
+                    self.in_flight.push_back(InFlight { sent: now, bound });
                 }
             }
             Err(_) => {
@@ -283,9 +322,9 @@ impl CloudWriter {
         &self.report
     }
 
-    /// True while a cloud waits for its acknowledgement.
-    pub fn in_flight(&self) -> bool {
-        self.in_flight.is_some()
+    /// Clouds waiting for their acknowledgement.
+    pub fn in_flight(&self) -> usize {
+        self.in_flight.len()
     }
 }
 

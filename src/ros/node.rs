@@ -7,7 +7,7 @@
 //!
 //! QoS (so that `ros2 topic echo` and rclpy defaults match; a reliable writer matches both reliable
 //! and best-effort readers, and `ros2 topic echo` adapts to the publisher):
-//! - `~/material_points`: reliable, volatile, keep last 2, one cloud in flight until acknowledged
+//! - `~/material_points`: reliable, volatile, keep last 2, at most 2 clouds in flight until acknowledged
 //!   (see [`super::delivery`]);
 //! - `~/nodes`: reliable, volatile, keep last 2;
 //! - `/diagnostics`, `~/status`: reliable, volatile, keep last 10;

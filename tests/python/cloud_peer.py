@@ -4,7 +4,7 @@
                       [--keep-all --max-samples 2] [--never-take | --take-delay S]
                       [--count N] [--duration S] [--timeout S] [--check grid|index|none]
     cloud_peer.py diag --name "otm_sim: publisher" --level 1 --contains "not acknowledged"
-    cloud_peer.py diag --duration 10       (every /diagnostics message for 10 s)
+    cloud_peer.py diag --duration 10       (every /diagnostics message for 10 s from the first tick)
     cloud_peer.py clock --duration 3
 
 `sub` prints "ready" on stderr once matched to a writer and "first" when the first cloud is in,
@@ -257,6 +257,9 @@ def cmd_diag(args):
         seen, end = [], None
         while time.monotonic() < deadline and (end is None or time.monotonic() < end):
             for msg in reader.take(N=10):
+                ticking = any(s.name.endswith(": timing") and s.level != 3 for s in msg.status)
+                if end is None and not ticking:
+                    continue  # start the window at the first tick (the first step can be slow)
                 if end is None:
                     end = time.monotonic() + args.duration
                 seen.append(

@@ -347,7 +347,9 @@ pub fn publisher_status(r: &DeliveryReport) -> (u8, String) {
     }
     if failed > 0 {
         reasons.push(format!(
-            "{failed} of the last {n} clouds not written: {MAX_UNACKED} unacknowledged clouds already held"
+            "material_points: {failed} of the last {n} clouds not written: {MAX_UNACKED} earlier \
+             ones still not acknowledged by {}",
+            readers(r.reliable_readers.max(1), "reliable")
         ));
     }
     if skipped > 0 {

@@ -349,22 +349,34 @@ fn a_subscriber_killed_mid_stream_never_blocks_the_solver() {
     // SIGKILL by its PID (std's Child::kill): no goodbye on the wire.
     sub.child.0.kill().expect("kill the subscriber");
     let _ = sub.child.0.wait();
+    // While the dead reader is still matched (until its lease expires): the publisher warns,
+    // and meanwhile /clock keeps its rate.
+    let warn = warn_seen_meanwhile(domain);
     assert_the_solver_keeps_ticking(domain, rate);
-    peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "1",
-            "--contains",
-            "not acknowledged",
-            "--timeout",
-            "20",
-        ],
-        Duration::from_secs(30),
-    );
+    warn.join().expect("diag thread");
+}
+
+/// Waits (in a thread, bounded) for the publisher status to go WARN with "not acknowledged by 1
+/// reliable subscriber" (clouds unacknowledged within their bound, or not written because the
+/// earlier ones are still unacknowledged).
+fn warn_seen_meanwhile(domain: u16) -> JoinHandle<()> {
+    std::thread::spawn(move || {
+        peer(
+            domain,
+            &[
+                "diag",
+                "--name",
+                "otm_sim: publisher",
+                "--level",
+                "1",
+                "--contains",
+                "not acknowledged by 1 reliable subscriber",
+                "--timeout",
+                "20",
+            ],
+            Duration::from_secs(30),
+        );
+    })
 }
 
 /// A reliable KEEP_ALL subscriber with room for 2 samples that never takes stops acknowledging:
@@ -390,20 +402,7 @@ fn a_subscriber_that_never_takes_never_blocks_the_solver() {
         ],
     );
     sub.wait_for("ready", Duration::from_secs(30));
+    let warn = warn_seen_meanwhile(domain);
     assert_the_solver_keeps_ticking(domain, rate);
-    peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "1",
-            "--contains",
-            "not acknowledged by 1 reliable subscriber",
-            "--timeout",
-            "20",
-        ],
-        Duration::from_secs(30),
-    );
+    warn.join().expect("diag thread");
 }

@@ -264,10 +264,9 @@ fn delivery_run(
         rcvbuf_errors: 0,
         note: String::new(),
     };
-    let udp = |k: &str| {
-        v["udp_after"][k].as_i64().unwrap_or(0) - v["udp_before"][k].as_i64().unwrap_or(0)
-    };
-    row.rcvbuf_errors = udp("RcvbufErrors");
+    let k = "RcvbufErrors";
+    row.rcvbuf_errors =
+        v["udp_after"][k].as_i64().unwrap_or(0) - v["udp_before"][k].as_i64().unwrap_or(0);
     let clouds = v["clouds"].as_array().cloned().unwrap_or_default();
     if let Some(e) = v.get("error") {
         row.note = e.as_str().unwrap_or("").chars().take(80).collect();
@@ -293,20 +292,18 @@ fn delivery_run(
         .iter()
         .map(|c| f(c, "stamp"))
         .fold(first_stamp, f64::max);
-    // Snapshots taken from the first received one until the listening ended (less the last
-    // median latency, which had no chance to arrive).
+    // Snapshots taken from the first received one until the listening ended.
     let mut lat: Vec<f64> = clouds
         .iter()
         .map(|c| (f(c, "recv") - f(c, "stamp")) * 1e3)
         .collect();
     row.median_ms = percentile(&mut lat, 0.5);
     row.p95_ms = percentile(&mut lat, 0.95);
-    let cutoff = end_recv - row.median_ms / 1e3;
     row.offered = stamps
         .lock()
         .map(|s| {
             s.iter()
-                .filter(|t| **t >= first_stamp - 1e-6 && (**t <= cutoff || **t <= last_stamp))
+                .filter(|t| **t >= first_stamp - 1e-6 && (**t <= end_recv || **t <= last_stamp))
                 .count()
         })
         .unwrap_or(0)
@@ -409,8 +406,13 @@ fn tick_budget(domain: u16) -> String {
         ])
         .arg(format!("recording.directory:={}", bags.display()))
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
+        .stdout(Stdio::null());
+    // The node's stderr goes to a file: an undrained pipe would block it once full.
+    let log = std::env::temp_dir().join(format!("otm_bench_ros_{}.log", std::process::id()));
+    match std::fs::File::create(&log) {
+        Ok(f) => cmd.stderr(f),
+        Err(_) => cmd.stderr(Stdio::null()),
+    };
     let mut child = cmd.spawn().expect("spawn otm_sim");
     let started = Instant::now();
     // A tuned reliable subscriber takes the clouds meanwhile.
@@ -426,7 +428,7 @@ fn tick_budget(domain: u16) -> String {
             "200",
         ])
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("spawn subscriber");
@@ -448,11 +450,9 @@ fn tick_budget(domain: u16) -> String {
     let _ = child.kill();
     let _ = child.wait();
     let _ = sub.kill();
-    let sub_out = sub.wait_with_output().ok();
-    let received = sub_out
-        .and_then(|o| serde_json::from_slice::<Value>(&o.stdout).ok())
-        .and_then(|v| v["clouds"].as_array().map(|a| a.len()));
+    let _ = sub.wait();
     let _ = std::fs::remove_dir_all(&bags);
+    let _ = std::fs::remove_file(&log);
     let diags: Vec<Value> = diags.as_array().cloned().unwrap_or_default();
     if diags.is_empty() {
         return "no /diagnostics received from the node (see the bench's output)\n".into();
@@ -475,12 +475,11 @@ fn tick_budget(domain: u16) -> String {
     let mut t = String::new();
     t += &format!(
         "Scene benches/ros_1e5.yaml: {} material points, {} nodes; 30 Hz requested, real-time \
-         factor 1, recording on (zstd), one tuned reliable subscriber ({} clouds received). \
-         Start-up (mesh, first tick) took about {:.0} s; then 15 s of /diagnostics at 2 Hz \
-         ({} samples).\n\n",
+         factor 1, recording on (zstd), one tuned reliable subscriber. \
+         The first tick came about {:.0} s after the start (mesh, first steps, discovery); then \
+         15 s of /diagnostics at 2 Hz ({} samples).\n\n",
         get("otm_sim: solver", "material points"),
         get("otm_sim: solver", "nodes"),
-        received.map_or("?".into(), |n| n.to_string()),
         startup,
         diags.len()
     );
@@ -648,7 +647,7 @@ fn main() {
         doc += "The sizes where DESIGN.md section 5 saw clouds lost or never arriving, at its 10 Hz. \
                 *plain (before)*: the writer as the node had it (`OTM_CLOUD_WRITER=plain`: every \
                 cloud written at once, RustDDS's 10 ms repair interval, no resource limit); \
-                *flow-controlled*: `otm_sim::ros::delivery::CloudWriter` (one cloud in flight \
+                *flow-controlled*: `otm_sim::ros::delivery::CloudWriter` (at most 2 clouds in flight \
                 until acknowledged or past its bound, 1 ms repair interval, at most 4 \
                 unacknowledged clouds held).\n\n";
         doc += &delivery_table(&rows);

@@ -131,7 +131,8 @@ def check_cloud(msg, kind):
     grid  (tests/integration/ros_delivery.rs, the node's test double): point i has
           x = i % 1000, y = i // 1000, z = 0.5, density = 1 + i % 7, volume 0.25,
           mass = density / 4 (all exact in FLOAT32).
-    index (benches/ros.rs): x = i % 65536, the other five fields 1, 2, 3, 4, 5.
+    index (benches/ros.rs): x = i % 65536, the other five fields 1, 2, 3, 4, 5 (4096 points
+          checked).
     """
     import numpy as np
 
@@ -140,6 +141,13 @@ def check_cloud(msg, kind):
         return n
     a = np.frombuffer(msg.data, dtype="<f4").reshape(n, 6)
     i = np.arange(n)
+    if kind == "index" and n > 4096:
+        # The bench checks 4096 evenly spread points (all of them would cost the Python
+        # subscriber ~1 ms per 1e3 points and make it, not the transport, the bottleneck);
+        # DDS delivers a sample whole or not at all.
+        i = np.unique(np.linspace(0, n - 1, 4096).astype(np.int64))
+        a = a[i]
+        n = len(i)
     if kind == "grid":
         dens = 1.0 + (i % 7)
         want = np.stack([i % 1000, i // 1000, np.full(n, 0.5), dens, np.full(n, 0.25), dens * 0.25], axis=1)

@@ -178,6 +178,12 @@ fn qos(reliable: bool, depth: usize) -> QosProfile {
 
 struct Pubs {
     points: CloudWriter,
+    /// A ros2-client publisher of `~/material_points` that never writes: ros2-client lists only
+    /// its own endpoints in the node's `ros_discovery_info` entry (its `add_writer` is private),
+    /// and the cloud goes through the raw RustDDS [`CloudWriter`] for its acknowledgements. This
+    /// entry is what `ros2 node info` and rqt_graph show as the node's cloud publisher (`ros2
+    /// topic info` counts two writers: this silent one and the raw one).
+    _points_graph_entry: Publisher<PointCloud2>,
     nodes: Option<Publisher<PointCloud2>>,
     diagnostics: Publisher<DiagnosticArray>,
     clock: Publisher<Clock>,
@@ -271,6 +277,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let pubs = Pubs {
         points: CloudWriter::new(&participant, &dds_pub, &t_points)
             .context("the ~/material_points writer")?,
+        _points_graph_entry: mk(&mut node, &t_points)?,
         nodes: if setup.params.boolean("publish.nodes") {
             Some(mk(&mut node, &t_nodes)?)
         } else {

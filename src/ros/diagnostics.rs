@@ -203,17 +203,33 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
 
             let playing = t.state == simulation_state::PLAYING;
             let period = 1.0 / input.rate_hz;
+            // Mean wall time of one solver step of the last tick.
+            let step_ms = t.step_wall / t.substeps.max(1) as f64 * 1e3;
             let (level, message) = if !playing {
                 (diagnostic_level::OK, format!("{state}: not ticking"))
-            } else if t.step_wall > period {
+            } else if t.advanced_seconds < t.requested_seconds || t.step_wall > period {
+                // Behind: the last tick's budget ran out before its simulated time was reached
+                // (the tick rate holds, the real-time factor drops), or a single step took longer
+                // than the period (the tick came late).
+                let cause = if t.step_wall > period {
+                    format!(
+                        "steps of {step_ms:.1} ms, {} took {:.1} ms > period {:.1} ms",
+                        t.substeps.max(1),
+                        t.step_wall * 1e3,
+                        period * 1e3
+                    )
+                } else {
+                    format!(
+                        "steps of {step_ms:.1} ms, {} per tick in a budget of {:.1} ms",
+                        t.substeps,
+                        t.budget_seconds * 1e3
+                    )
+                };
                 (
                     diagnostic_level::WARN,
                     format!(
-                        "solver behind: a tick takes {:.1} ms > period {:.1} ms; real-time factor {:.3} of {:.3}",
-                        t.step_wall * 1e3,
-                        period * 1e3,
-                        t.achieved_rtf,
-                        input.real_time_factor
+                        "solver behind: real-time factor {:.3} of {:.3}; {cause}",
+                        t.achieved_rtf, input.real_time_factor
                     ),
                 )
             } else if t.dropped_outputs > 0 {
@@ -237,7 +253,15 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     kv("tick rate achieved [Hz]", g(t.achieved_rate_hz)),
                     kv("real-time factor requested [1]", g(input.real_time_factor)),
                     kv("real-time factor achieved [1]", g(t.achieved_rtf)),
+                    kv("sim time requested per tick [s]", g(t.requested_seconds)),
+                    kv("sim time advanced last tick [s]", g(t.advanced_seconds)),
                     kv("step time [ms]", format!("{:.3}", t.step_wall * 1e3)),
+                    kv("mean substep time [ms]", format!("{step_ms:.3}")),
+                    kv(
+                        "solver budget per tick [ms]",
+                        format!("{:.3}", t.budget_seconds * 1e3),
+                    ),
+                    kv("short ticks", t.short_ticks),
                     kv("late ticks", t.late_ticks),
                     kv("dropped outputs", t.dropped_outputs),
                 ],
@@ -406,6 +430,55 @@ mod tests {
         assert!(a.status[1].message.contains("behind"));
         assert_eq!(a.status[4].level, diagnostic_level::ERROR);
         assert!(a.status.iter().all(|s| s.hardware_id == "/otm_sim"));
+    }
+
+    /// Issue 4: a tick cut short by its budget turns the timing status WARN, naming the achieved
+    /// and requested real-time factors and the step time; a tick that advanced all it asked for
+    /// is OK.
+    #[test]
+    fn budget_cut_tick_warns_solver_behind() {
+        let timing = |advanced: f64| {
+            let tick = TickOutput {
+                tick: 40,
+                state: simulation_state::PLAYING,
+                substeps: 5,
+                step_wall: 0.025,
+                requested_seconds: 1.0 / 30.0,
+                advanced_seconds: advanced,
+                budget_seconds: 0.025,
+                achieved_rtf: 0.31,
+                achieved_rate_hz: 30.0,
+                short_ticks: 39,
+                ..TickOutput::default()
+            };
+            let a = build(&DiagnosticsInput {
+                node_name: "otm_sim",
+                node_fqn: "/otm_sim",
+                tick: Some(&tick),
+                rate_hz: 30.0,
+                real_time_factor: 1.0,
+                publisher: &PublisherStats::default(),
+                services: ServerStats::default(),
+                recorder: &RecorderState::Disabled,
+                stamp: Time::default(),
+            });
+            a.status[1].clone()
+        };
+        let s = timing(0.01);
+        assert_eq!(s.name, "otm_sim: timing");
+        assert_eq!(s.level, diagnostic_level::WARN);
+        assert!(
+            s.message
+                .starts_with("solver behind: real-time factor 0.310 of 1.000; steps of 5.0 ms"),
+            "{}",
+            s.message
+        );
+        let value = |k: &str| s.values.iter().find(|v| v.key == k).unwrap().value.clone();
+        assert_eq!(value("short ticks"), "39");
+        assert_eq!(value("real-time factor achieved [1]"), "3.100000e-1");
+        assert_eq!(value("tick rate achieved [Hz]"), "3.000000e1");
+        let ok = timing(1.0 / 30.0);
+        assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
     }
 
     /// Issue 3: an under-resolved concave wall turns the solver status WARN and says so.

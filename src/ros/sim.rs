@@ -1,11 +1,20 @@
 //! The simulation thread: drives a [`Simulation`] at a fixed tick rate on its own thread (with
 //! its own rayon pool), takes [`Command`]s over a channel and sends [`TickOutput`]s back.
 //!
-//! Each tick advances simulated time by `real_time_factor / rate_hz` (the solver takes as many
-//! substeps as stability needs). Ticks are scheduled every `1 / rate_hz` of wall time; a tick that
-//! overruns is never skipped or shortened: the next one starts at once and the schedule restarts
-//! from there (no burst to catch up), so the achieved real-time factor drops and is reported.
-//! Parameter changes are applied between ticks, i.e. at the next step.
+//! Ticks are scheduled every `1 / rate_hz` of wall time. Each tick asks for `real_time_factor /
+//! rate_hz` of simulated time, taken in whole solver steps of the size stability allows (the last
+//! one cut to land exactly on the target). The solver work of a tick has a wall-clock budget of
+//! [`TICK_BUDGET_FRACTION`] of the period: once a further step would not fit in it, the tick stops
+//! stepping and advances less than it asked for (always at least one step, so time progresses).
+//! The tick rate holds; the achieved real-time factor drops and is reported
+//! ([`TickOutput::achieved_rtf`], [`TickOutput::short_ticks`]). The next tick asks for its own
+//! `real_time_factor / rate_hz` from where the simulation is: the shortfall is not caught up
+//! (a solver that is behind would never catch up). Only a single step longer than the period makes
+//! a tick late ([`TickOutput::late_ticks`]); the next tick then starts at once and the schedule
+//! restarts from there (no burst). Ticks of `StepSimulation` (while paused) have no budget: each
+//! advances exactly `real_time_factor / rate_hz`, a deterministic control.
+//! Commands (parameter changes, shutdown) are taken between ticks, i.e. at the next step; with the
+//! budget a tick ends within about one step of its budget, so shutdown stays responsive.
 //!
 //! The output channel is bounded: when the publisher side is behind, a tick's output is dropped
 //! (counted in [`TickOutput::dropped_outputs`]) rather than blocking the solver.
@@ -107,10 +116,52 @@ pub struct Summary {
     pub dimension: usize,
 }
 
+/// The fraction of the tick period \[1\] that a tick's solver steps may use. The rest is left for
+/// copying the snapshot and for the publisher thread, which serialises and writes the cloud on
+/// the same cores.
+pub const TICK_BUDGET_FRACTION: f64 = 0.75;
+
+/// Steps from simulation time `time` toward `time + duration` \[s\] with `step(target)` (one
+/// solver step not past `target`, returning the new time), until the target is reached or the
+/// next step would end after `deadline`, predicted from the wall time of the step before it. At
+/// least one step is taken (unless `duration` is 0). Returns the steps taken and the simulated
+/// seconds advanced.
+pub fn step_within<E>(
+    time: f64,
+    duration: f64,
+    deadline: Instant,
+    mut step: impl FnMut(f64) -> Result<f64, E>,
+) -> Result<(u32, f64), E> {
+    let target = time + duration;
+    let mut t = time;
+    let mut steps = 0u32;
+    let mut last = Duration::ZERO;
+    while t < target {
+        let now = Instant::now();
+        if steps > 0 && now + last > deadline {
+            break;
+        }
+        t = step(target)?;
+        steps += 1;
+        last = now.elapsed();
+    }
+    // Reaching the target reports `duration` itself (not `t - time`, which may differ from it by
+    // round-off): a tick that was not cut short advanced exactly what it asked for.
+    Ok((steps, if t >= target { duration } else { t - time }))
+}
+
 /// What the node drives: the solver (see `solver_sim.rs`) or a test double.
 pub trait Simulation: Send {
     /// Advances simulated time by exactly `duration` \[s\]; returns the substeps taken.
     fn advance(&mut self, duration: f64) -> Result<u32, String>;
+    /// Advances simulated time toward `duration` \[s\] in whole steps, taking no step that would
+    /// end after `deadline` (but at least one); returns the substeps taken and the simulated
+    /// seconds advanced (`<= duration`). The default has no steps to cut: it advances exactly
+    /// `duration` with [`Simulation::advance`].
+    fn advance_within(&mut self, duration: f64, deadline: Instant) -> Result<(u32, f64), String> {
+        let _ = deadline;
+        self.advance(duration).map(|n| (n, duration))
+    }
     /// The last step's numbers.
     fn summary(&self) -> Summary;
     /// A copy of the state.
@@ -150,6 +201,14 @@ pub struct TickOutput {
     pub substeps: u32,
     /// Wall time of this tick's solver work \[s\].
     pub step_wall: f64,
+    /// Simulated time this tick asked for, `real_time_factor / rate_hz` \[s\].
+    pub requested_seconds: f64,
+    /// Simulated time this tick advanced (less than requested when the budget ran out) \[s\].
+    pub advanced_seconds: f64,
+    /// Wall-clock budget of this tick's solver work (0: none, a `StepSimulation` tick) \[s\].
+    pub budget_seconds: f64,
+    /// Ticks since start that advanced less than requested because the budget ran out.
+    pub short_ticks: u64,
     /// Achieved ticks per wall second over the last second \[Hz\].
     pub achieved_rate_hz: f64,
     /// Achieved simulated seconds per wall second over the last second \[1\].
@@ -234,6 +293,32 @@ impl Drop for SimThread {
     }
 }
 
+/// One tick's numbers, for [`TickOutput`].
+struct Tick {
+    substeps: u32,
+    /// \[s\]
+    wall: f64,
+    /// \[s\]
+    requested: f64,
+    /// \[s\]
+    advanced: f64,
+    /// \[s\]
+    budget: f64,
+}
+
+impl Tick {
+    /// No stepping (paused, reset, replaced).
+    fn idle() -> Self {
+        Self {
+            substeps: 0,
+            wall: 0.0,
+            requested: 0.0,
+            advanced: 0.0,
+            budget: 0.0,
+        }
+    }
+}
+
 struct LoopState {
     sim: Box<dyn Simulation>,
     physics: PhysicsParams,
@@ -243,7 +328,9 @@ struct LoopState {
     shared_state: Arc<AtomicU8>,
     tick: u64,
     late_ticks: u64,
+    short_ticks: u64,
     dropped: u64,
+    /// (end of a tick, simulated seconds it advanced) over the last second.
     window: Vec<(Instant, f64)>,
 }
 
@@ -267,6 +354,7 @@ impl LoopState {
             shared_state,
             tick: 0,
             late_ticks: 0,
+            short_ticks: 0,
             dropped: 0,
             window: Vec::new(),
         }
@@ -304,14 +392,14 @@ impl LoopState {
                     Err(RecvTimeoutError::Timeout) => {
                         if self.state != simulation_state::PLAYING {
                             // Paused: keep reporting (diagnostics stay fresh), no stepping.
-                            self.emit(0, 0.0, None, false);
+                            self.emit(Tick::idle(), None, false);
                             next = Instant::now();
                         }
                     }
                     Err(RecvTimeoutError::Disconnected) => return,
                 }
             }
-            self.tick_once();
+            self.tick_once(true);
             next += self.period();
             let now = Instant::now();
             if next < now {
@@ -347,13 +435,13 @@ impl LoopState {
                     (_, STOPPED) => {
                         self.sim.reset();
                         self.set_state(STOPPED);
-                        self.emit(0, 0.0, None, true);
+                        self.emit(Tick::idle(), None, true);
                         SimResult::ok()
                     }
                     (_, QUITTING) => {
                         self.set_state(QUITTING);
                         let _ = reply.send(SimResult::ok());
-                        self.emit(0, 0.0, None, false);
+                        self.emit(Tick::idle(), None, false);
                         return true;
                     }
                     (_, t) => SimResult::err(
@@ -365,7 +453,7 @@ impl LoopState {
             }
             Command::Reset(reply) => {
                 self.sim.reset();
-                self.emit(0, 0.0, None, true);
+                self.emit(Tick::idle(), None, true);
                 let _ = reply.send(SimResult::ok());
             }
             Command::Step(n, reply) => {
@@ -377,7 +465,7 @@ impl LoopState {
                 } else {
                     let mut result = SimResult::ok();
                     for _ in 0..n {
-                        if let Some(e) = self.tick_once() {
+                        if let Some(e) = self.tick_once(false) {
                             result = SimResult::err(result_code::OPERATION_FAILED, e);
                             break;
                         }
@@ -390,7 +478,7 @@ impl LoopState {
                     Ok(()) => {
                         self.sim = sim;
                         self.physics = physics;
-                        self.emit(0, 0.0, None, true);
+                        self.emit(Tick::idle(), None, true);
                         SimResult::ok()
                     }
                     Err(e) => SimResult::err(result_code::OPERATION_FAILED, e),
@@ -402,33 +490,55 @@ impl LoopState {
         true
     }
 
-    /// One tick; returns the solver error, if any.
-    fn tick_once(&mut self) -> Option<String> {
-        let duration = self.looping.real_time_factor / self.looping.rate_hz;
+    /// One tick; `budgeted` gives it the wall-clock budget (playing), otherwise it advances
+    /// exactly (`StepSimulation`). Returns the solver error, if any.
+    fn tick_once(&mut self, budgeted: bool) -> Option<String> {
+        let requested = self.looping.real_time_factor / self.looping.rate_hz;
         let start = Instant::now();
-        let result = self.sim.advance(duration);
+        let budget = if budgeted {
+            self.period().mul_f64(TICK_BUDGET_FRACTION)
+        } else {
+            Duration::ZERO
+        };
+        let result = if budgeted {
+            self.sim.advance_within(requested, start + budget)
+        } else {
+            self.sim.advance(requested).map(|n| (n, requested))
+        };
         let wall = start.elapsed().as_secs_f64();
         self.tick += 1;
         let now = Instant::now();
-        self.window.push((now, duration));
+        let advanced = result.as_ref().map_or(0.0, |(_, a)| *a);
+        self.window.push((now, advanced));
         self.window
             .retain(|(t, _)| now.duration_since(*t) <= Duration::from_secs(1));
         let snapshot = self.tick.is_multiple_of(self.looping.publish_every.max(1));
+        let mut tick = Tick {
+            substeps: 0,
+            wall,
+            requested,
+            advanced,
+            budget: budget.as_secs_f64(),
+        };
         match result {
-            Ok(substeps) => {
-                self.emit(substeps, wall, None, snapshot);
+            Ok((substeps, _)) => {
+                if advanced < requested {
+                    self.short_ticks += 1;
+                }
+                tick.substeps = substeps;
+                self.emit(tick, None, snapshot);
                 None
             }
             Err(e) => {
                 // A failed tick pauses the simulation: nothing half-done is published.
                 self.set_state(simulation_state::PAUSED);
-                self.emit(0, wall, Some(e.clone()), false);
+                self.emit(tick, Some(e.clone()), false);
                 Some(e)
             }
         }
     }
 
-    fn emit(&mut self, substeps: u32, wall: f64, error: Option<String>, with_snapshot: bool) {
+    fn emit(&mut self, tick: Tick, error: Option<String>, with_snapshot: bool) {
         let (rate, rtf) = match (self.window.first(), self.window.last()) {
             (Some(first), Some(last)) if self.window.len() > 1 => {
                 let span = last.0.duration_since(first.0).as_secs_f64();
@@ -444,8 +554,12 @@ impl LoopState {
         let out = TickOutput {
             tick: self.tick,
             summary: self.sim.summary(),
-            substeps,
-            step_wall: wall,
+            substeps: tick.substeps,
+            step_wall: tick.wall,
+            requested_seconds: tick.requested,
+            advanced_seconds: tick.advanced,
+            budget_seconds: tick.budget,
+            short_ticks: self.short_ticks,
             achieved_rate_hz: if self.state == simulation_state::PLAYING {
                 rate
             } else {
@@ -612,6 +726,237 @@ pub(crate) mod tests {
             rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
             result_code::ALREADY_IN_TARGET_STATE
         );
+        t.shutdown();
+    }
+
+    /// A test double whose steps cost wall time: each step sleeps `cost` (a model of the solver's
+    /// CPU work, not synchronisation) and advances `dt` \[s\], through [`step_within`] as the
+    /// solver does.
+    struct Costly {
+        t: f64,
+        dt: f64,
+        cost: Duration,
+        steps: u64,
+    }
+
+    impl Costly {
+        fn step(&mut self, target: f64) -> f64 {
+            std::thread::sleep(self.cost);
+            self.steps += 1;
+            self.t = (self.t + self.dt).min(target);
+            self.t
+        }
+    }
+
+    impl Simulation for Costly {
+        fn advance(&mut self, duration: f64) -> Result<u32, String> {
+            let target = self.t + duration;
+            let mut n = 0;
+            while self.t < target {
+                self.step(target);
+                n += 1;
+            }
+            Ok(n)
+        }
+        fn advance_within(
+            &mut self,
+            duration: f64,
+            deadline: Instant,
+        ) -> Result<(u32, f64), String> {
+            let t = self.t;
+            step_within(t, duration, deadline, |target| {
+                Ok::<_, String>(self.step(target))
+            })
+        }
+        fn summary(&self) -> Summary {
+            Summary {
+                time: self.t,
+                step: self.steps,
+                dimension: 2,
+                ..Summary::default()
+            }
+        }
+        fn snapshot(&self) -> Snapshot {
+            Snapshot {
+                time: self.t,
+                ..Snapshot::default()
+            }
+        }
+        fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+            Ok(())
+        }
+        fn reset(&mut self) {
+            self.t = 0.0;
+            self.steps = 0;
+        }
+    }
+
+    /// Collects tick outputs for `span` of wall time, with their arrival instants.
+    fn collect(t: &SimThread, span: Duration) -> Vec<(Instant, TickOutput)> {
+        let end = Instant::now() + span;
+        let mut v = Vec::new();
+        while Instant::now() < end {
+            if let Ok(o) = t.outputs.recv_timeout(Duration::from_millis(100)) {
+                v.push((Instant::now(), o));
+            }
+        }
+        v
+    }
+
+    /// Issue 4: a solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
+    /// 33 ms period) keeps the tick rate; each tick advances less simulated time than it asks
+    /// for, and the achieved real-time factor reported matches simulated time over wall time.
+    #[test]
+    fn tick_rate_holds_when_the_solver_is_behind() {
+        let rate = 30.0;
+        let requested = 1.0 / rate;
+        let sim = Costly {
+            t: 0.0,
+            dt: requested / 20.0,
+            cost: Duration::from_millis(5),
+            steps: 0,
+        };
+        let looping = LoopParams {
+            rate_hz: rate,
+            real_time_factor: 1.0,
+            publish_every: 1,
+        };
+        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        // Skip the first ticks (the 1 s window of the reported rates fills up).
+        collect(&t, Duration::from_millis(1100));
+        let ticks = collect(&t, Duration::from_millis(1500));
+        let start = Instant::now();
+        t.shutdown();
+        let shutdown = start.elapsed();
+
+        assert!(ticks.len() > 20, "{} ticks in 1.5 s", ticks.len());
+        let (t0, first) = &ticks[0];
+        let (t1, last) = &ticks[ticks.len() - 1];
+        let wall = t1.duration_since(*t0).as_secs_f64();
+        // Tolerance 15 %: the ticks are measured where they arrive, on a 2-core machine shared
+        // with builds; scheduling jitter moves single ticks by milliseconds. The old behaviour
+        // (every step of every tick) ran at 10 Hz, far outside.
+        let measured_rate = (last.tick - first.tick) as f64 / wall;
+        assert!(
+            (measured_rate - rate).abs() < 0.15 * rate,
+            "tick rate {measured_rate:.2} Hz, asked {rate} Hz"
+        );
+        assert!(
+            (last.achieved_rate_hz - rate).abs() < 0.15 * rate,
+            "reported tick rate {:.2} Hz",
+            last.achieved_rate_hz
+        );
+        for (_, o) in &ticks {
+            assert_eq!(o.requested_seconds, requested);
+            assert!(
+                o.advanced_seconds < requested && o.advanced_seconds > 0.0,
+                "tick {} advanced {} s of {requested} s",
+                o.tick,
+                o.advanced_seconds
+            );
+            assert!(
+                o.substeps >= 1 && o.substeps < 20,
+                "{} substeps",
+                o.substeps
+            );
+            assert!(o.budget_seconds > 0.0 && o.budget_seconds < 1.0 / rate);
+        }
+        // Achieved rtf: simulated seconds over wall seconds, as measured here and as reported
+        // (same 15 % for the same jitter); the solver does ~5 of 20 steps, so well below 1.
+        let measured_rtf = (last.summary.time - first.summary.time) / wall;
+        eprintln!(
+            "{} ticks: {measured_rate:.2} Hz (reported {:.2}), rtf {measured_rtf:.3} (reported {:.3}), {} substeps/tick",
+            last.tick - first.tick,
+            last.achieved_rate_hz,
+            last.achieved_rtf,
+            last.substeps
+        );
+        assert!(measured_rtf < 0.5, "achieved rtf {measured_rtf}");
+        assert!(
+            (last.achieved_rtf - measured_rtf).abs() < 0.15 * measured_rtf,
+            "reported rtf {} vs measured {measured_rtf}",
+            last.achieved_rtf
+        );
+        assert!(last.short_ticks >= last.tick - first.tick);
+        // Only a step longer than the period makes a tick late: none here, bar scheduling
+        // jitter on the loaded machine (allowed: 10 % of the ticks; the old behaviour made all
+        // of them late).
+        let late = last.late_ticks - first.late_ticks;
+        let n = last.tick - first.tick;
+        assert!(late * 10 <= n, "{late} late ticks of {n}");
+        // Shutdown is taken after the current tick: within its budget and a step or two
+        // (bound generous for scheduling on a loaded machine).
+        assert!(
+            shutdown < Duration::from_millis(300),
+            "shutdown took {shutdown:?}"
+        );
+    }
+
+    /// A solver that keeps up advances exactly `real_time_factor / rate_hz` per tick: the
+    /// simulated time is the bitwise sum of the tick durations; `StepSimulation` ticks have no
+    /// budget and are exact even when their steps are slow.
+    #[test]
+    fn ticks_that_keep_up_are_exact_and_step_simulation_has_no_budget() {
+        let rate = 100.0;
+        let requested = 0.5 / rate;
+        let sim = Costly {
+            t: 0.0,
+            dt: requested / 4.0,
+            cost: Duration::ZERO,
+            steps: 0,
+        };
+        let looping = LoopParams {
+            rate_hz: rate,
+            real_time_factor: 0.5,
+            publish_every: 1,
+        };
+        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let o = recv_until(&t, |o| o.tick >= 20);
+        let sum = (0..o.tick).fold(0.0, |t: f64, _| t + requested);
+        assert_eq!(o.summary.time, sum);
+        assert_eq!(o.advanced_seconds, requested);
+        assert_eq!(o.short_ticks, 0);
+        t.shutdown();
+
+        // Steps of 5 ms, 20 per tick: StepSimulation still advances whole ticks.
+        let sim = Costly {
+            t: 0.0,
+            dt: 1.0 / 30.0 / 20.0,
+            cost: Duration::from_millis(5),
+            steps: 0,
+        };
+        let looping = LoopParams {
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publish_every: 1,
+        };
+        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let (tx, rx) = mpsc::channel();
+        t.commands
+            .send(Command::SetState(simulation_state::PAUSED, tx.clone()))
+            .unwrap();
+        assert_eq!(
+            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
+            result_code::OK
+        );
+        let paused = recv_until(&t, |o| o.state == simulation_state::PAUSED);
+        t.commands.send(Command::Step(2, tx)).unwrap();
+        assert_eq!(
+            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
+            result_code::OK
+        );
+        let stepped = recv_until(&t, |o| o.tick >= paused.tick + 2);
+        assert_eq!(stepped.advanced_seconds, 1.0 / 30.0);
+        assert_eq!(stepped.budget_seconds, 0.0);
+        // 20 steps of dt = period / 20, or 21 when round-off leaves a sliver for a last step.
+        assert!(
+            (20..=21).contains(&stepped.substeps),
+            "{}",
+            stepped.substeps
+        );
+        let expected = paused.summary.time + 1.0 / 30.0 + 1.0 / 30.0;
+        // Round-off of two additions: each tick lands exactly on its target.
+        assert!((stepped.summary.time - expected).abs() < 1e-15);
         t.shutdown();
     }
 }

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use super::node::SceneDefaults;
-use super::sim::{AdvectionParams, PhysicsParams, Simulation, Snapshot, Summary};
+use super::sim::{AdvectionParams, PhysicsParams, Simulation, Snapshot, Summary, step_within};
 use crate::config::scene::{AdvectionSpec, Scene, SceneError};
 use crate::solver::advection::Advection;
 use crate::solver::any::AnySolver;
@@ -134,6 +134,23 @@ impl Simulation for SolverSim {
             .advance(duration)
             .map(|t| t.substeps)
             .map_err(|e| e.to_string())
+    }
+
+    fn advance_within(
+        &mut self,
+        duration: f64,
+        deadline: std::time::Instant,
+    ) -> Result<(u32, f64), String> {
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(format!(
+                "tick duration {duration} s must be finite and >= 0"
+            ));
+        }
+        let solver = &mut self.solver;
+        step_within(solver.time(), duration, deadline, |target| {
+            solver.step_until(target).map(|r| r.time)
+        })
+        .map_err(|e| e.to_string())
     }
 
     fn summary(&self) -> Summary {

@@ -1576,3 +1576,144 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
         }
     }
 }
+
+/// Issue 4: a scene the solver cannot run at the requested real-time factor (the fine expanding
+/// sphere, 4,997 MPs, kappa = 1, at `real_time_factor` 50: thousands of steps per tick) keeps
+/// the tick rate: ~/status arrives at about `rate_hz`, each tick advances less simulated time
+/// than requested, the achieved real-time factor is far below the requested one and the timing
+/// status is WARN "solver behind"; shutdown comes within about a tick.
+#[test]
+fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
+    use otm_sim::msgs::SolverStatus;
+    use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions};
+    require_isolated_netns();
+    let domain = 68;
+    let rate = 20.0;
+    let rtf = 50.0;
+    let node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("expanding_sphere_fine.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "real_time_factor:=50.0",
+            "-p",
+            "diagnostic_updater.period:=0.2",
+            "-p",
+            "recording.enabled:=false",
+        ]),
+        domain,
+        false,
+    );
+
+    // ~/status as an rclpy subscriber would take it (reliable, keep last 10), received here so
+    // that the arrival instants are measured without a process in between.
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let mut sub_node = ctx
+        .new_node(
+            NodeName::new("/", "status_rate").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
+    let qos = ros2_client::QosProfile::publisher_default()
+        .reliability(ros2_client::qos::Reliability::Reliable {
+            when_full: ros2_client::qos::WhenFull::Wait(Duration::from_millis(100)),
+        })
+        .history(ros2_client::qos::History::KeepLast { depth: 10 });
+    let topic = sub_node
+        .create_topic(
+            &Name::new("/otm_sim", "status").unwrap(),
+            MessageTypeName::new("otm_msgs", "SolverStatus"),
+            &qos,
+        )
+        .unwrap();
+    let sub = sub_node
+        .create_subscription::<SolverStatus>(&topic, None)
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut got: Vec<(Instant, SolverStatus)> = Vec::new();
+    let mut first: Option<Instant> = None;
+    // 1 s to let the node's 1 s rate window fill, then 3 s measured.
+    while Instant::now() < deadline && first.is_none_or(|f| f.elapsed() < Duration::from_secs(4)) {
+        match sub.take() {
+            Ok(Some((m, _))) => {
+                let now = Instant::now();
+                first.get_or_insert(now);
+                if now.duration_since(first.unwrap()) >= Duration::from_secs(1) {
+                    got.push((now, m));
+                }
+            }
+            _ => std::thread::sleep(Duration::from_millis(1)),
+        }
+    }
+    assert!(got.len() > 20, "{} status messages in 3 s", got.len());
+    let (t0, s0) = &got[0];
+    let (t1, s1) = &got[got.len() - 1];
+    let wall = t1.duration_since(*t0).as_secs_f64();
+    let arrival_rate = (got.len() - 1) as f64 / wall;
+    let sim_rtf = (s1.sim_time - s0.sim_time) / wall;
+    eprintln!(
+        "~/status at {arrival_rate:.2} Hz (asked {rate}); rtf {sim_rtf:.4} measured, {:.4} reported \
+         (asked {rtf}); {} substeps in {:.1} ms last tick",
+        s1.real_time_factor,
+        s1.substeps,
+        s1.step_wall_time * 1e3
+    );
+    // 20 % of 20 Hz: arrivals are measured behind DDS delivery on 2 cores shared with the solver's
+    // pool; the old behaviour (every substep of 2.5 s of simulated time per tick) ran well under
+    // 1 Hz.
+    assert!(
+        (arrival_rate - rate).abs() < 0.2 * rate,
+        "~/status at {arrival_rate:.2} Hz, asked {rate} Hz"
+    );
+    assert!(
+        sim_rtf > 0.0 && sim_rtf < 0.5 * rtf,
+        "achieved real-time factor {sim_rtf}"
+    );
+    assert!(
+        s1.real_time_factor > 0.0 && s1.real_time_factor < 0.5 * rtf,
+        "reported rtf {}",
+        s1.real_time_factor
+    );
+    // Each tick advanced less than rtf / rate_hz = 2.5 s: over the run, far less in total.
+    let ticks = got.len() as f64;
+    assert!(s1.sim_time - s0.sim_time < ticks * rtf / rate);
+
+    let d = peer(
+        domain,
+        &[
+            "diagnostics",
+            "--require",
+            "otm_sim: timing",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+    let timing = &d["otm_sim: timing"];
+    let v = &timing["values"];
+    let num = |k: &str| -> f64 { v[k].as_str().unwrap().parse().unwrap() };
+    assert_eq!(timing["level"], 1, "{timing}");
+    let msg = timing["message"].as_str().unwrap();
+    assert!(msg.starts_with("solver behind: real-time factor "), "{msg}");
+    assert!(msg.contains(" of 50.000; steps of "), "{msg}");
+    assert!(num("real-time factor achieved [1]") < 0.5 * rtf, "{timing}");
+    assert_eq!(num("real-time factor requested [1]"), rtf);
+    assert!(
+        (num("tick rate achieved [Hz]") - rate).abs() < 0.2 * rate,
+        "{timing}"
+    );
+    assert!(
+        num("sim time advanced last tick [s]") < num("sim time requested per tick [s]"),
+        "{timing}"
+    );
+
+    // SIGINT path: the shutdown flag; the tick in progress ends within its budget and a step.
+    let start = Instant::now();
+    drop(node);
+    let took = start.elapsed();
+    // 2 s: the node's own teardown (DDS participant, threads) dominates; the old behaviour
+    // finished a tick of 2.5 s simulated time first (seconds to minutes).
+    assert!(took < Duration::from_secs(2), "shutdown took {took:?}");
+}

@@ -1577,8 +1577,10 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
     }
 }
 
-/// Issue 4: a scene the solver cannot run at the requested real-time factor (the fine expanding
-/// sphere, 4,997 MPs, kappa = 1, at `real_time_factor` 50: thousands of steps per tick) keeps
+/// Issue 4: a scene the solver cannot run at the requested real-time factor (the medium expanding
+/// sphere, 1,259 MPs, kappa = 1, at `real_time_factor` 1000: 50 s of simulated time asked per tick, thousands of steps; its steps
+/// of a few ms fit several to a tick, where the fine sphere's 20-50 ms steps on the loaded
+/// machine come near the 50 ms period and make single ticks late) keeps
 /// the tick rate: ~/status arrives at about `rate_hz`, each tick advances less simulated time
 /// than requested, the achieved real-time factor is far below the requested one and the timing
 /// status is WARN "solver behind"; shutdown comes within about a tick.
@@ -1589,15 +1591,15 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     require_isolated_netns();
     let domain = 68;
     let rate = 20.0;
-    let rtf = 50.0;
+    let rtf = 1000.0;
     let node = RunningNode::prepared(
         &ros_args(&[
             "-p",
-            &scene_arg("expanding_sphere_fine.yaml"),
+            &scene_arg("expanding_sphere_medium.yaml"),
             "-p",
             "rate_hz:=20.0",
             "-p",
-            "real_time_factor:=50.0",
+            "real_time_factor:=1000.0",
             "-p",
             "diagnostic_updater.period:=0.2",
             "-p",
@@ -1653,30 +1655,46 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     let wall = t1.duration_since(*t0).as_secs_f64();
     let arrival_rate = (got.len() - 1) as f64 / wall;
     let sim_rtf = (s1.sim_time - s0.sim_time) / wall;
+    // The node reports the rtf over its last second: measure the same span here.
+    let (tw, sw) = got
+        .iter()
+        .find(|(t, _)| t1.duration_since(*t) <= Duration::from_secs(1))
+        .unwrap();
+    let window_rtf = (s1.sim_time - sw.sim_time) / t1.duration_since(*tw).as_secs_f64();
     eprintln!(
-        "~/status at {arrival_rate:.2} Hz (asked {rate}); rtf {sim_rtf:.4} measured, {:.4} reported \
-         (asked {rtf}); {} substeps in {:.1} ms last tick",
+        "~/status at {arrival_rate:.2} Hz (asked {rate}); rtf {sim_rtf:.4} measured over 3 s, \
+         {window_rtf:.4} over the last 1 s, {:.4} reported (asked {rtf}); {} substeps in {:.1} ms \
+         last tick",
         s1.real_time_factor,
         s1.substeps,
         s1.step_wall_time * 1e3
     );
     // 20 % of 20 Hz: arrivals are measured behind DDS delivery on 2 cores shared with the solver's
-    // pool; the old behaviour (every substep of 2.5 s of simulated time per tick) ran well under
-    // 1 Hz.
+    // pool and other builds; the old behaviour (every substep of 50 s of simulated time per tick)
+    // ran far under 1 Hz. The achieved rtf measured here is ~20 (steps of ~12 ms): < 0.1 of the
+    // requested 1000 leaves a wide margin.
     assert!(
         (arrival_rate - rate).abs() < 0.2 * rate,
         "~/status at {arrival_rate:.2} Hz, asked {rate} Hz"
     );
     assert!(
-        sim_rtf > 0.0 && sim_rtf < 0.5 * rtf,
+        sim_rtf > 0.0 && sim_rtf < 0.1 * rtf,
         "achieved real-time factor {sim_rtf}"
     );
     assert!(
-        s1.real_time_factor > 0.0 && s1.real_time_factor < 0.5 * rtf,
+        s1.real_time_factor > 0.0 && s1.real_time_factor < 0.1 * rtf,
         "reported rtf {}",
         s1.real_time_factor
     );
-    // Each tick advanced less than rtf / rate_hz = 2.5 s: over the run, far less in total.
+    // The reported factor is simulated over wall time across the node's last second: the same
+    // span measured at the receiver agrees to 15 % (arrival jitter moves the span's ends by
+    // milliseconds; measured: 15.17 reported vs 15.17 received).
+    assert!(
+        (s1.real_time_factor - window_rtf).abs() < 0.15 * window_rtf,
+        "reported rtf {} vs {window_rtf} received over the last second",
+        s1.real_time_factor
+    );
+    // Each tick advanced less than rtf / rate_hz = 50 s: over the run, far less in total.
     let ticks = got.len() as f64;
     assert!(s1.sim_time - s0.sim_time < ticks * rtf / rate);
 
@@ -1697,8 +1715,8 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     assert_eq!(timing["level"], 1, "{timing}");
     let msg = timing["message"].as_str().unwrap();
     assert!(msg.starts_with("solver behind: real-time factor "), "{msg}");
-    assert!(msg.contains(" of 50.000; steps of "), "{msg}");
-    assert!(num("real-time factor achieved [1]") < 0.5 * rtf, "{timing}");
+    assert!(msg.contains(" of 1000.000; steps of "), "{msg}");
+    assert!(num("real-time factor achieved [1]") < 0.1 * rtf, "{timing}");
     assert_eq!(num("real-time factor requested [1]"), rtf);
     assert!(
         (num("tick rate achieved [Hz]") - rate).abs() < 0.2 * rate,
@@ -1713,7 +1731,8 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     let start = Instant::now();
     drop(node);
     let took = start.elapsed();
+    eprintln!("shutdown took {took:?}");
     // 2 s: the node's own teardown (DDS participant, threads) dominates; the old behaviour
-    // finished a tick of 2.5 s simulated time first (seconds to minutes).
+    // finished a tick of 50 s of simulated time first (minutes).
     assert!(took < Duration::from_secs(2), "shutdown took {took:?}");
 }

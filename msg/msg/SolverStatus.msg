@@ -27,6 +27,6 @@ uint64 rebuilds                 # neighbour-list rebuilds [1]
 uint64 rejected_steps           # steps rejected (det F <= 0) and redone smaller [1]
 bool under_resolved             # the resolution conditions (paper eqs. 47-48) are violated
 float64 step_wall_time          # wall-clock time of the last tick [s]
-float64 real_time_factor        # simulated time / wall-clock time over the last tick [1]
+float64 real_time_factor        # achieved simulated time / wall-clock time over the last second [1]
 bool paused                     # the simulation is paused
 string accuracy                 # name of the accuracy preset in use

@@ -142,14 +142,21 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     format!("mass drift {:.3e} exceeds 1e-9", s.mass_drift),
                 );
             }
-            let limit = [
-                ("diffusive", s.dt_limit_diffusive),
-                ("advective", s.dt_limit_advective),
-                ("displacement", s.dt_limit_displacement),
-            ]
-            .into_iter()
-            .filter(|(_, v)| v.is_finite() && *v > 0.0)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
+            // The solver says which bound set dt; a simulation that does not (None) gets the
+            // smallest finite limit.
+            let limit = if s.dt_limited_by == crate::solver::DtLimit::None {
+                [
+                    ("diffusive", s.dt_limit_diffusive),
+                    ("advective", s.dt_limit_advective),
+                    ("displacement", s.dt_limit_displacement),
+                    ("wall", s.dt_limit_wall),
+                ]
+                .into_iter()
+                .filter(|(_, v)| v.is_finite() && *v > 0.0)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+            } else {
+                Some((s.dt_limited_by.as_str(), s.dt))
+            };
             let state = match t.state {
                 simulation_state::PLAYING => "playing",
                 simulation_state::PAUSED => "paused",
@@ -176,6 +183,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     kv("dt limit diffusive [s]", g(s.dt_limit_diffusive)),
                     kv("dt limit advective [s]", g(s.dt_limit_advective)),
                     kv("dt limit displacement [s]", g(s.dt_limit_displacement)),
+                    kv("dt limit wall [s]", g(s.dt_limit_wall)),
                     kv(
                         "dt limited by",
                         limit.map_or("none".to_string(), |(n, _)| n.to_string()),
@@ -430,6 +438,54 @@ mod tests {
         assert!(a.status[1].message.contains("behind"));
         assert_eq!(a.status[4].level, diagnostic_level::ERROR);
         assert!(a.status.iter().all(|s| s.hardware_id == "/otm_sim"));
+    }
+
+    /// The solver's own `dt_limited_by` wins over the smallest limit (which does not know a step
+    /// cut to the end of a tick): a step set by the concave wall's eq. 48 says "wall", at OK level.
+    #[test]
+    fn the_solvers_dt_limit_reason_is_reported() {
+        let tick = TickOutput {
+            tick: 3,
+            summary: Summary {
+                dt: 2e-3,
+                dt_limit_diffusive: 1e-2,
+                dt_limit_advective: f64::INFINITY,
+                dt_limit_displacement: 5e-3,
+                dt_limit_wall: 2e-3,
+                dt_limited_by: crate::solver::DtLimit::Wall,
+                dimension: 3,
+                ..Summary::default()
+            },
+            state: simulation_state::PLAYING,
+            ..TickOutput::default()
+        };
+        let a = build(&DiagnosticsInput {
+            node_name: "otm_sim",
+            node_fqn: "/otm_sim",
+            tick: Some(&tick),
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publisher: &PublisherStats::default(),
+            services: ServerStats::default(),
+            recorder: &RecorderState::Disabled,
+            stamp: Time::default(),
+        });
+        let solver = &a.status[0];
+        assert_eq!(solver.level, diagnostic_level::OK, "{}", solver.message);
+        assert!(
+            solver.message.contains("dt set by the wall limit"),
+            "{}",
+            solver.message
+        );
+        let value = |key: &str| {
+            solver
+                .values
+                .iter()
+                .find(|k| k.key == key)
+                .map(|k| k.value.clone())
+        };
+        assert_eq!(value("dt limited by").as_deref(), Some("wall"));
+        assert!(value("dt limit wall [s]").is_some());
     }
 
     /// Issue 4: a tick cut short by its budget turns the timing status WARN, naming the achieved

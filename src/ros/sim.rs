@@ -88,6 +88,10 @@ pub struct Summary {
     pub dt_limit_advective: f64,
     /// \[s\]
     pub dt_limit_displacement: f64,
+    /// Concave-wall limit of eq. 48 \[s\] (infinite without a concave wall).
+    pub dt_limit_wall: f64,
+    /// The bound that set the last step's dt (`None` when the simulation does not say).
+    pub dt_limited_by: crate::solver::DtLimit,
     /// \[m^2/s\]
     pub kappa: f64,
     pub node_count: usize,

@@ -162,6 +162,8 @@ impl Simulation for SolverSim {
             dt_limit_diffusive: r.dt_limit_diffusive,
             dt_limit_advective: r.dt_limit_advective,
             dt_limit_displacement: r.dt_limit_displacement,
+            dt_limit_wall: r.dt_limit_wall,
+            dt_limited_by: r.dt_limited_by,
             kappa: r.kappa,
             node_count: r.node_count,
             point_count: r.point_count,

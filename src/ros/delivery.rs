@@ -150,6 +150,11 @@ pub struct DeliveryReport {
     pub recent: Vec<Outcome>,
     /// Acknowledgement latency of the last acknowledged cloud \[s\].
     pub last_ack_latency: Option<f64>,
+    /// Points in the last cloud acknowledged by every reliable reader (for the advice in the
+    /// WARN: a `publish.max_points` that got through).
+    pub last_acked_points: Option<usize>,
+    /// Points in the last cloud written.
+    pub last_written_points: usize,
     /// The acknowledgement bound of the last written cloud \[s\].
     pub ack_bound: f64,
     /// Wall time of the last `write` call (serialization and admission; the sending is done by
@@ -167,6 +172,7 @@ impl DeliveryReport {
 struct InFlight {
     sent: Instant,
     bound: Duration,
+    points: usize,
 }
 
 /// The `~/material_points` writer (see the module docs).
@@ -231,6 +237,7 @@ impl CloudWriter {
                     let latency = now.saturating_duration_since(f.sent);
                     self.report.acked += 1;
                     self.report.last_ack_latency = Some(latency.as_secs_f64());
+                    self.report.last_acked_points = Some(f.points);
                     self.resolve(Outcome::Acked(latency));
                 }
             } else {
@@ -252,6 +259,8 @@ impl CloudWriter {
 
     fn write(&mut self, cloud: PointCloud2, now: Instant) {
         let bound = ack_bound(cloud.data.len());
+        let points = cloud.width as usize * cloud.height as usize;
+        self.report.last_written_points = points;
         self.report.ack_bound = bound.as_secs_f64();
         let start = Instant::now();
         let result = self
@@ -264,7 +273,11 @@ impl CloudWriter {
                 if self.report.reliable_readers == 0 {
                     self.resolve(Outcome::Unconfirmed);
                 } else {
-                    self.in_flight.push_back(InFlight { sent: now, bound });
+                    self.in_flight.push_back(InFlight {
+                        sent: now,
+                        bound,
+                        points,
+                    });
                 }
             }
             Err(_) => {
@@ -359,6 +372,14 @@ pub fn publisher_status(r: &DeliveryReport) -> (u8, String) {
         ));
     }
     if !reasons.is_empty() {
+        if not_acked > 0 || failed > 0 {
+            reasons.push(format!(
+                "fix: raise the subscriber's socket receive buffer (Cyclone DDS: CYCLONEDDS_URI \
+                 SocketReceiveBufferSize min=\"16MB\", after sysctl net.core.rmem_max=67108864) \
+                 or set publish.max_points (e.g. ros2 param set <node> publish.max_points {})",
+                suggested_max_points(r)
+            ));
+        }
         return (WARN, reasons.join("; "));
     }
     let message = match (r.reliable_readers, r.best_effort_readers) {
@@ -381,6 +402,22 @@ pub fn publisher_status(r: &DeliveryReport) -> (u8, String) {
         ),
     };
     (OK, message)
+}
+
+/// The largest cloud measured to reach a stock Cyclone DDS subscriber (default socket receive
+/// buffer) whole at 30 Hz on loopback: 1e4 points (0.24 MB; docs/ros_performance.md table 1,
+/// where 1e5 points got 21 % through) \[points\].
+pub const STOCK_SUBSCRIBER_POINTS: usize = 10_000;
+
+/// The `publish.max_points` the WARN suggests: the size of the last cloud every reliable reader
+/// acknowledged, if smaller than the clouds now written; otherwise the measured
+/// [`STOCK_SUBSCRIBER_POINTS`], and at most half the current cloud \[points\].
+pub fn suggested_max_points(r: &DeliveryReport) -> usize {
+    match r.last_acked_points {
+        Some(a) if a > 0 && a < r.last_written_points => a,
+        _ if r.last_written_points > 1 => STOCK_SUBSCRIBER_POINTS.min(r.last_written_points / 2),
+        _ => STOCK_SUBSCRIBER_POINTS,
+    }
 }
 
 /// Keeps the last `n` values (for per-tick timings in the report).
@@ -438,6 +475,14 @@ mod tests {
             msg.contains("material_points: 3 of the last 10 clouds not acknowledged by 1 reliable subscriber within 1.5 s"),
             "{msg}"
         );
+        // The WARN names both remedies.
+        for fix in [
+            "SocketReceiveBufferSize",
+            "net.core.rmem_max",
+            "publish.max_points 10000",
+        ] {
+            assert!(msg.contains(fix), "{fix}: {msg}");
+        }
         let (level, msg) = publisher_status(&report(vec![Outcome::Unconfirmed; 4], 0, 2));
         assert_eq!(level, crate::msgs::diagnostic_level::OK);
         assert!(
@@ -449,6 +494,26 @@ mod tests {
         assert!(msg.contains("1 of the last 1 clouds skipped"), "{msg}");
         let (level, _) = publisher_status(&report(vec![Outcome::Acked(Duration::ZERO); 3], 1, 0));
         assert_eq!(level, crate::msgs::diagnostic_level::OK);
+    }
+
+    #[test]
+    fn the_suggested_max_points_is_the_last_size_that_got_through() {
+        let mut r = report(vec![Outcome::NotAcked], 1, 0);
+        // Nothing acknowledged yet, 3e5-point clouds: the measured stock-subscriber size.
+        r.last_written_points = 300_000;
+        assert_eq!(suggested_max_points(&r), STOCK_SUBSCRIBER_POINTS);
+        // Small clouds that still fail: at most half of them.
+        r.last_written_points = 8_000;
+        assert_eq!(suggested_max_points(&r), 4_000);
+        // 5e4-point clouds were acknowledged before the clouds grew: that size.
+        r.last_written_points = 300_000;
+        r.last_acked_points = Some(50_000);
+        assert_eq!(suggested_max_points(&r), 50_000);
+        let (_, msg) = publisher_status(&r);
+        assert!(msg.contains("publish.max_points 50000"), "{msg}");
+        // Not a failure of delivery (skipped only): no advice.
+        let (_, msg) = publisher_status(&report(vec![Outcome::Skipped], 1, 0));
+        assert!(!msg.contains("fix:"), "{msg}");
     }
 
     #[test]

@@ -40,6 +40,12 @@ pub struct PublisherStats {
     pub last_cloud_bytes: usize,
     /// Points in the last cloud.
     pub last_cloud_points: usize,
+    /// Material points in the simulation when the last cloud was built.
+    pub points_in_simulation: usize,
+    /// The last cloud carried every `decimation_stride`-th MP (1: all; `publish.max_points`).
+    pub decimation_stride: usize,
+    /// `publish.max_points` when the last cloud was built (0: no limit).
+    pub max_points: usize,
     /// Delivery counters and recent outcomes (see [`super::delivery`]).
     pub delivery: DeliveryReport,
     /// Building the last cloud from the snapshot: mean and max over recent ticks \[s\].
@@ -247,7 +253,13 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
 
     let p = input.publisher;
     let d = &p.delivery;
-    let (level, message) = delivery::publisher_status(d);
+    let (level, mut message) = delivery::publisher_status(d);
+    if p.decimation_stride > 1 {
+        message.push_str(&format!(
+            "; clouds carry every {}-th material point ({} of {}, publish.max_points {})",
+            p.decimation_stride, p.last_cloud_points, p.points_in_simulation, p.max_points
+        ));
+    }
     let ms = |v: f64| format!("{:.3}", v * 1e3);
     out.push(status(
         "publisher",
@@ -269,6 +281,10 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
             kv("acknowledgement bound [s]", format!("{:.3}", d.ack_bound)),
             kv("last cloud size [bytes]", p.last_cloud_bytes),
             kv("last cloud points", p.last_cloud_points),
+            kv("points published", p.last_cloud_points),
+            kv("points in the simulation", p.points_in_simulation),
+            kv("decimation stride", p.decimation_stride.max(1)),
+            kv("max points", p.max_points),
             kv("cloud build mean [ms]", ms(p.build_seconds.0)),
             kv("cloud build max [ms]", ms(p.build_seconds.1)),
             kv("cloud write mean [ms]", ms(p.write_seconds.0)),

@@ -476,7 +476,43 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
 
 /// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
 pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
-    let col = |k: usize| snapshot.points.iter().map(|p| p[k]).collect::<Vec<f64>>();
+    points_cloud_subset(snapshot, frame_id, 1)
+}
+
+/// The decimation stride for `publish.max_points`: every `k`-th material point, `k = ceil(n /
+/// max_points)`, so that at most `max_points` of the `n` are published; 1 (all) when
+/// `max_points` is 0 (no limit) or `n <= max_points`.
+pub fn decimation_stride(n: usize, max_points: usize) -> usize {
+    if max_points == 0 || n <= max_points {
+        1
+    } else {
+        n.div_ceil(max_points)
+    }
+}
+
+/// The material points a cloud with decimation stride `stride` carries: indices `0, k, 2k, ...`
+/// below `n` (`ceil(n / k)` of them). Deterministic (the same `n` and `k` give the same rows
+/// every tick, so a viewer's points do not flicker) and spread evenly over the solver's MP order,
+/// which follows the scene's lattice: the subset covers the body uniformly, each point with its
+/// own values (nothing averaged).
+pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
+    (0..n).step_by(stride.max(1))
+}
+
+/// The PointCloud2 of every `stride`-th material point of a snapshot (see [`subset_indices`];
+/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values.
+pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -> PointCloud2 {
+    let n = snapshot.points.len();
+    let pick = |v: &[f64]| {
+        subset_indices(n, stride)
+            .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
+            .collect::<Vec<f64>>()
+    };
+    let col = |k: usize| {
+        subset_indices(n, stride)
+            .map(|i| snapshot.points[i][k])
+            .collect::<Vec<f64>>()
+    };
     let (x, y, z) = (col(0), col(1), col(2));
     PointCloud2::from_columns(
         Header {
@@ -487,9 +523,9 @@ pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
             ("x", &x),
             ("y", &y),
             ("z", &z),
-            ("density", &snapshot.densities),
-            ("volume", &snapshot.volumes),
-            ("mass", &snapshot.masses),
+            ("density", &pick(&snapshot.densities)),
+            ("volume", &pick(&snapshot.volumes)),
+            ("mass", &pick(&snapshot.masses)),
         ],
     )
     .unwrap_or_else(|e| {
@@ -518,6 +554,12 @@ struct CloudTimings {
     clouds: u64,
     last_bytes: usize,
     last_points: usize,
+    /// Material points in the simulation when the last cloud was built.
+    last_total: usize,
+    /// The decimation stride of the last cloud (1: all MPs).
+    last_stride: usize,
+    /// `publish.max_points` when the last cloud was built (0: no limit).
+    last_max_points: usize,
     build: Recent,
     write: Recent,
     record: Recent,
@@ -528,6 +570,9 @@ impl CloudTimings {
         stats.clouds = self.clouds;
         stats.last_cloud_bytes = self.last_bytes;
         stats.last_cloud_points = self.last_points;
+        stats.points_in_simulation = self.last_total;
+        stats.decimation_stride = self.last_stride.max(1);
+        stats.max_points = self.last_max_points;
         stats.delivery = report.clone();
         stats.build_seconds = (self.build.mean(), self.build.max());
         stats.write_seconds = (self.write.mean(), self.write.max());
@@ -588,11 +633,20 @@ fn publish_tick(
     if let Some(snap) = &out.snapshot {
         let frame = params.string("frame_id");
         let t0 = Instant::now();
-        let cloud = points_cloud(snap, frame);
+        // publish.max_points: a subset a stock subscriber can take (read every cloud, so a
+        // change applies at the next one).
+        let max_points = usize::try_from(params.integer("publish.max_points")).unwrap_or(0);
+        let stride = decimation_stride(snap.points.len(), max_points);
+        let cloud = points_cloud_subset(snap, frame, stride);
         let t1 = Instant::now();
         timings.build.push((t1 - t0).as_secs_f64());
         timings.last_bytes = cloud.data.len();
         timings.last_points = cloud.width as usize * cloud.height as usize;
+        timings.last_total = snap.points.len();
+        timings.last_stride = stride;
+        timings.last_max_points = max_points;
+        // The recorder gets the cloud as published (the subset, if any): the bag replays what
+        // subscribers saw; the full state is in the headless runner's --final-csv and snapshots.
         record(tap, &format!("{fqn}/material_points"), &cloud);
         if tap.is_some() {
             timings.record.push(t1.elapsed().as_secs_f64());
@@ -631,4 +685,99 @@ impl Simulation for Idle {
         Ok(())
     }
     fn reset(&mut self) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` MPs on a line, MP i at x = i with density 2i, volume 3i, mass 4i (exact in FLOAT32).
+    fn line(n: usize) -> Snapshot {
+        let f = |k: f64| (0..n).map(|i| k * i as f64).collect::<Vec<f64>>();
+        Snapshot {
+            time: 1.5,
+            points: (0..n).map(|i| [i as f64, 0.0, 0.0]).collect(),
+            densities: f(2.0),
+            volumes: f(3.0),
+            masses: f(4.0),
+            nodes: vec![],
+        }
+    }
+
+    fn rows(c: &PointCloud2) -> Vec<[f32; 6]> {
+        c.data
+            .chunks_exact(24)
+            .map(|r| {
+                std::array::from_fn(|k| f32::from_le_bytes(r[4 * k..4 * k + 4].try_into().unwrap()))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_subset_has_at_most_max_points_and_all_below_it() {
+        for (n, max, want) in [
+            (10, 0, 10),
+            (10, 10, 10),
+            (10, 20, 10),
+            (10, 3, 3),
+            (11, 3, 3),
+            (12, 5, 4),
+            (100_001, 1000, 991),
+            (1_000_000, 100_000, 100_000),
+            (999_999, 100_000, 100_000),
+            (5, 1, 1),
+        ] {
+            let k = decimation_stride(n, max);
+            let got = subset_indices(n, k).count();
+            assert_eq!(got, want, "n {n}, max {max}, stride {k}");
+            assert!(max == 0 || got <= max);
+            // The largest stride that still fits: one less would exceed max_points.
+            if k > 1 {
+                assert!(
+                    n.div_ceil(k - 1) > max,
+                    "n {n}, max {max}: stride {k} too coarse"
+                );
+            }
+        }
+        assert_eq!(decimation_stride(0, 5), 1);
+        assert_eq!(subset_indices(0, 3).count(), 0);
+    }
+
+    #[test]
+    fn the_subset_is_deterministic_and_evenly_spread() {
+        let (n, max) = (100_003, 1000);
+        let k = decimation_stride(n, max);
+        let a: Vec<usize> = subset_indices(n, k).collect();
+        assert_eq!(a, subset_indices(n, k).collect::<Vec<_>>());
+        // Equal gaps of k over the whole range: the first MP, and the last within k of the end.
+        assert_eq!(a[0], 0);
+        assert!(a.windows(2).all(|w| w[1] - w[0] == k));
+        assert!(n - 1 - a[a.len() - 1] < k);
+        // Every tenth of the index range holds a tenth of the subset (to one point).
+        for d in 0..10 {
+            let (lo, hi) = (d * n / 10, (d + 1) * n / 10);
+            let c = a.iter().filter(|&&i| i >= lo && i < hi).count();
+            assert!(c.abs_diff(a.len() / 10) <= 1, "decile {d}: {c}");
+        }
+    }
+
+    #[test]
+    fn subset_rows_are_the_mps_own_values() {
+        let snap = line(1000);
+        let full = points_cloud(&snap, "world");
+        assert_eq!(full.width, 1000);
+        let k = decimation_stride(1000, 64);
+        assert_eq!(k, 16);
+        let sub = points_cloud_subset(&snap, "world", k);
+        assert_eq!(sub.width, 63);
+        assert_eq!(sub.height, 1);
+        assert_eq!(sub.fields.len(), 6);
+        assert_eq!(sub.header.stamp, full.header.stamp);
+        let (f, s) = (rows(&full), rows(&sub));
+        for (j, r) in s.iter().enumerate() {
+            assert_eq!(*r, f[j * k], "row {j}");
+            let i = (j * k) as f32;
+            assert_eq!(*r, [i, 0.0, 0.0, 2.0 * i, 3.0 * i, 4.0 * i]);
+        }
+    }
 }

@@ -437,6 +437,15 @@ pub fn otm_sim_specs() -> Vec<ParamSpec> {
             "Publish ~/material_points (and ~/nodes) every N ticks [ticks].",
         )
         .int_range(1, 1_000_000),
+        ParamSpec::integer(
+            "publish.max_points",
+            0,
+            "Publish at most this many material points on ~/material_points: above it, every k-th \
+             MP (k = ceil(MPs / max_points)), each with its own values, so that a subscriber with a \
+             default socket receive buffer can take the cloud (24 bytes per point); 0 = all MPs. \
+             Applies at the next cloud [points].",
+        )
+        .int_range(0, 1_000_000_000),
         ParamSpec::boolean(
             "publish.nodes",
             false,

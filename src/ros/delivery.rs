@@ -24,6 +24,13 @@
 //!   (a killed process until its lease expires) costs at most that many clouds of memory.
 //! - **Never blocks.** The reliable `max_blocking_time` is zero and every acknowledgement check
 //!   is a zero-timeout poll: a full send window fails the write at once (counted).
+//! - **Never wedged.** RustDDS's send window is `max_samples`: once that many clouds are
+//!   unacknowledged by some reader, every write fails until that reader acknowledges them or
+//!   leaves, and a reader with a small receive buffer may never complete them (measured: 143 of
+//!   143 writes failed for 30 s to a 64 kB-buffer reader of 7.2 MB clouds, even after
+//!   `publish.max_points` made the new clouds 48 kB). When writes have failed for
+//!   [`ack_bound`] of the refused cloud, the writer is recreated (a new GUID: the old clouds go
+//!   with the old writer; readers match the new one within milliseconds), counted as a reset.
 //!
 //! Wire compatibility: the topic, type, reliability (reliable), durability (volatile) and
 //! history (keep last 2) are the ones the node always offered; standard subscribers match as
@@ -142,6 +149,8 @@ pub struct DeliveryReport {
     pub skipped: u64,
     /// Failed writes.
     pub failed: u64,
+    /// Times the writer was recreated because its send window stayed full (see the module docs).
+    pub writer_resets: u64,
     /// Matched reliable readers.
     pub reliable_readers: usize,
     /// Matched best-effort readers.
@@ -179,6 +188,11 @@ struct InFlight {
 pub struct CloudWriter {
     writer: DataWriterCdr<PointCloud2>,
     participant: DomainParticipant,
+    publisher: rustdds::Publisher,
+    topic: Topic,
+    qos: QosPolicies,
+    /// Since when every write has failed (the send window full).
+    failing_since: Option<Instant>,
     /// Matched readers and whether each is reliable.
     readers: BTreeMap<GUID, bool>,
     /// Written, not yet acknowledged nor past their bound; oldest first.
@@ -198,10 +212,15 @@ impl CloudWriter {
     ) -> CreateResult<Self> {
         let plain = plain_mode();
         let qos = if plain { plain_qos() } else { cloud_qos() };
-        let writer = publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(qos))?;
+        let writer =
+            publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(qos.clone()))?;
         Ok(Self {
             writer,
             participant: participant.clone(),
+            publisher: publisher.clone(),
+            topic: topic.clone(),
+            qos,
+            failing_since: None,
             readers: BTreeMap::new(),
             in_flight: VecDeque::new(),
             queued: None,
@@ -269,6 +288,7 @@ impl CloudWriter {
         self.report.last_write_seconds = start.elapsed().as_secs_f64();
         match result {
             Ok(_) => {
+                self.failing_since = None;
                 self.report.written += 1;
                 if self.report.reliable_readers == 0 {
                     self.resolve(Outcome::Unconfirmed);
@@ -283,8 +303,38 @@ impl CloudWriter {
             Err(_) => {
                 self.report.failed += 1;
                 self.resolve(Outcome::Failed);
+                let since = *self.failing_since.get_or_insert(now);
+                if !self.plain && now.saturating_duration_since(since) >= bound {
+                    self.reset();
+                }
             }
         }
+    }
+
+    /// Replaces the writer by a new one (same topic and QoS): the clouds its send window held
+    /// unacknowledged go with the old one. The clouds in flight count as not acknowledged.
+    fn reset(&mut self) {
+        let new = match self
+            .publisher
+            .create_datawriter_no_key_cdr::<PointCloud2>(&self.topic, Some(self.qos.clone()))
+        {
+            Ok(w) => w,
+            Err(e) => {
+                eprintln!("~/material_points writer not recreated: {e:?}");
+                return;
+            }
+        };
+        drop(std::mem::replace(&mut self.writer, new));
+        while self.in_flight.pop_front().is_some() {
+            self.report.not_acked += 1;
+            self.resolve(Outcome::NotAcked);
+        }
+        self.failing_since = None;
+        self.report.writer_resets += 1;
+        // The new writer reports its own matches.
+        self.readers.clear();
+        self.report.reliable_readers = 0;
+        self.report.best_effort_readers = 0;
     }
 
     fn resolve(&mut self, outcome: Outcome) {

@@ -272,6 +272,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
             kv("clouds not acknowledged", d.not_acked),
             kv("clouds skipped", d.skipped),
             kv("failed writes", d.failed),
+            kv("writer resets", d.writer_resets),
             kv("reliable subscribers", d.reliable_readers),
             kv("best-effort subscribers", d.best_effort_readers),
             kv(

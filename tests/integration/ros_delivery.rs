@@ -1,6 +1,7 @@
 //! Delivery of big point clouds to Cyclone DDS subscribers (tests/python/cloud_peer.py), and
 //! subscribers that vanish or are too slow. Every test opens DDS: each first calls
-//! `require_isolated_netns()` and uses its own ROS domain (64-67; ros.rs uses 41-59, node_bag.rs 60-62).
+//! `require_isolated_netns()` and uses its own ROS domain (64-67, and 76-77 for `publish.max_points`;
+//! ros.rs uses 41-59, node_bag.rs 60-62).
 //!
 //! The node runs in-process driving a test double whose cloud has a known value pattern
 //! (`Grid`: point i at x = i % 1000, y = i / 1000, z = 0.5, density 1 + i % 7, volume 0.25,
@@ -76,7 +77,19 @@ struct RunningNode {
 
 impl RunningNode {
     fn start(domain: u16, points: usize, rate_hz: f64) -> Self {
+        Self::start_with(domain, points, rate_hz, &[])
+    }
+
+    /// With `-p name:=value` arguments, parsed and applied as the command line's are.
+    fn start_with(domain: u16, points: usize, rate_hz: f64, ros_p: &[&str]) -> Self {
         let mut params = ParamStore::new(otm_sim_specs());
+        let overrides: Vec<_> = ros_p
+            .iter()
+            .map(|a| otm_sim::config::params_file::parse_override(a).expect("a -p argument"))
+            .collect();
+        params
+            .apply_overrides(&overrides)
+            .expect("-p values accepted");
         params
             .set_initial("rate_hz", ParamValue::Double(rate_hz))
             .unwrap();
@@ -406,4 +419,243 @@ fn a_subscriber_that_never_takes_never_blocks_the_solver() {
     let warn = warn_seen_meanwhile(domain);
     assert_the_solver_keeps_ticking(domain, rate);
     warn.join().expect("diag thread");
+}
+
+/// Runs `ros_peer.py params` (the rmw_cyclonedds request/reply layout) and returns its results.
+fn param_ops(domain: u16, ops: Value) -> Vec<Value> {
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/ros_peer.py"))
+        .args([
+            "params",
+            "--node",
+            "/otm_sim",
+            "--ops",
+            &ops.to_string(),
+            "--timeout",
+            "40",
+        ])
+        .env("ROS_DOMAIN_ID", domain.to_string());
+    let out = support::run_bounded(&mut cmd, Duration::from_secs(60));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "ros_peer.py params failed\nstdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value =
+        serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"));
+    v.as_array().expect("a list of results").clone()
+}
+
+/// Waits (bounded) for a background subscriber to exit and parses its JSON.
+fn finished(sub: Background, limit: Duration) -> Value {
+    let Background { mut child, .. } = sub;
+    let deadline = Instant::now() + limit;
+    while child.0.try_wait().expect("try_wait").is_none() {
+        assert!(Instant::now() < deadline, "subscriber did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut s = String::new();
+    use std::io::Read;
+    child
+        .0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut s)
+        .unwrap();
+    serde_json::from_str(s.trim()).unwrap_or_else(|e| panic!("{e}: {s}"))
+}
+
+/// `-p publish.max_points:=20000` with 3e5 MPs: a stock Cyclone subscriber (default socket
+/// receive buffer, which cannot take the 7.2 MB full cloud) gets 20000-point clouds whose rows
+/// are exactly MPs 0, 15, 30, ... of the full state (k = ceil(300000 / 20000) = 15; checked
+/// value by value against the test double's grid), and /diagnostics says the cloud is a subset.
+#[test]
+fn max_points_on_the_command_line_publishes_every_kth_mp() {
+    require_isolated_netns();
+    let domain = 76;
+    let (points, max) = (300_000, 20_000);
+    let _node = RunningNode::start_with(domain, points, 5.0, &["publish.max_points:=20000"]);
+    let sub = Background::spawn(
+        domain,
+        &[
+            "sub",
+            "--check",
+            "grid",
+            "--grid-total",
+            "300000",
+            "--count",
+            "10",
+            "--timeout",
+            "60",
+        ],
+    );
+    sub.wait_for("first", Duration::from_secs(30));
+    let d = peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "0",
+            "--contains",
+            "acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "20",
+        ],
+        Duration::from_secs(30),
+    );
+    let v = &d["values"];
+    assert_eq!(v["points published"], max.to_string(), "{d}");
+    assert_eq!(v["points in the simulation"], points.to_string(), "{d}");
+    assert_eq!(v["decimation stride"], "15", "{d}");
+    assert_eq!(v["max points"], "20000", "{d}");
+    let msg = d["message"].as_str().unwrap();
+    assert!(
+        msg.contains("every 15-th material point (20000 of 300000, publish.max_points 20000)"),
+        "{d}"
+    );
+    let out = finished(sub, Duration::from_secs(40));
+    let clouds = out["clouds"].as_array().expect("clouds");
+    assert!(clouds.len() >= 10, "{out}");
+    for c in clouds {
+        assert_eq!(c["width"], max, "{c}");
+        assert_eq!(c["data_len"], 24 * max, "{c}");
+        assert_eq!(c["mismatches"], 0, "{c}");
+    }
+}
+
+/// A reliable subscriber with a 64 kB receive buffer cannot take 3e5-point clouds (7.2 MB): the
+/// publisher WARNs naming both remedies. Invalid values of publish.max_points (-1, a double, a
+/// string) are rejected over the parameter service naming the limit and change nothing; setting
+/// it to 2000 at run time makes the later clouds 2000 points wide (every 150th MP, values
+/// checked), the subscriber acknowledges them and the status returns to OK.
+#[test]
+fn lowering_max_points_at_run_time_gets_a_tiny_buffer_subscriber_its_clouds() {
+    require_isolated_netns();
+    let domain = 77;
+    let _node = RunningNode::start(domain, 300_000, 5.0);
+    let sub = Background::spawn(
+        domain,
+        &[
+            "sub",
+            "--rcvbuf",
+            "64kB",
+            "--check",
+            "grid",
+            "--grid-total",
+            "300000",
+            "--count",
+            "40",
+            "--count-width",
+            "2000",
+            "--timeout",
+            "120",
+        ],
+    );
+    sub.wait_for("ready", Duration::from_secs(20));
+    let warn = peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "1",
+            "--contains",
+            "not acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(40),
+    );
+    let msg = warn["message"].as_str().unwrap();
+    for fix in [
+        "raise the subscriber's socket receive buffer",
+        "SocketReceiveBufferSize",
+        "net.core.rmem_max",
+        "publish.max_points",
+    ] {
+        assert!(msg.contains(fix), "{fix}: {warn}");
+    }
+    assert_eq!(warn["values"]["decimation stride"], "1", "{warn}");
+    assert_eq!(warn["values"]["points published"], "300000", "{warn}");
+
+    let r = param_ops(
+        domain,
+        serde_json::json!([
+            ["set", [["publish.max_points", -1]]],
+            ["set", [["publish.max_points", 2000.0]]],
+            ["set", [["publish.max_points", "many"]]],
+            ["get", ["publish.max_points"]],
+            ["describe", ["publish.max_points"]],
+            ["set", [["publish.max_points", 2000]]],
+        ]),
+    );
+    let reason = |i: usize| {
+        assert_eq!(r[i][0]["successful"], false, "{}", r[i]);
+        r[i][0]["reason"].as_str().unwrap().to_owned()
+    };
+    assert!(reason(0).contains("[0, 1000000000]"), "{}", reason(0));
+    assert!(
+        reason(1).contains("{integer}") && reason(1).contains("{double}"),
+        "{}",
+        reason(1)
+    );
+    assert!(
+        reason(2).contains("{integer}") && reason(2).contains("{string}"),
+        "{}",
+        reason(2)
+    );
+    assert_eq!(
+        r[3],
+        serde_json::json!([0]),
+        "rejected sets changed the value"
+    );
+    let desc = &r[4][0];
+    assert_eq!(desc["type"], 2, "{desc}");
+    assert_eq!(
+        desc["integer_range"],
+        serde_json::json!([[0, 1_000_000_000, 0]]),
+        "{desc}"
+    );
+    assert!(
+        desc["description"].as_str().unwrap().contains("[points]"),
+        "{desc}"
+    );
+    assert_eq!(r[5][0]["successful"], true, "{}", r[5]);
+
+    // The status turns OK once the last 10 clouds are acknowledged (2 s at 5 Hz).
+    let ok = peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "0",
+            "--contains",
+            "acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(40),
+    );
+    assert_eq!(ok["values"]["points published"], "2000", "{ok}");
+    assert_eq!(ok["values"]["decimation stride"], "150", "{ok}");
+
+    let out = finished(sub, Duration::from_secs(60));
+    let clouds = out["clouds"].as_array().expect("clouds");
+    let small: Vec<&Value> = clouds.iter().filter(|c| c["width"] == 2000).collect();
+    assert!(small.len() >= 40, "{} small clouds", small.len());
+    let first_small = clouds.iter().position(|c| c["width"] == 2000).unwrap();
+    for (i, c) in clouds.iter().enumerate() {
+        // Full clouds only before the change (a 7.2 MB one may get through by repairs), and
+        // every cloud's rows as they should be.
+        let want = if i < first_small { 300_000 } else { 2000 };
+        assert_eq!(c["width"], want, "cloud {i}: {c}");
+        assert_eq!(c["mismatches"], 0, "cloud {i}: {c}");
+    }
 }

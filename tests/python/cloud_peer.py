@@ -2,7 +2,8 @@
 
     cloud_peer.py sub --topic /otm_sim/material_points [--best-effort] [--rcvbuf 64kB|4MB|default]
                       [--keep-all --max-samples 2] [--never-take | --take-delay S]
-                      [--count N] [--duration S] [--timeout S] [--check grid|index|none]
+                      [--count N [--count-width W]] [--duration S] [--timeout S]
+                      [--check grid|index|none [--grid-total N]]
     cloud_peer.py diag --name "otm_sim: publisher" --level 1 --contains "not acknowledged"
     cloud_peer.py diag --duration 10       (every /diagnostics message for 10 s from the first tick)
     cloud_peer.py clock --duration 3
@@ -125,12 +126,14 @@ def fail(message, **extra):
     sys.exit(1)
 
 
-def check_cloud(msg, kind):
+def check_cloud(msg, kind, grid_total=0):
     """Compares the values with the pattern the sender used; returns the number of mismatches.
 
     grid  (tests/integration/ros_delivery.rs, the node's test double): point i has
           x = i % 1000, y = i // 1000, z = 0.5, density = 1 + i % 7, volume 0.25,
-          mass = density / 4 (all exact in FLOAT32).
+          mass = density / 4 (all exact in FLOAT32). With grid_total (the MPs in the
+          simulation) a cloud narrower than that must hold exactly the rows of MPs 0, k, 2k, ...
+          with k = ceil(grid_total / width) (publish.max_points: every k-th MP, its own values).
     index (benches/ros.rs): x = i % 65536, the other five fields 1, 2, 3, 4, 5 (4096 points
           checked).
     """
@@ -148,6 +151,11 @@ def check_cloud(msg, kind):
         i = np.unique(np.linspace(0, n - 1, 4096).astype(np.int64))
         a = a[i]
         n = len(i)
+    if kind == "grid" and grid_total and 0 < n < grid_total:
+        k = -(-grid_total // n)
+        if -(-grid_total // k) != n:
+            return n  # not the width every k-th MP gives
+        i = i * k
     if kind == "grid":
         dens = 1.0 + (i % 7)
         want = np.stack([i % 1000, i // 1000, np.full(n, 0.5), dens, np.full(n, 0.25), dens * 0.25], axis=1)
@@ -169,6 +177,11 @@ def cmd_sub(args):
     from cyclonedds.util import duration
 
     PointCloud2, _, _ = types()
+
+    def counted(clouds):
+        # --count-width W: only clouds at most W points wide count towards --count.
+        return sum(1 for c in clouds if not args.count_width or c["width"] <= args.count_width)
+
     before = udp_counters()
     start = time.monotonic()
     deadline = start + args.timeout
@@ -197,7 +210,7 @@ def cmd_sub(args):
     while time.monotonic() < deadline:
         if end is not None and time.monotonic() > end:
             break
-        if args.count and len(clouds) >= args.count:
+        if args.count and counted(clouds) >= args.count:
             break
         if args.never_take:
             time.sleep(0.01)
@@ -219,7 +232,7 @@ def cmd_sub(args):
                 "frame_id": msg.header.frame_id,
             }
             if args.check != "none":
-                c["mismatches"] = check_cloud(msg, args.check)
+                c["mismatches"] = check_cloud(msg, args.check, args.grid_total)
             clouds.append(c)
             if args.take_delay:
                 time.sleep(args.take_delay)
@@ -231,8 +244,8 @@ def cmd_sub(args):
         "udp_after": udp_counters(),
         "listened": time.monotonic() - matched_at,
     }
-    if args.count and len(clouds) < args.count:
-        fail(f"received {len(clouds)} of {args.count} clouds", **out)
+    if args.count and counted(clouds) < args.count:
+        fail(f"received {counted(clouds)} of {args.count} clouds", **out)
     print(json.dumps(out))
 
 
@@ -334,6 +347,8 @@ def main():
     s.add_argument("--never-take", action="store_true")
     s.add_argument("--take-delay", type=float, default=0.0)
     s.add_argument("--count", type=int, default=0)
+    s.add_argument("--count-width", type=int, default=0)
+    s.add_argument("--grid-total", type=int, default=0)
     s.add_argument("--duration", type=float, default=0.0)
     s.add_argument("--timeout", type=float, default=30.0)
     s.add_argument("--check", default="none", choices=["none", "grid", "index"])

@@ -503,11 +503,16 @@ pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
 /// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values.
 pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -> PointCloud2 {
     let n = snapshot.points.len();
-    let pick = |v: &[f64]| {
-        subset_indices(n, stride)
-            .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
-            .collect::<Vec<f64>>()
-    };
+    // All MPs: the snapshot's own columns, no copy.
+    fn pick(v: &[f64], n: usize, stride: usize) -> std::borrow::Cow<'_, [f64]> {
+        if stride <= 1 {
+            std::borrow::Cow::Borrowed(v)
+        } else {
+            subset_indices(n, stride)
+                .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
+                .collect()
+        }
+    }
     let col = |k: usize| {
         subset_indices(n, stride)
             .map(|i| snapshot.points[i][k])
@@ -523,9 +528,9 @@ pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -
             ("x", &x),
             ("y", &y),
             ("z", &z),
-            ("density", &pick(&snapshot.densities)),
-            ("volume", &pick(&snapshot.volumes)),
-            ("mass", &pick(&snapshot.masses)),
+            ("density", &pick(&snapshot.densities, n, stride)),
+            ("volume", &pick(&snapshot.volumes, n, stride)),
+            ("mass", &pick(&snapshot.masses, n, stride)),
         ],
     )
     .unwrap_or_else(|e| {

@@ -24,6 +24,13 @@
 //!   (a killed process until its lease expires) costs at most that many clouds of memory.
 //! - **Never blocks.** The reliable `max_blocking_time` is zero and every acknowledgement check
 //!   is a zero-timeout poll: a full send window fails the write at once (counted).
+//! - **Never wedged.** RustDDS's send window is `max_samples`: once that many clouds are
+//!   unacknowledged by some reader, every write fails until that reader acknowledges them or
+//!   leaves, and a reader with a small receive buffer may never complete them (measured: 143 of
+//!   143 writes failed for 30 s to a 64 kB-buffer reader of 7.2 MB clouds, even after
+//!   `publish.max_points` made the new clouds 48 kB). When writes have failed for
+//!   [`ack_bound`] of the refused cloud, the writer is recreated (a new GUID: the old clouds go
+//!   with the old writer; readers match the new one within milliseconds), counted as a reset.
 //!
 //! Wire compatibility: the topic, type, reliability (reliable), durability (volatile) and
 //! history (keep last 2) are the ones the node always offered; standard subscribers match as
@@ -142,6 +149,8 @@ pub struct DeliveryReport {
     pub skipped: u64,
     /// Failed writes.
     pub failed: u64,
+    /// Times the writer was recreated because its send window stayed full (see the module docs).
+    pub writer_resets: u64,
     /// Matched reliable readers.
     pub reliable_readers: usize,
     /// Matched best-effort readers.
@@ -150,6 +159,11 @@ pub struct DeliveryReport {
     pub recent: Vec<Outcome>,
     /// Acknowledgement latency of the last acknowledged cloud \[s\].
     pub last_ack_latency: Option<f64>,
+    /// Points in the last cloud acknowledged by every reliable reader (for the advice in the
+    /// WARN: a `publish.max_points` that got through).
+    pub last_acked_points: Option<usize>,
+    /// Points in the last cloud written.
+    pub last_written_points: usize,
     /// The acknowledgement bound of the last written cloud \[s\].
     pub ack_bound: f64,
     /// Wall time of the last `write` call (serialization and admission; the sending is done by
@@ -167,12 +181,18 @@ impl DeliveryReport {
 struct InFlight {
     sent: Instant,
     bound: Duration,
+    points: usize,
 }
 
 /// The `~/material_points` writer (see the module docs).
 pub struct CloudWriter {
     writer: DataWriterCdr<PointCloud2>,
     participant: DomainParticipant,
+    publisher: rustdds::Publisher,
+    topic: Topic,
+    qos: QosPolicies,
+    /// Since when every write has failed (the send window full).
+    failing_since: Option<Instant>,
     /// Matched readers and whether each is reliable.
     readers: BTreeMap<GUID, bool>,
     /// Written, not yet acknowledged nor past their bound; oldest first.
@@ -192,10 +212,15 @@ impl CloudWriter {
     ) -> CreateResult<Self> {
         let plain = plain_mode();
         let qos = if plain { plain_qos() } else { cloud_qos() };
-        let writer = publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(qos))?;
+        let writer =
+            publisher.create_datawriter_no_key_cdr::<PointCloud2>(topic, Some(qos.clone()))?;
         Ok(Self {
             writer,
             participant: participant.clone(),
+            publisher: publisher.clone(),
+            topic: topic.clone(),
+            qos,
+            failing_since: None,
             readers: BTreeMap::new(),
             in_flight: VecDeque::new(),
             queued: None,
@@ -231,6 +256,7 @@ impl CloudWriter {
                     let latency = now.saturating_duration_since(f.sent);
                     self.report.acked += 1;
                     self.report.last_ack_latency = Some(latency.as_secs_f64());
+                    self.report.last_acked_points = Some(f.points);
                     self.resolve(Outcome::Acked(latency));
                 }
             } else {
@@ -252,6 +278,8 @@ impl CloudWriter {
 
     fn write(&mut self, cloud: PointCloud2, now: Instant) {
         let bound = ack_bound(cloud.data.len());
+        let points = cloud.width as usize * cloud.height as usize;
+        self.report.last_written_points = points;
         self.report.ack_bound = bound.as_secs_f64();
         let start = Instant::now();
         let result = self
@@ -260,18 +288,53 @@ impl CloudWriter {
         self.report.last_write_seconds = start.elapsed().as_secs_f64();
         match result {
             Ok(_) => {
+                self.failing_since = None;
                 self.report.written += 1;
                 if self.report.reliable_readers == 0 {
                     self.resolve(Outcome::Unconfirmed);
                 } else {
-                    self.in_flight.push_back(InFlight { sent: now, bound });
+                    self.in_flight.push_back(InFlight {
+                        sent: now,
+                        bound,
+                        points,
+                    });
                 }
             }
             Err(_) => {
                 self.report.failed += 1;
                 self.resolve(Outcome::Failed);
+                let since = *self.failing_since.get_or_insert(now);
+                if !self.plain && now.saturating_duration_since(since) >= bound {
+                    self.reset();
+                }
             }
         }
+    }
+
+    /// Replaces the writer by a new one (same topic and QoS): the clouds its send window held
+    /// unacknowledged go with the old one. The clouds in flight count as not acknowledged.
+    fn reset(&mut self) {
+        let new = match self
+            .publisher
+            .create_datawriter_no_key_cdr::<PointCloud2>(&self.topic, Some(self.qos.clone()))
+        {
+            Ok(w) => w,
+            Err(e) => {
+                eprintln!("~/material_points writer not recreated: {e:?}");
+                return;
+            }
+        };
+        drop(std::mem::replace(&mut self.writer, new));
+        while self.in_flight.pop_front().is_some() {
+            self.report.not_acked += 1;
+            self.resolve(Outcome::NotAcked);
+        }
+        self.failing_since = None;
+        self.report.writer_resets += 1;
+        // The new writer reports its own matches.
+        self.readers.clear();
+        self.report.reliable_readers = 0;
+        self.report.best_effort_readers = 0;
     }
 
     fn resolve(&mut self, outcome: Outcome) {
@@ -359,6 +422,14 @@ pub fn publisher_status(r: &DeliveryReport) -> (u8, String) {
         ));
     }
     if !reasons.is_empty() {
+        if not_acked > 0 || failed > 0 {
+            reasons.push(format!(
+                "fix: raise the subscriber's socket receive buffer (Cyclone DDS: CYCLONEDDS_URI \
+                 SocketReceiveBufferSize min=\"16MB\", after sysctl net.core.rmem_max=67108864) \
+                 or set publish.max_points (e.g. ros2 param set <node> publish.max_points {})",
+                suggested_max_points(r)
+            ));
+        }
         return (WARN, reasons.join("; "));
     }
     let message = match (r.reliable_readers, r.best_effort_readers) {
@@ -381,6 +452,22 @@ pub fn publisher_status(r: &DeliveryReport) -> (u8, String) {
         ),
     };
     (OK, message)
+}
+
+/// The largest cloud measured to reach a stock Cyclone DDS subscriber (default socket receive
+/// buffer) whole at 30 Hz on loopback: 1e4 points (0.24 MB; docs/ros_performance.md table 1,
+/// where 1e5 points got 21 % through) \[points\].
+pub const STOCK_SUBSCRIBER_POINTS: usize = 10_000;
+
+/// The `publish.max_points` the WARN suggests: the size of the last cloud every reliable reader
+/// acknowledged, if smaller than the clouds now written; otherwise the measured
+/// [`STOCK_SUBSCRIBER_POINTS`], and at most half the current cloud \[points\].
+pub fn suggested_max_points(r: &DeliveryReport) -> usize {
+    match r.last_acked_points {
+        Some(a) if a > 0 && a < r.last_written_points => a,
+        _ if r.last_written_points > 1 => STOCK_SUBSCRIBER_POINTS.min(r.last_written_points / 2),
+        _ => STOCK_SUBSCRIBER_POINTS,
+    }
 }
 
 /// Keeps the last `n` values (for per-tick timings in the report).
@@ -438,6 +525,14 @@ mod tests {
             msg.contains("material_points: 3 of the last 10 clouds not acknowledged by 1 reliable subscriber within 1.5 s"),
             "{msg}"
         );
+        // The WARN names both remedies.
+        for fix in [
+            "SocketReceiveBufferSize",
+            "net.core.rmem_max",
+            "publish.max_points 10000",
+        ] {
+            assert!(msg.contains(fix), "{fix}: {msg}");
+        }
         let (level, msg) = publisher_status(&report(vec![Outcome::Unconfirmed; 4], 0, 2));
         assert_eq!(level, crate::msgs::diagnostic_level::OK);
         assert!(
@@ -449,6 +544,26 @@ mod tests {
         assert!(msg.contains("1 of the last 1 clouds skipped"), "{msg}");
         let (level, _) = publisher_status(&report(vec![Outcome::Acked(Duration::ZERO); 3], 1, 0));
         assert_eq!(level, crate::msgs::diagnostic_level::OK);
+    }
+
+    #[test]
+    fn the_suggested_max_points_is_the_last_size_that_got_through() {
+        let mut r = report(vec![Outcome::NotAcked], 1, 0);
+        // Nothing acknowledged yet, 3e5-point clouds: the measured stock-subscriber size.
+        r.last_written_points = 300_000;
+        assert_eq!(suggested_max_points(&r), STOCK_SUBSCRIBER_POINTS);
+        // Small clouds that still fail: at most half of them.
+        r.last_written_points = 8_000;
+        assert_eq!(suggested_max_points(&r), 4_000);
+        // 5e4-point clouds were acknowledged before the clouds grew: that size.
+        r.last_written_points = 300_000;
+        r.last_acked_points = Some(50_000);
+        assert_eq!(suggested_max_points(&r), 50_000);
+        let (_, msg) = publisher_status(&r);
+        assert!(msg.contains("publish.max_points 50000"), "{msg}");
+        // Not a failure of delivery (skipped only): no advice.
+        let (_, msg) = publisher_status(&report(vec![Outcome::Skipped], 1, 0));
+        assert!(!msg.contains("fix:"), "{msg}");
     }
 
     #[test]

@@ -11,6 +11,7 @@ otm_sim:
     publish:
       every_n_ticks: 1             # publish ~/material_points every N ticks
       nodes: false                 # also publish ~/nodes
+      max_points: 0                # cap the cloud at N MPs (every k-th MP); 0: all
     diagnostic_updater:
       period: 1.0                  # /diagnostics period [s]
     recording:

@@ -14,51 +14,6 @@ pub const POINTS_TOPIC: &str = "/otm_sim/material_points";
 /// See [`POINTS_TOPIC`].
 pub const STATUS_TOPIC: &str = "/otm_sim/status";
 
-/// The `otm_msgs/SolverStatus` of a step report.
-pub fn solver_status(
-    r: &StepReport,
-    frame_id: &str,
-    substeps: u32,
-    step_wall_time: f64,
-    real_time_factor: f64,
-    paused: bool,
-    accuracy: &str,
-) -> SolverStatus {
-    SolverStatus {
-        header: Header {
-            stamp: Time::from_seconds(r.time),
-            frame_id: frame_id.to_owned(),
-        },
-        sim_time: r.time,
-        step: r.step,
-        dt: r.dt,
-        dt_limit_diffusive: r.dt_limit_diffusive,
-        dt_limit_advective: r.dt_limit_advective,
-        dt_limit_displacement: r.dt_limit_displacement,
-        substeps,
-        kappa: r.kappa,
-        node_count: r.node_count as u64,
-        point_count: r.point_count as u64,
-        total_mass: r.total_mass,
-        mass_drift: r.mass_drift,
-        mean_density: r.mean_density,
-        occupied_volume: r.occupied_volume,
-        max_node_radius: r.max_node_radius,
-        second_moment: r.second_moment,
-        min_det_f: r.min_det_f,
-        newton_iterations_max: r.newton_iterations_max,
-        newton_fallbacks: r.newton_fallbacks,
-        neighbourhood_growths: r.neighborhood_growths,
-        rebuilds: r.rebuilds,
-        rejected_steps: r.rejected_steps,
-        under_resolved: r.under_resolved,
-        step_wall_time,
-        real_time_factor,
-        paused,
-        accuracy: accuracy.to_owned(),
-    }
-}
-
 /// The solver's diagnostic status (`otm_sim: solver`) of a step report: OK, or WARN with the
 /// reason (under-resolution, rejected steps, shape-function fallbacks).
 pub fn solver_diagnostic(r: &StepReport, hardware_id: &str) -> DiagnosticStatus {
@@ -159,7 +114,15 @@ impl HeadlessBag {
         let stamp = Time::from_seconds(r.time);
         self.recorder
             .record(&self.clock, &Clock { clock: stamp }, stamps);
-        let status = solver_status(r, "world", 1, wall_seconds, 0.0, false, &self.accuracy);
+        let status = crate::ros::node::solver_status(
+            r,
+            "world",
+            1,
+            wall_seconds,
+            0.0,
+            false,
+            &self.accuracy,
+        );
         self.recorder.record(&self.status, &status, stamps);
         let diag = DiagnosticArray {
             header: Header {

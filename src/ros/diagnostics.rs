@@ -207,7 +207,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     kv("min det F [1]", g(s.min_det_f)),
                     kv("newton iterations max", s.newton_iterations_max),
                     kv("newton fallbacks", s.newton_fallbacks),
-                    kv("neighbourhood growths", s.neighbourhood_growths),
+                    kv("neighbourhood growths", s.neighborhood_growths),
                     kv("rebuilds", s.rebuilds),
                     kv("rejected steps", s.rejected_steps),
                     kv("nodes projected", s.nodes_projected),

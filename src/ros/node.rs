@@ -474,6 +474,51 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
     }
 }
 
+/// The `otm_msgs/SolverStatus` of a step report (the node's `~/status`; the headless bag's too).
+pub fn solver_status(
+    r: &crate::solver::StepReport,
+    frame_id: &str,
+    substeps: u32,
+    step_wall_time: f64,
+    real_time_factor: f64,
+    paused: bool,
+    accuracy: &str,
+) -> SolverStatus {
+    SolverStatus {
+        header: Header {
+            stamp: Time::from_seconds(r.time),
+            frame_id: frame_id.to_owned(),
+        },
+        sim_time: r.time,
+        step: r.step,
+        dt: r.dt,
+        dt_limit_diffusive: r.dt_limit_diffusive,
+        dt_limit_advective: r.dt_limit_advective,
+        dt_limit_displacement: r.dt_limit_displacement,
+        substeps,
+        kappa: r.kappa,
+        node_count: r.node_count as u64,
+        point_count: r.point_count as u64,
+        total_mass: r.total_mass,
+        mass_drift: r.mass_drift,
+        mean_density: r.mean_density,
+        occupied_volume: r.occupied_volume,
+        max_node_radius: r.max_node_radius,
+        second_moment: r.second_moment,
+        min_det_f: r.min_det_f,
+        newton_iterations_max: r.newton_iterations_max,
+        newton_fallbacks: r.newton_fallbacks,
+        neighbourhood_growths: r.neighborhood_growths,
+        rebuilds: r.rebuilds,
+        rejected_steps: r.rejected_steps,
+        under_resolved: r.under_resolved,
+        step_wall_time,
+        real_time_factor,
+        paused,
+        accuracy: accuracy.to_owned(),
+    }
+}
+
 /// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
 pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
     points_cloud_subset(snapshot, frame_id, 1)
@@ -598,40 +643,15 @@ fn publish_tick(
     record(tap, "/clock", &clock);
     let _ = pubs.clock.publish(clock);
 
-    let s = &out.summary;
-    let status = SolverStatus {
-        header: Header {
-            stamp,
-            frame_id: params.string("frame_id").to_owned(),
-        },
-        sim_time: s.time,
-        step: s.step,
-        dt: s.dt,
-        dt_limit_diffusive: s.dt_limit_diffusive,
-        dt_limit_advective: s.dt_limit_advective,
-        dt_limit_displacement: s.dt_limit_displacement,
-        substeps: out.substeps,
-        kappa: s.kappa,
-        node_count: s.node_count as u64,
-        point_count: s.point_count as u64,
-        total_mass: s.total_mass,
-        mass_drift: s.mass_drift,
-        mean_density: s.mean_density,
-        occupied_volume: s.occupied_volume,
-        max_node_radius: s.max_node_radius,
-        second_moment: s.second_moment,
-        min_det_f: s.min_det_f,
-        newton_iterations_max: s.newton_iterations_max,
-        newton_fallbacks: s.newton_fallbacks,
-        neighbourhood_growths: s.neighbourhood_growths,
-        rebuilds: s.rebuilds,
-        rejected_steps: s.rejected_steps,
-        under_resolved: s.under_resolved,
-        step_wall_time: out.step_wall,
-        real_time_factor: out.achieved_rtf,
-        paused: out.state != simulation_state::PLAYING,
-        accuracy: params.string("accuracy").to_owned(),
-    };
+    let status = solver_status(
+        &out.summary,
+        params.string("frame_id"),
+        out.substeps,
+        out.step_wall,
+        out.achieved_rtf,
+        out.state != simulation_state::PLAYING,
+        params.string("accuracy"),
+    );
     record(tap, &format!("{fqn}/status"), &status);
     let _ = pubs.status.publish(status);
 

@@ -73,52 +73,9 @@ pub struct LoopParams {
 /// A copy of the state for publishing: the solver's own snapshot (one array per field).
 pub use crate::solver::Snapshot;
 
-/// The numbers of the last solver step that the node reports (a copy of the solver's step report).
-#[derive(Clone, Debug, Default, PartialEq)]
-#[allow(missing_docs)]
-pub struct Summary {
-    /// \[s\]
-    pub time: f64,
-    pub step: u64,
-    /// \[s\]
-    pub dt: f64,
-    /// \[s\]
-    pub dt_limit_diffusive: f64,
-    /// \[s\]
-    pub dt_limit_advective: f64,
-    /// \[s\]
-    pub dt_limit_displacement: f64,
-    /// Concave-wall limit of eq. 48 \[s\] (infinite without a concave wall).
-    pub dt_limit_wall: f64,
-    /// The bound that set the last step's dt (`None` when the simulation does not say).
-    pub dt_limited_by: crate::solver::DtLimit,
-    /// \[m^2/s\]
-    pub kappa: f64,
-    pub node_count: usize,
-    pub point_count: usize,
-    /// \[kg\]
-    pub total_mass: f64,
-    /// (M - M0) / M0 \[1\]
-    pub mass_drift: f64,
-    /// \[kg/m^D\]
-    pub mean_density: f64,
-    /// \[m^D\]
-    pub occupied_volume: f64,
-    /// \[m\]
-    pub max_node_radius: f64,
-    /// \[kg m^2\]
-    pub second_moment: f64,
-    pub min_det_f: f64,
-    pub newton_iterations_max: u32,
-    pub newton_fallbacks: u64,
-    pub neighbourhood_growths: u64,
-    pub rebuilds: u64,
-    pub rejected_steps: u64,
-    pub nodes_projected: u64,
-    pub under_resolved: bool,
-    /// 2 or 3.
-    pub dimension: usize,
-}
+/// The numbers of the last solver step that the node reports: the solver's own step report
+/// (test doubles fill the fields they model and leave the rest at their defaults).
+pub use crate::solver::StepReport as Summary;
 
 /// The fraction of the tick period \[1\] that a tick's solver steps may use. The rest is left for
 /// copying the snapshot and for the publisher thread, which serialises and writes the cloud on

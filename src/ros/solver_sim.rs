@@ -154,35 +154,7 @@ impl Simulation for SolverSim {
     }
 
     fn summary(&self) -> Summary {
-        let r = self.solver.report();
-        Summary {
-            time: r.time,
-            step: r.step,
-            dt: r.dt,
-            dt_limit_diffusive: r.dt_limit_diffusive,
-            dt_limit_advective: r.dt_limit_advective,
-            dt_limit_displacement: r.dt_limit_displacement,
-            dt_limit_wall: r.dt_limit_wall,
-            dt_limited_by: r.dt_limited_by,
-            kappa: r.kappa,
-            node_count: r.node_count,
-            point_count: r.point_count,
-            total_mass: r.total_mass,
-            mass_drift: r.mass_drift,
-            mean_density: r.mean_density,
-            occupied_volume: r.occupied_volume,
-            max_node_radius: r.max_node_radius,
-            second_moment: r.second_moment,
-            min_det_f: r.min_det_f,
-            newton_iterations_max: r.newton_iterations_max,
-            newton_fallbacks: r.newton_fallbacks,
-            neighbourhood_growths: r.neighborhood_growths,
-            rebuilds: r.rebuilds,
-            rejected_steps: r.rejected_steps,
-            nodes_projected: r.nodes_projected,
-            under_resolved: r.under_resolved,
-            dimension: self.solver.dimension(),
-        }
+        self.solver.report().clone()
     }
 
     fn snapshot(&self) -> Snapshot {

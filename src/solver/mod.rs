@@ -378,6 +378,7 @@ impl<const D: usize> Solver<D> {
         let c = self.container.center();
         let r = &mut self.report;
         r.time = self.time;
+        r.dimension = D;
         r.kappa = self.kappa;
         r.node_count = self.nodes.len();
         r.point_count = self.points.len();

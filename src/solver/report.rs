@@ -135,6 +135,8 @@ pub struct StepReport {
     pub neighbors_mean: f64,
     /// Stage times of the last step.
     pub stage_seconds: StageTimes,
+    /// Space dimension D of the solver (2 or 3).
+    pub dimension: usize,
 }
 
 /// What [`super::Solver::advance`] did.

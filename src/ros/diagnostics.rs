@@ -404,6 +404,22 @@ mod tests {
     use super::*;
     use crate::ros::sim::Summary;
 
+    /// The diagnostics of one tick of node `/otm_sim` at 30 Hz, real-time factor 1, no publisher
+    /// or service traffic.
+    fn build_for(tick: &TickOutput, recorder: &RecorderState) -> DiagnosticArray {
+        build(&DiagnosticsInput {
+            node_name: "otm_sim",
+            node_fqn: "/otm_sim",
+            tick: Some(tick),
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publisher: &PublisherStats::default(),
+            services: ServerStats::default(),
+            recorder,
+            stamp: Time::default(),
+        })
+    }
+
     #[test]
     fn names_levels_and_units() {
         let tick = TickOutput {
@@ -420,17 +436,7 @@ mod tests {
             step_wall: 0.5,
             ..TickOutput::default()
         };
-        let a = build(&DiagnosticsInput {
-            node_name: "otm_sim",
-            node_fqn: "/otm_sim",
-            tick: Some(&tick),
-            rate_hz: 30.0,
-            real_time_factor: 1.0,
-            publisher: &PublisherStats::default(),
-            services: ServerStats::default(),
-            recorder: &RecorderState::Failed("disk full".into()),
-            stamp: Time::default(),
-        });
+        let a = build_for(&tick, &RecorderState::Failed("disk full".into()));
         let names: Vec<&str> = a.status.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
@@ -476,17 +482,7 @@ mod tests {
             state: simulation_state::PLAYING,
             ..TickOutput::default()
         };
-        let a = build(&DiagnosticsInput {
-            node_name: "otm_sim",
-            node_fqn: "/otm_sim",
-            tick: Some(&tick),
-            rate_hz: 30.0,
-            real_time_factor: 1.0,
-            publisher: &PublisherStats::default(),
-            services: ServerStats::default(),
-            recorder: &RecorderState::Disabled,
-            stamp: Time::default(),
-        });
+        let a = build_for(&tick, &RecorderState::Disabled);
         let solver = &a.status[0];
         assert_eq!(solver.level, diagnostic_level::OK, "{}", solver.message);
         assert!(
@@ -524,17 +520,7 @@ mod tests {
                 short_ticks: 39,
                 ..TickOutput::default()
             };
-            let a = build(&DiagnosticsInput {
-                node_name: "otm_sim",
-                node_fqn: "/otm_sim",
-                tick: Some(&tick),
-                rate_hz: 30.0,
-                real_time_factor: 1.0,
-                publisher: &PublisherStats::default(),
-                services: ServerStats::default(),
-                recorder: &RecorderState::Disabled,
-                stamp: Time::default(),
-            });
+            let a = build_for(&tick, &RecorderState::Disabled);
             a.status[1].clone()
         };
         let s = timing(0.01);
@@ -571,17 +557,7 @@ mod tests {
                 state: simulation_state::PLAYING,
                 ..TickOutput::default()
             };
-            let a = build(&DiagnosticsInput {
-                node_name: "otm_sim",
-                node_fqn: "/otm_sim",
-                tick: Some(&tick),
-                rate_hz: 30.0,
-                real_time_factor: 1.0,
-                publisher: &PublisherStats::default(),
-                services: ServerStats::default(),
-                recorder: &RecorderState::Failed("x".into()),
-                stamp: Time::default(),
-            });
+            let a = build_for(&tick, &RecorderState::Failed("x".into()));
             a.status[0].clone()
         };
         let s = build_with(true);

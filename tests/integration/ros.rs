@@ -601,19 +601,16 @@ fn malformed_requests_never_crash_the_node_or_change_it() {
     assert_eq!(r["after"], serde_json::json!([0.0, "world"]));
 }
 
-#[test]
-fn parameter_events_on_change() {
-    require_isolated_netns();
-    let domain = 49;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+/// Starts `ros_peer.py events --count N` (the /parameter_events reader) and waits, bounded, for
+/// its "ready" line: its reader matched the node's writer (the events are volatile).
+fn events_peer(domain: u16, count: u32) -> support::Guarded {
     let mut cmd = Command::new(support::python());
     cmd.arg(support::root().join("tests/python/ros_peer.py"))
-        .args(["events", "--count", "1", "--timeout", "40"])
+        .args(["events", "--count", &count.to_string(), "--timeout", "40"])
         .env("ROS_DOMAIN_ID", domain.to_string())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped());
     let mut events = support::Guarded(cmd.spawn().expect("spawn events peer"));
-    // Wait (bounded) for the peer's reader to match the node's writers: events are volatile.
     let stderr = events.0.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
@@ -634,13 +631,11 @@ fn parameter_events_on_change() {
             Err(_) => panic!("events peer not ready within 30 s"),
         }
     }
-    // Several changes, spread over the time the events reader needs to match.
-    let mut ops = Vec::new();
-    for i in 1..=10 {
-        ops.push(serde_json::json!(["set", [["kappa", 0.001 * i as f64]]]));
-        ops.push(serde_json::json!(["get", ["kappa"]]));
-    }
-    params(domain, "/otm_sim", Value::Array(ops));
+    events
+}
+
+/// Waits (45 s at most) for the events peer to exit successfully; its JSON output.
+fn finish_events_peer(mut events: support::Guarded) -> Value {
     let deadline = Instant::now() + Duration::from_secs(45);
     let status = loop {
         if let Some(s) = events.0.try_wait().expect("try_wait") {
@@ -660,6 +655,24 @@ fn parameter_events_on_change() {
         .unwrap();
     assert!(status.success(), "events peer: {out}");
     let v: Value = serde_json::from_str(out.trim()).unwrap();
+    v
+}
+
+#[test]
+fn parameter_events_on_change() {
+    require_isolated_netns();
+    let domain = 49;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    // Waits (bounded) for the peer's reader to match the node's writers: events are volatile.
+    let events = events_peer(domain, 1);
+    // Several changes, spread over the time the events reader needs to match.
+    let mut ops = Vec::new();
+    for i in 1..=10 {
+        ops.push(serde_json::json!(["set", [["kappa", 0.001 * i as f64]]]));
+        ops.push(serde_json::json!(["get", ["kappa"]]));
+    }
+    params(domain, "/otm_sim", Value::Array(ops));
+    let v = finish_events_peer(events);
     assert!(v[0]["kappa"].as_f64().unwrap() > 0.0, "{v}");
 }
 
@@ -1506,33 +1519,7 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
     require_isolated_netns();
     let domain = 59;
     let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/ros_peer.py"))
-        .args(["events", "--count", "2", "--timeout", "40"])
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped());
-    let mut events = support::Guarded(cmd.spawn().expect("spawn events peer"));
-    let stderr = events.0.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line);
-        }
-    });
-    let ready_by = Instant::now() + Duration::from_secs(30);
-    loop {
-        let left = ready_by.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(line) if line.trim() == "ready" => break,
-            Ok(_) => {}
-            Err(_) => panic!("events peer not ready within 30 s"),
-        }
-    }
+    let events = events_peer(domain, 2);
     // Alternate presets (each change differs in several solver values), spread over the time
     // the events reader needs to match.
     let mut ops = Vec::new();
@@ -1542,25 +1529,7 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
         ops.push(serde_json::json!(["get", ["accuracy"]]));
     }
     params(domain, "/otm_sim", Value::Array(ops));
-    let deadline = Instant::now() + Duration::from_secs(45);
-    let status = loop {
-        if let Some(s) = events.0.try_wait().expect("try_wait") {
-            break s;
-        }
-        assert!(Instant::now() < deadline, "events peer did not finish");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut out = String::new();
-    use std::io::Read;
-    events
-        .0
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
-    assert!(status.success(), "events peer: {out}");
-    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    let v = finish_events_peer(events);
     for e in v.as_array().unwrap() {
         match e["accuracy"].as_str() {
             Some("precise") => {

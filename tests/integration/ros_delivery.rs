@@ -236,6 +236,26 @@ fn assert_the_solver_keeps_ticking(domain: u16, rate_hz: f64) {
 
 /// A reliable subscriber with a 64 kB receive buffer cannot take a 7.2 MB cloud: the node says
 /// so on /diagnostics (the publisher status goes WARN naming the unacknowledged clouds).
+/// The first "otm_sim: publisher" WARN (level 1) that says clouds are not acknowledged by the
+/// one reliable subscriber, as read by a Cyclone /diagnostics reader (30 s at most).
+fn unacknowledged_warning(domain: u16) -> Value {
+    peer(
+        domain,
+        &[
+            "diag",
+            "--name",
+            "otm_sim: publisher",
+            "--level",
+            "1",
+            "--contains",
+            "not acknowledged by 1 reliable subscriber",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(40),
+    )
+}
+
 #[test]
 fn a_reliable_subscriber_with_a_tiny_buffer_makes_the_publisher_warn() {
     require_isolated_netns();
@@ -254,21 +274,7 @@ fn a_reliable_subscriber_with_a_tiny_buffer_makes_the_publisher_warn() {
         ],
     );
     sub.wait_for("ready", Duration::from_secs(20));
-    let d = peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "1",
-            "--contains",
-            "not acknowledged by 1 reliable subscriber",
-            "--timeout",
-            "30",
-        ],
-        Duration::from_secs(40),
-    );
+    let d = unacknowledged_warning(domain);
     let msg = d["message"].as_str().unwrap();
     assert!(msg.starts_with("material_points: "), "{d}");
     assert!(msg.contains(" of the last "), "{d}");
@@ -556,21 +562,7 @@ fn lowering_max_points_at_run_time_gets_a_tiny_buffer_subscriber_its_clouds() {
         ],
     );
     sub.wait_for("ready", Duration::from_secs(20));
-    let warn = peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "1",
-            "--contains",
-            "not acknowledged by 1 reliable subscriber",
-            "--timeout",
-            "30",
-        ],
-        Duration::from_secs(40),
-    );
+    let warn = unacknowledged_warning(domain);
     let msg = warn["message"].as_str().unwrap();
     for fix in [
         "raise the subscriber's socket receive buffer",

@@ -736,13 +736,30 @@ fn fast_dds_layout_from_a_ros2_client_enhanced_client() {
 }
 
 /// 8 parameter clients setting and getting concurrently for 30 s get every reply, and the tick
-/// rate holds (long: run by the full test command).
+/// rate holds while they do (long: run by the full test command).
 #[test]
 #[ignore]
 fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
     require_isolated_netns();
     let domain = 51;
     let _node = RunningNode::start("otm_sim", "/", domain, 30.0);
+    // `ros2 topic echo /diagnostics` for the whole load (every message, with its receive time).
+    let collector = std::thread::spawn(move || {
+        peer(
+            domain,
+            &[
+                "diagnostics",
+                "--require",
+                "otm_sim: timing",
+                "otm_sim: solver",
+                "--collect",
+                "40",
+                "--timeout",
+                "80",
+            ],
+            Duration::from_secs(120),
+        )
+    });
     let ops = serde_json::json!([["hammer", 30.0]]).to_string();
     let handles: Vec<_> = (0..8)
         .map(|_| {
@@ -756,45 +773,62 @@ fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
             })
         })
         .collect();
-    let counts: Vec<u64> = handles
+    let loads: Vec<Value> = handles
         .into_iter()
-        .map(|h| h.join().expect("peer thread")[0].as_u64().unwrap())
+        .map(|h| h.join().expect("peer thread")[0].clone())
+        .collect();
+    let counts: Vec<u64> = loads
+        .iter()
+        .map(|l| l["round_trips"].as_u64().unwrap())
         .collect();
     assert!(
         counts.iter().all(|&n| n > 10),
         "round trips per client: {counts:?}"
     );
-    let d = peer(
-        domain,
-        &[
-            "diagnostics",
-            "--require",
-            "otm_sim: timing",
-            "otm_sim: solver",
-            "--timeout",
-            "20",
-        ],
-        Duration::from_secs(30),
-    );
-    let rate: f64 = d["otm_sim: timing"]["values"]["tick rate achieved [Hz]"]
-        .as_str()
+    let d = collector.join().expect("diagnostics thread");
+
+    // The interval in which all 8 clients were hammering (CLOCK_MONOTONIC is system-wide).
+    let f = |v: &Value| v.as_f64().unwrap();
+    let load_start = loads
+        .iter()
+        .map(|l| f(&l["start"]))
+        .fold(f64::MIN, f64::max);
+    let load_end = loads.iter().map(|l| f(&l["end"])).fold(f64::MAX, f64::min);
+    let num = |v: &Value| -> f64 { v.as_str().unwrap().parse().unwrap() };
+    let under_load: Vec<(f64, f64)> = d["samples"]
+        .as_array()
         .unwrap()
-        .parse()
-        .unwrap();
-    // Within 10 % of 30 Hz: the tick schedule has no slack for drift, only for jitter on 2 shared
-    // cores.
+        .iter()
+        .filter(|s| (load_start..=load_end).contains(&f(&s["recv"])))
+        .filter_map(|s| {
+            let t = s["status"].get("otm_sim: timing")?;
+            Some((f(&s["recv"]), num(&t["tick"])))
+        })
+        .collect();
+    let (Some(&first), Some(&last)) = (under_load.first(), under_load.last()) else {
+        panic!("no diagnostics received in [{load_start:.1}, {load_end:.1}]: {d}");
+    };
+    let span = last.0 - first.0;
+    // The collector and the clients start together; 40 s of collection covers most of the 30 s
+    // of load.
     assert!(
-        (rate - 30.0).abs() < 3.0,
-        "tick rate {rate} Hz under load; counts {counts:?}"
+        span > 20.0,
+        "diagnostics under load span only {span:.1} s of [{load_start:.1}, {load_end:.1}]"
     );
+    // Ticks per wall second over the whole load, not one 1-s window: receive jitter (< 0.1 s)
+    // is < 0.5 % of the span. Ticks are scheduled at fixed wall times, so only ticks that start
+    // late (a preempted solver thread on 2 shared cores) lose time: 3 % allows 0.9 s of them.
+    let rate = (last.1 - first.1) / span;
+    let late = num(&d["last"]["otm_sim: timing"]["values"]["late ticks"]);
+    assert!(
+        (rate - 30.0).abs() < 0.9,
+        "tick rate {rate:.2} Hz over {span:.1} s of load ({late} late ticks); counts {counts:?}"
+    );
+    eprintln!("tick rate under load: {rate:.3} Hz over {span:.1} s, {late} late ticks");
     // Ticks are never skipped: each advanced exactly 1/30 s, so sim time = ticks / 30.
-    let v = &d["otm_sim: timing"]["values"];
-    let ticks: f64 = v["tick"].as_str().unwrap().parse().unwrap();
-    let sim_time: f64 = d["otm_sim: solver"]["values"]["sim time [s]"]
-        .as_str()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let v = &d["last"]["otm_sim: timing"]["values"];
+    let ticks = num(&v["tick"]);
+    let sim_time = num(&d["last"]["otm_sim: solver"]["values"]["sim time [s]"]);
     // The diagnostic prints 7 significant digits: relative 1e-6 covers its rounding.
     assert!(
         (sim_time - ticks / 30.0).abs() < 1e-6 * sim_time.max(1.0),

@@ -418,8 +418,11 @@ def cmd_params(args):
             out.append({"success": r.success, "message": r.message})
         elif kind == "hammer":
             # Set and get for op[1] seconds; every call must be answered (Client.call fails on a
-            # missing reply). Returns the number of round trips.
-            end = time.monotonic() + op[1]
+            # missing reply).
+            # Returns the number of round trips and the CLOCK_MONOTONIC interval (system-wide, so
+            # comparable with other peers' receive times) during which the load ran.
+            start = time.monotonic()
+            end = start + op[1]
             n = 0
             while time.monotonic() < end:
                 v = 0.001 * (n % 100)
@@ -428,7 +431,7 @@ def cmd_params(args):
                     fail(f"set kappa {v} rejected: {r.results[0].reason}")
                 client("get_parameters").call(names=["kappa", "rate_hz"])
                 n += 2
-            out.append(n)
+            out.append({"round_trips": n, "start": start, "end": time.monotonic()})
         elif kind == "sleep_until_changed":
             # Poll get_parameters until the value differs from op[2] (bounded by the deadline).
             while True:
@@ -450,8 +453,16 @@ def cmd_diagnostics(args):
     reader = DataReader(dp, Topic(dp, f"rt/{dds_name(args.topic)}", DiagnosticArray, qos=RELIABLE), qos=RELIABLE)
     want = set(args.require or [])
     seen = {}
+    # With --collect: once every required status was seen, keep receiving for that many seconds
+    # and return every message's statuses with its CLOCK_MONOTONIC receive time.
+    samples = []
+    collect_until = None
     while time.monotonic() < deadline:
         for msg in reader.take(N=10):
+            if collect_until is not None:
+                samples.append(
+                    {"recv": time.monotonic(), "status": {s.name: {kv.key: kv.value for kv in s.values} for s in msg.status}}
+                )
             for s in msg.status:
                 if args.hardware_id and s.hardware_id != args.hardware_id:
                     continue
@@ -463,8 +474,14 @@ def cmd_diagnostics(args):
                     "stamp": msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
                 }
         if want and want.issubset(seen):
-            print(json.dumps(seen))
-            return
+            if args.collect is None:
+                print(json.dumps(seen))
+                return
+            if collect_until is None:
+                collect_until = time.monotonic() + args.collect
+            elif time.monotonic() >= collect_until:
+                print(json.dumps({"last": seen, "samples": samples}))
+                return
         if not want and seen:
             print(json.dumps(seen))
             return
@@ -691,6 +708,7 @@ def main():
     p.add_argument("--topic", default="/diagnostics")
     p.add_argument("--require", nargs="*")
     p.add_argument("--hardware-id")
+    p.add_argument("--collect", type=float, help="then keep receiving for this many seconds")
     p.add_argument("--timeout", type=float, default=30)
     p = sub.add_parser("cloud")
     p.add_argument("--topic", default="/otm_sim/material_points")

@@ -116,11 +116,8 @@ impl HeadlessBag {
             .record(&self.clock, &Clock { clock: stamp }, stamps);
         let status = crate::ros::node::solver_status(
             r,
+            &crate::ros::node::TickStatus::headless(wall_seconds),
             "world",
-            1,
-            wall_seconds,
-            0.0,
-            false,
             &self.accuracy,
         );
         self.recorder.record(&self.status, &status, stamps);

@@ -419,7 +419,7 @@ impl AnyPublisher {
             }
             (Self::Log(p), AnyMessage::Log(m)) => p.publish(m).map_err(|e| format!("{e:?}")),
             (Self::SolverStatus(p), AnyMessage::SolverStatus(m)) => {
-                p.publish(m).map_err(|e| format!("{e:?}"))
+                p.publish(*m).map_err(|e| format!("{e:?}"))
             }
             _ => Err("message type differs from the topic's".to_owned()),
         };

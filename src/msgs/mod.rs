@@ -273,7 +273,8 @@ pub enum AnyMessage {
     Clock(Clock),
     ParameterEvent(ParameterEvent),
     Log(Log),
-    SolverStatus(SolverStatus),
+    /// Boxed: 3x the size of the other variants.
+    SolverStatus(Box<SolverStatus>),
 }
 
 impl AnyMessage {
@@ -286,7 +287,7 @@ impl AnyMessage {
             Clock::ROS_NAME => Self::Clock(Clock::from_cdr(data)?),
             ParameterEvent::ROS_NAME => Self::ParameterEvent(ParameterEvent::from_cdr(data)?),
             Log::ROS_NAME => Self::Log(Log::from_cdr(data)?),
-            SolverStatus::ROS_NAME => Self::SolverStatus(SolverStatus::from_cdr(data)?),
+            SolverStatus::ROS_NAME => Self::SolverStatus(Box::new(SolverStatus::from_cdr(data)?)),
             _ => return Ok(None),
         }))
     }

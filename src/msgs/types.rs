@@ -417,6 +417,10 @@ pub struct SolverStatus {
     pub dt_limit_advective: f64,
     /// \[s\]
     pub dt_limit_displacement: f64,
+    /// \[s\]
+    pub dt_limit_wall: f64,
+    /// `solver::DtLimit::as_str`
+    pub dt_limited_by: String,
     pub substeps: u32,
     /// [m^2/s]
     pub kappa: f64,
@@ -441,9 +445,17 @@ pub struct SolverStatus {
     pub rebuilds: u64,
     pub rejected_steps: u64,
     pub under_resolved: bool,
+    pub spill_ratio: f64,
+    pub spill_measured: f64,
+    pub nodes_projected: u64,
+    pub points_projected: u64,
     /// \[s\]
     pub step_wall_time: f64,
     pub real_time_factor: f64,
+    /// \[Hz\]
+    pub tick_rate: f64,
+    pub short_ticks: u64,
+    pub late_ticks: u64,
     pub paused: bool,
     pub accuracy: String,
 }

@@ -474,14 +474,42 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
     }
 }
 
+/// What the node adds to a step report in `~/status`: the last tick's timing. The headless bag
+/// has no ticks: one step per snapshot, rates 0 (`TickStatus::headless`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TickStatus {
+    /// Solver steps of the last tick.
+    pub substeps: u32,
+    /// Wall-clock time of the last tick's solver work \[s\].
+    pub step_wall_time: f64,
+    /// Achieved simulated seconds per wall second over the last second \[1\].
+    pub real_time_factor: f64,
+    /// Achieved ticks per wall second over the last second \[Hz\].
+    pub tick_rate: f64,
+    /// Ticks that advanced less than they asked for (cumulative).
+    pub short_ticks: u64,
+    /// Ticks that started late (cumulative).
+    pub late_ticks: u64,
+    /// The simulation is paused.
+    pub paused: bool,
+}
+
+impl TickStatus {
+    /// The headless runner's: one step per report, `wall_seconds` of solver time, no ticks.
+    pub fn headless(wall_seconds: f64) -> Self {
+        Self {
+            substeps: 1,
+            step_wall_time: wall_seconds,
+            ..Self::default()
+        }
+    }
+}
+
 /// The `otm_msgs/SolverStatus` of a step report (the node's `~/status`; the headless bag's too).
 pub fn solver_status(
     r: &crate::solver::StepReport,
+    tick: &TickStatus,
     frame_id: &str,
-    substeps: u32,
-    step_wall_time: f64,
-    real_time_factor: f64,
-    paused: bool,
     accuracy: &str,
 ) -> SolverStatus {
     SolverStatus {
@@ -495,7 +523,9 @@ pub fn solver_status(
         dt_limit_diffusive: r.dt_limit_diffusive,
         dt_limit_advective: r.dt_limit_advective,
         dt_limit_displacement: r.dt_limit_displacement,
-        substeps,
+        dt_limit_wall: r.dt_limit_wall,
+        dt_limited_by: r.dt_limited_by.as_str().to_owned(),
+        substeps: tick.substeps,
         kappa: r.kappa,
         node_count: r.node_count as u64,
         point_count: r.point_count as u64,
@@ -512,9 +542,16 @@ pub fn solver_status(
         rebuilds: r.rebuilds,
         rejected_steps: r.rejected_steps,
         under_resolved: r.under_resolved,
-        step_wall_time,
-        real_time_factor,
-        paused,
+        spill_ratio: r.spill_ratio,
+        spill_measured: r.spill_measured,
+        nodes_projected: r.nodes_projected,
+        points_projected: r.points_projected,
+        step_wall_time: tick.step_wall_time,
+        real_time_factor: tick.real_time_factor,
+        tick_rate: tick.tick_rate,
+        short_ticks: tick.short_ticks,
+        late_ticks: tick.late_ticks,
+        paused: tick.paused,
         accuracy: accuracy.to_owned(),
     }
 }
@@ -643,13 +680,19 @@ fn publish_tick(
     record(tap, "/clock", &clock);
     let _ = pubs.clock.publish(clock);
 
+    let tick = TickStatus {
+        substeps: out.substeps,
+        step_wall_time: out.step_wall,
+        real_time_factor: out.achieved_rtf,
+        tick_rate: out.achieved_rate_hz,
+        short_ticks: out.short_ticks,
+        late_ticks: out.late_ticks,
+        paused: out.state != simulation_state::PLAYING,
+    };
     let status = solver_status(
         &out.summary,
+        &tick,
         params.string("frame_id"),
-        out.substeps,
-        out.step_wall,
-        out.achieved_rtf,
-        out.state != simulation_state::PLAYING,
         params.string("accuracy"),
     );
     record(tap, &format!("{fqn}/status"), &status);
@@ -736,6 +779,104 @@ mod tests {
                 std::array::from_fn(|k| f32::from_le_bytes(r[4 * k..4 * k + 4].try_into().unwrap()))
             })
             .collect()
+    }
+
+    /// Every number of ~/status comes from its source field (distinct values: a field copied
+    /// from the wrong one shows).
+    #[test]
+    fn solver_status_carries_the_step_report_and_the_tick() {
+        let r = crate::solver::StepReport {
+            time: 1.0,
+            step: 2,
+            dt: 3.0,
+            dt_limit_diffusive: 4.0,
+            dt_limit_advective: 5.0,
+            dt_limit_displacement: 6.0,
+            dt_limit_wall: 7.0,
+            dt_limited_by: crate::solver::DtLimit::Wall,
+            kappa: 8.0,
+            node_count: 9,
+            point_count: 10,
+            total_mass: 11.0,
+            mass_drift: 12.0,
+            mean_density: 13.0,
+            occupied_volume: 14.0,
+            max_node_radius: 15.0,
+            second_moment: 16.0,
+            min_det_f: 17.0,
+            newton_iterations_max: 18,
+            newton_fallbacks: 19,
+            neighborhood_growths: 20,
+            rebuilds: 21,
+            rejected_steps: 22,
+            nodes_projected: 23,
+            points_projected: 24,
+            spill_ratio: 25.0,
+            spill_measured: 26.0,
+            under_resolved: true,
+            ..Default::default()
+        };
+        let tick = TickStatus {
+            substeps: 27,
+            step_wall_time: 28.0,
+            real_time_factor: 29.0,
+            tick_rate: 30.0,
+            short_ticks: 31,
+            late_ticks: 32,
+            paused: true,
+        };
+        let s = solver_status(&r, &tick, "map", "precise");
+        assert_eq!(s.header.stamp, Time::from_seconds(1.0));
+        assert_eq!(s.header.frame_id, "map");
+        let floats = [
+            s.sim_time,
+            s.dt,
+            s.dt_limit_diffusive,
+            s.dt_limit_advective,
+            s.dt_limit_displacement,
+            s.dt_limit_wall,
+            s.kappa,
+            s.total_mass,
+            s.mass_drift,
+            s.mean_density,
+            s.occupied_volume,
+            s.max_node_radius,
+            s.second_moment,
+            s.min_det_f,
+            s.spill_ratio,
+            s.spill_measured,
+            s.step_wall_time,
+            s.real_time_factor,
+            s.tick_rate,
+        ];
+        assert_eq!(
+            floats,
+            [
+                1.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 25.0,
+                26.0, 28.0, 29.0, 30.0
+            ]
+        );
+        let ints = [
+            s.step,
+            s.node_count,
+            s.point_count,
+            u64::from(s.newton_iterations_max),
+            s.newton_fallbacks,
+            s.neighbourhood_growths,
+            s.rebuilds,
+            s.rejected_steps,
+            s.nodes_projected,
+            s.points_projected,
+            u64::from(s.substeps),
+            s.short_ticks,
+            s.late_ticks,
+        ];
+        assert_eq!(ints, [2, 9, 10, 18, 19, 20, 21, 22, 23, 24, 27, 31, 32]);
+        assert_eq!(s.dt_limited_by, "wall");
+        assert!(s.under_resolved && s.paused);
+        assert_eq!(s.accuracy, "precise");
+        let h = TickStatus::headless(0.5);
+        assert_eq!((h.substeps, h.step_wall_time, h.tick_rate), (1, 0.5, 0.0));
     }
 
     #[test]

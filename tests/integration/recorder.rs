@@ -90,6 +90,8 @@ fn status(t: f64, step: u64) -> SolverStatus {
         node_count: 100,
         point_count: 400,
         under_resolved: step % 2 == 1,
+        dt_limited_by: "diffusive".into(),
+        late_ticks: step,
         accuracy: "default".into(),
         ..SolverStatus::default()
     }
@@ -295,6 +297,9 @@ fn every_type_reads_back_with_both_readers() {
         .collect();
     assert_eq!(st[1]["value"]["under_resolved"], true);
     assert_eq!(st[2]["value"]["accuracy"], "default");
+    // A string and a counter after it: the fields decode in the .msg's order.
+    assert_eq!(st[2]["value"]["dt_limited_by"], "diffusive");
+    assert_eq!(st[2]["value"]["late_ticks"], 2);
 
     // mcap + mcap-ros2-support: profile, schemas, channels, summary, metadata record.
     let file = dir.join("bag_0.mcap");

@@ -1122,6 +1122,21 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
         "diffusive dt limit {d0} -> {d1} after dt_factor 0.25 -> 0.125"
     );
     assert!(f(&after[1]["dt"]) <= d1 * (1.0 + 1e-12), "{after:?}");
+    // The typed status names the bound that set dt, and dt is that bound (a sphere has no
+    // concave wall: its wall limit is inf; nothing was put back on its wall).
+    let dt = f(&after[1]["dt"]);
+    assert_eq!(after[1]["dt_limit_wall"], "inf", "{after:?}");
+    match after[1]["dt_limited_by"].as_str().unwrap() {
+        "diffusive" => assert!((dt - d1).abs() <= 1e-12 * d1, "{after:?}"),
+        "displacement" => {
+            let l = f(&after[1]["dt_limit_displacement"]);
+            assert!((dt - l).abs() <= 1e-12 * l, "{after:?}")
+        }
+        // The step landed on the end of the 5e-5 s tick, below every limit.
+        "interval" => assert!(dt < d1, "{after:?}"),
+        other => panic!("dt limited by {other}: {after:?}"),
+    }
+    assert_eq!(after[1]["spill_ratio"], 0.0, "{after:?}");
 
     // A preset change sets the finer values (and applies them at the next step).
     let r = params(
@@ -1700,6 +1715,20 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     // Each tick advanced less than rtf / rate_hz = 50 s: over the run, far less in total.
     let ticks = got.len() as f64;
     assert!(s1.sim_time - s0.sim_time < ticks * rtf / rate);
+    // The typed status carries the timing as numbers: the tick rate the node measured holds,
+    // and every tick between the two messages was short (each message is one tick).
+    assert!(
+        (s1.tick_rate - rate).abs() < 0.2 * rate,
+        "reported tick rate {} Hz, asked {rate}",
+        s1.tick_rate
+    );
+    assert!(
+        s1.short_ticks - s0.short_ticks >= got.len() as u64 - 1,
+        "short ticks {} -> {} over {} messages",
+        s0.short_ticks,
+        s1.short_ticks,
+        got.len()
+    );
 
     let d = peer(
         domain,

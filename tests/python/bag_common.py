@@ -69,6 +69,8 @@ def summarize(type_name, msg):
             'kappa': float(msg.kappa),
             'substeps': int(msg.substeps),
             'under_resolved': bool(msg.under_resolved),
+            'dt_limited_by': msg.dt_limited_by,
+            'late_ticks': int(msg.late_ticks),
             'accuracy': msg.accuracy,
         }
     return {}

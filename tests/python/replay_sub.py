@@ -20,50 +20,17 @@ from dataclasses import dataclass
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float64, uint32, uint64
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 from bag_common import summarize
-from ros_peer import DiagnosticArray, Header, PointCloud2, Time
+from ros_peer import DiagnosticArray, PointCloud2, SolverStatus, Time
 
 
 @dataclass
 class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
     clock: Time
-
-
-@dataclass
-class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
-    header: Header
-    sim_time: float64
-    step: uint64
-    dt: float64
-    dt_limit_diffusive: float64
-    dt_limit_advective: float64
-    dt_limit_displacement: float64
-    substeps: uint32
-    kappa: float64
-    node_count: uint64
-    point_count: uint64
-    total_mass: float64
-    mass_drift: float64
-    mean_density: float64
-    occupied_volume: float64
-    max_node_radius: float64
-    second_moment: float64
-    min_det_f: float64
-    newton_iterations_max: uint32
-    newton_fallbacks: uint64
-    neighbourhood_growths: uint64
-    rebuilds: uint64
-    rejected_steps: uint64
-    under_resolved: bool
-    step_wall_time: float64
-    real_time_factor: float64
-    paused: bool
-    accuracy: str
 
 
 # The ROS type each topic of the live node carries.

@@ -176,6 +176,8 @@ class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
     dt_limit_diffusive: float64
     dt_limit_advective: float64
     dt_limit_displacement: float64
+    dt_limit_wall: float64
+    dt_limited_by: str
     substeps: uint32
     kappa: float64
     node_count: uint64
@@ -193,8 +195,15 @@ class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
     rebuilds: uint64
     rejected_steps: uint64
     under_resolved: bool
+    spill_ratio: float64
+    spill_measured: float64
+    nodes_projected: uint64
+    points_projected: uint64
     step_wall_time: float64
     real_time_factor: float64
+    tick_rate: float64
+    short_ticks: uint64
+    late_ticks: uint64
     paused: bool
     accuracy: str
 
@@ -555,10 +564,19 @@ def cmd_status(args):
                         "dt_limit_diffusive",
                         "dt_limit_advective",
                         "dt_limit_displacement",
+                        "dt_limit_wall",
+                        "dt_limited_by",
                         "substeps",
                         "kappa",
                         "node_count",
                         "point_count",
+                        "total_mass",
+                        "spill_ratio",
+                        "nodes_projected",
+                        "real_time_factor",
+                        "tick_rate",
+                        "short_ticks",
+                        "late_ticks",
                         "paused",
                         "accuracy",
                     )

@@ -36,6 +36,6 @@ float64 step_wall_time          # wall-clock time of the last tick [s]
 float64 real_time_factor        # achieved simulated time / wall-clock time over the last second [1]
 float64 tick_rate               # achieved ticks per wall-clock second over the last second [Hz] (0 when paused or headless)
 uint64 short_ticks              # ticks that advanced less simulated time than asked (solver behind) [1]
-uint64 late_ticks               # ticks that started late (one solver step longer than the period) [1]
+uint64 late_ticks               # ticks that overran their period (a solver step longer than it) [1]
 bool paused                     # the simulation is paused
 string accuracy                 # name of the accuracy preset in use

@@ -114,12 +114,12 @@ impl HeadlessBag {
         let stamp = Time::from_seconds(r.time);
         self.recorder
             .record(&self.clock, &Clock { clock: stamp }, stamps);
-        let status = crate::ros::node::solver_status(
-            r,
-            &crate::ros::node::TickStatus::headless(wall_seconds),
-            "world",
-            &self.accuracy,
-        );
+        // One step per snapshot, no ticks: the tick rates stay 0.
+        let status = SolverStatus {
+            substeps: 1,
+            step_wall_time: wall_seconds,
+            ..crate::ros::node::solver_status(r, "world", &self.accuracy)
+        };
         self.recorder.record(&self.status, &status, stamps);
         let diag = DiagnosticArray {
             header: Header {

@@ -474,41 +474,24 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
     }
 }
 
-/// What the node adds to a step report in `~/status`: the last tick's timing. The headless bag
-/// has no ticks: one step per snapshot, rates 0 (`TickStatus::headless`).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct TickStatus {
-    /// Solver steps of the last tick.
-    pub substeps: u32,
-    /// Wall-clock time of the last tick's solver work \[s\].
-    pub step_wall_time: f64,
-    /// Achieved simulated seconds per wall second over the last second \[1\].
-    pub real_time_factor: f64,
-    /// Achieved ticks per wall second over the last second \[Hz\].
-    pub tick_rate: f64,
-    /// Ticks that advanced less than they asked for (cumulative).
-    pub short_ticks: u64,
-    /// Ticks that started late (cumulative).
-    pub late_ticks: u64,
-    /// The simulation is paused.
-    pub paused: bool,
-}
-
-impl TickStatus {
-    /// The headless runner's: one step per report, `wall_seconds` of solver time, no ticks.
-    pub fn headless(wall_seconds: f64) -> Self {
-        Self {
-            substeps: 1,
-            step_wall_time: wall_seconds,
-            ..Self::default()
-        }
+/// The node's `~/status`: the tick's step report with the tick's timing.
+pub fn node_status(out: &TickOutput, frame_id: &str, accuracy: &str) -> SolverStatus {
+    SolverStatus {
+        substeps: out.substeps,
+        step_wall_time: out.step_wall,
+        real_time_factor: out.achieved_rtf,
+        tick_rate: out.achieved_rate_hz,
+        short_ticks: out.short_ticks,
+        late_ticks: out.late_ticks,
+        paused: out.state != simulation_state::PLAYING,
+        ..solver_status(&out.summary, frame_id, accuracy)
     }
 }
 
-/// The `otm_msgs/SolverStatus` of a step report (the node's `~/status`; the headless bag's too).
+/// The `otm_msgs/SolverStatus` of a step report (the headless bag's; the node's through
+/// [`node_status`]): the timing fields are 0 / false, as for a run without ticks.
 pub fn solver_status(
     r: &crate::solver::StepReport,
-    tick: &TickStatus,
     frame_id: &str,
     accuracy: &str,
 ) -> SolverStatus {
@@ -525,7 +508,6 @@ pub fn solver_status(
         dt_limit_displacement: r.dt_limit_displacement,
         dt_limit_wall: r.dt_limit_wall,
         dt_limited_by: r.dt_limited_by.as_str().to_owned(),
-        substeps: tick.substeps,
         kappa: r.kappa,
         node_count: r.node_count as u64,
         point_count: r.point_count as u64,
@@ -546,13 +528,8 @@ pub fn solver_status(
         spill_measured: r.spill_measured,
         nodes_projected: r.nodes_projected,
         points_projected: r.points_projected,
-        step_wall_time: tick.step_wall_time,
-        real_time_factor: tick.real_time_factor,
-        tick_rate: tick.tick_rate,
-        short_ticks: tick.short_ticks,
-        late_ticks: tick.late_ticks,
-        paused: tick.paused,
         accuracy: accuracy.to_owned(),
+        ..SolverStatus::default()
     }
 }
 
@@ -680,21 +657,7 @@ fn publish_tick(
     record(tap, "/clock", &clock);
     let _ = pubs.clock.publish(clock);
 
-    let tick = TickStatus {
-        substeps: out.substeps,
-        step_wall_time: out.step_wall,
-        real_time_factor: out.achieved_rtf,
-        tick_rate: out.achieved_rate_hz,
-        short_ticks: out.short_ticks,
-        late_ticks: out.late_ticks,
-        paused: out.state != simulation_state::PLAYING,
-    };
-    let status = solver_status(
-        &out.summary,
-        &tick,
-        params.string("frame_id"),
-        params.string("accuracy"),
-    );
+    let status = node_status(out, params.string("frame_id"), params.string("accuracy"));
     record(tap, &format!("{fqn}/status"), &status);
     let _ = pubs.status.publish(status);
 
@@ -781,7 +744,7 @@ mod tests {
             .collect()
     }
 
-    /// Every number of ~/status comes from its source field (distinct values: a field copied
+    /// Every number of ~/status comes from its source field (the report's and the tick's) (distinct values: a field copied
     /// from the wrong one shows).
     #[test]
     fn solver_status_carries_the_step_report_and_the_tick() {
@@ -816,16 +779,18 @@ mod tests {
             under_resolved: true,
             ..Default::default()
         };
-        let tick = TickStatus {
+        let out = TickOutput {
+            summary: r.clone(),
             substeps: 27,
-            step_wall_time: 28.0,
-            real_time_factor: 29.0,
-            tick_rate: 30.0,
+            step_wall: 28.0,
+            achieved_rtf: 29.0,
+            achieved_rate_hz: 30.0,
             short_ticks: 31,
             late_ticks: 32,
-            paused: true,
+            state: simulation_state::PAUSED,
+            ..TickOutput::default()
         };
-        let s = solver_status(&r, &tick, "map", "precise");
+        let s = node_status(&out, "map", "precise");
         assert_eq!(s.header.stamp, Time::from_seconds(1.0));
         assert_eq!(s.header.frame_id, "map");
         let floats = [
@@ -875,8 +840,14 @@ mod tests {
         assert_eq!(s.dt_limited_by, "wall");
         assert!(s.under_resolved && s.paused);
         assert_eq!(s.accuracy, "precise");
-        let h = TickStatus::headless(0.5);
+        let h = SolverStatus {
+            substeps: 1,
+            step_wall_time: 0.5,
+            ..solver_status(&r, "map", "precise")
+        };
         assert_eq!((h.substeps, h.step_wall_time, h.tick_rate), (1, 0.5, 0.0));
+        // Without a tick the report's numbers are the same.
+        assert_eq!((h.sim_time, h.dt_limited_by.as_str()), (1.0, "wall"));
     }
 
     #[test]

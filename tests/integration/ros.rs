@@ -788,7 +788,6 @@ fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
     let d = collector.join().expect("diagnostics thread");
 
     // The interval in which all 8 clients were hammering (CLOCK_MONOTONIC is system-wide).
-    let f = |v: &Value| v.as_f64().unwrap();
     let load_start = loads
         .iter()
         .map(|l| f(&l["start"]))

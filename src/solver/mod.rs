@@ -111,6 +111,16 @@ pub enum SolverError {
         /// What went wrong on the last attempt.
         reason: String,
     },
+    /// The step was abandoned because [`Solver::interrupt_handle`] was set.
+    #[error(
+        "step {step} at t = {time:e} s interrupted; the state is that of the last completed step"
+    )]
+    Interrupted {
+        /// Step index.
+        step: u64,
+        /// Simulation time \[s\].
+        time: f64,
+    },
     /// The rayon pool could not be built.
     #[error("could not start the solver's thread pool: {0}")]
     ThreadPool(String),
@@ -138,6 +148,7 @@ pub struct Solver<const D: usize> {
     initial_mass: f64,
     report: StepReport,
     pool: std::sync::Arc<rayon::ThreadPool>,
+    interrupt: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl<const D: usize> Solver<D> {
@@ -227,6 +238,7 @@ impl<const D: usize> Solver<D> {
             initial_mass,
             report: StepReport::default(),
             pool,
+            interrupt: Default::default(),
         };
         s.refresh_report();
         Ok(s)
@@ -357,6 +369,21 @@ impl<const D: usize> Solver<D> {
             substeps,
             wall_seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// A flag that, once set (from any thread), abandons the step in progress and every later
+    /// one with [`SolverError::Interrupted`] until it is cleared. The step is abandoned at its
+    /// next stage boundary (or its next failed MP in the shape-function fallback), before its
+    /// commit: the state stays that of the last completed step. For a prompt shutdown while a
+    /// long step runs.
+    pub fn interrupt_handle(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+        std::sync::Arc::clone(&self.interrupt)
+    }
+
+    /// Makes `flag` this solver's interrupt flag ([`Self::interrupt_handle`]): one flag can then
+    /// stop whichever solver a thread is running.
+    pub fn set_interrupt_handle(&mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+        self.interrupt = flag;
     }
 
     /// One step of the largest stable size.

@@ -116,6 +116,24 @@ impl<const D: usize> NodeTree<D> {
         out[start..].sort_unstable();
     }
 
+    /// [`Self::within`], but at most the `cap` nearest of those nodes (ascending indices): the
+    /// neighbourhood of a widened support (`stepper::fallback`), whose radius can take in the
+    /// whole mesh.
+    pub fn within_capped(&self, x: &Vector<D>, radius: f64, cap: usize) -> Vec<u32> {
+        let list = self.within(x, radius);
+        if list.len() <= cap {
+            return list;
+        }
+        let mut near: Vec<u32> = self
+            .nearest(x, cap)
+            .into_iter()
+            .filter(|&(d2, _)| d2 <= radius * radius)
+            .map(|(_, a)| a)
+            .collect();
+        near.sort_unstable();
+        near
+    }
+
     /// Squared distances to the `n` nearest nodes, ascending.
     pub fn nearest_sq(&self, x: &Vector<D>, n: usize) -> Vec<f64> {
         let q: [f64; D] = (*x).into();
@@ -417,6 +435,38 @@ mod tests {
         let n = nodes.len() as u32;
         assert!(got.contains(&(n - 3)), "0.9999 r must be inside");
         assert!(!got.contains(&(n - 1)), "1.0001 r must be outside");
+    }
+
+    /// The capped search (the fallback's widened neighbourhoods): below the cap it is `within`;
+    /// above, exactly the `cap` nearest nodes of the ball, indices ascending.
+    #[test]
+    fn within_capped_keeps_the_nearest_of_the_ball() {
+        let nodes: Vec<Vector<3>> = (0..4000)
+            .map(|i| {
+                let t = i as f64;
+                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
+            })
+            .collect();
+        let tree = NodeTree::new(&nodes);
+        let x = Vector::<3>::new(0.1, -0.2, 0.05);
+        for r in [0.1, 0.5, 3.0] {
+            let all = brute(&nodes, &x, r);
+            assert_eq!(tree.within_capped(&x, r, all.len()), all);
+            let cap = 100.min(all.len());
+            let got = tree.within_capped(&x, r, cap);
+            assert_eq!(got.len(), cap);
+            assert!(got.windows(2).all(|w| w[0] < w[1]));
+            let farthest = got
+                .iter()
+                .map(|&a| (nodes[a as usize] - x).norm())
+                .fold(0.0, f64::max);
+            // Every node of the ball left out is at least as far as every node kept.
+            assert!(
+                all.iter()
+                    .filter(|a| !got.contains(a))
+                    .all(|&a| (nodes[a as usize] - x).norm() >= farthest)
+            );
+        }
     }
 
     /// The direct CSR build equals the list build, bitwise, for any chunking of the MPs.

@@ -105,6 +105,9 @@ pub struct StepReport {
     /// MPs whose neighbourhood had to grow, or whose support had to widen, for Newton to
     /// converge (cumulative; `stepper::fallback`).
     pub neighborhood_growths: u64,
+    /// MPs whose first Newton solve failed in the last step, before the fallback fixed them
+    /// (`stepper::fallback`; each costs extra solves, so many of them make a slow step).
+    pub failed_solves: usize,
     /// Neighbour-list rebuilds (cumulative).
     pub rebuilds: u64,
     /// Steps rejected (an MP would have inverted) and redone with a smaller dt (cumulative).
@@ -133,6 +136,9 @@ pub struct StepReport {
     pub under_resolved: bool,
     /// Mean neighbours per MP.
     pub neighbors_mean: f64,
+    /// Largest neighbourhood of an MP \[nodes\] (a widened one is capped at
+    /// `stepper::MAX_FALLBACK_NEIGHBORS`).
+    pub neighbors_max: usize,
     /// Stage times of the last step.
     pub stage_seconds: StageTimes,
     /// Space dimension D of the solver (2 or 3).

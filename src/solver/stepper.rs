@@ -22,6 +22,7 @@
 //! Reductions are sequential or order-independent (min/max). Results are bitwise independent of
 //! the thread count.
 
+use std::sync::atomic::Ordering;
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -37,6 +38,16 @@ const CARRYING_FRACTION: f64 = 1e-3;
 
 /// Attempts per step before giving up (each halves dt: 2^-40 of the first try).
 const MAX_ATTEMPTS: u32 = 40;
+
+/// Largest neighbourhood the fallback gives one MP \[nodes\]: the nearest this many nodes of
+/// the widened cutoff ball. At 2^4 times the support spacing that ball holds 16^D times the nodes
+/// of a normal neighbourhood, i.e. the whole mesh of a 1e5-MP scene (19,238 nodes), where one
+/// Newton solve costs up to 50 iterations x 40 line-search evaluations over every node; with
+/// many failing MPs a step took tens of minutes (issue 4: the node at 1e5 MPs). Any node set
+/// whose hull holds the MP gives valid max-ent shape functions (non-negative, a partition of
+/// unity, linearly reproducing): the cap only cuts the far tail of the widened weights. The
+/// scene meshes have at most 724 nodes, so their runs never meet it.
+pub(super) const MAX_FALLBACK_NEIGHBORS: usize = 1024;
 
 /// Caches of the diffusive stage, rebuilt as needed.
 #[derive(Default)]
@@ -370,6 +381,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     let mut last_reason = String::new();
     let mut rejected = false;
     loop {
+        interruption(s)?;
         attempts += 1;
         if attempts > MAX_ATTEMPTS || dt.is_nan() || dt <= 0.0 {
             return Err(SolverError::StepFailed {
@@ -404,6 +416,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let failed: Vec<usize> = (0..adv_points.len())
             .filter(|&p| !shape.outcomes[p].converged)
             .collect();
+        interruption(s)?;
+        let failed_solves = failed.len();
         if !failed.is_empty() {
             shape = fallback(s, &adv_nodes, &adv_points, shape, &failed)?;
         }
@@ -595,6 +609,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .unwrap_or(0);
         r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
         r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
+        r.neighbors_max = s.work.adjacency.max_size();
+        r.failed_solves = failed_solves;
         // walls.rs: eq. 47 (predicted spill depth). Eq. 48 is a dt limit like the others.
         r.spill_ratio = super::walls::spill_ratio(
             &s.container,
@@ -691,68 +707,79 @@ fn fallback<const D: usize>(
     let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
-    let mut lists: Vec<Vec<u32>> = (0..points.len())
-        .map(|p| s.work.adjacency.of(p).to_vec())
-        .collect();
-    let mut scratch = Scratch::<D>::default();
-    let mut grew = false;
+    // (1) and (2), one task per failed MP: Some((list, spacing)) when a larger neighbourhood or
+    // a wider support converges.
+    let fixes: Vec<Option<(Vec<u32>, f64)>> = {
+        let adjacency = &s.work.adjacency;
+        let interrupt = &*s.interrupt;
+        let h_mp = &shape.h;
+        failed
+            .par_iter()
+            .map_init(Scratch::<D>::default, |scratch, &p| {
+                if interrupt.load(Ordering::Relaxed) {
+                    return None;
+                }
+                let x = &points[p];
+                let h = h_mp[p];
+                let current = adjacency.of(p).len();
+                // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
+                let tries = (1..=2)
+                    .map(|g| (h, h * factor * f64::from(1u32 << g)))
+                    .chain((1..=4).map(|g| {
+                        let hw = h * f64::from(1u32 << g);
+                        (hw, hw * factor)
+                    }));
+                for (hw, radius) in tries {
+                    let list = tree.within_capped(x, radius, MAX_FALLBACK_NEIGHBORS);
+                    if hw == h && list.len() <= current {
+                        continue;
+                    }
+                    let mut n = vec![0.0; list.len()];
+                    let mut gr = vec![Vector::<D>::zeros(); list.len()];
+                    let mut mu = Vector::<D>::zeros();
+                    let out = max_ent::evaluate(
+                        x, nodes, &list, hw, gamma, &newton, &mut mu, &mut n, &mut gr, scratch,
+                    );
+                    if out.converged {
+                        return Some((list, hw));
+                    }
+                }
+                None
+            })
+            .collect()
+    };
+    interruption(s)?;
     let mut still_failed = Vec::new();
     // MPs whose support was widened, with the widened spacing [m].
     let mut widened: Vec<(usize, f64)> = Vec::new();
-    for &p in failed {
-        let x = &points[p];
-        let h = shape.h[p];
-        let mut fixed = false;
-        // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
-        let tries = (1..=2)
-            .map(|g| (h, h * factor * f64::from(1u32 << g)))
-            .chain((1..=4).map(|g| {
-                let hw = h * f64::from(1u32 << g);
-                (hw, hw * factor)
-            }));
-        for (hw, radius) in tries {
-            let list = tree.within(x, radius);
-            if hw == h && list.len() <= lists[p].len() {
-                continue;
-            }
-            let mut n = vec![0.0; list.len()];
-            let mut gr = vec![Vector::<D>::zeros(); list.len()];
-            let mut mu = Vector::<D>::zeros();
-            let out = max_ent::evaluate(
-                x,
-                nodes,
-                &list,
-                hw,
-                gamma,
-                &newton,
-                &mut mu,
-                &mut n,
-                &mut gr,
-                &mut scratch,
-            );
-            if out.converged {
+    let mut lists: Option<Vec<Vec<u32>>> = None;
+    for (&p, fix) in failed.iter().zip(fixes) {
+        match fix {
+            Some((list, hw)) => {
+                let lists = lists.get_or_insert_with(|| {
+                    (0..points.len())
+                        .map(|q| s.work.adjacency.of(q).to_vec())
+                        .collect()
+                });
                 lists[p] = list;
-                if hw != h {
+                if hw != shape.h[p] {
                     widened.push((p, hw));
                 }
-                fixed = true;
-                break;
+                s.report.neighborhood_growths += 1;
             }
-        }
-        if fixed {
-            s.report.neighborhood_growths += 1;
-            grew = true;
-        } else {
-            still_failed.push(p);
+            None => still_failed.push(p),
         }
     }
-    let mut shape = if grew {
-        s.work.adjacency = Adjacency::from_lists(lists, nodes.len());
-        shape_stage(s, &s.work.adjacency, nodes, points, &shape.mu)
-    } else {
-        shape
+    let mut shape = match lists {
+        Some(lists) => {
+            s.work.adjacency = Adjacency::from_lists(lists, nodes.len());
+            shape_stage(s, &s.work.adjacency, nodes, points, &shape.mu)
+        }
+        None => shape,
     };
+    interruption(s)?;
     // (2) The widened MPs again with their widened spacing (shape_stage used h_p).
+    let mut scratch = Scratch::<D>::default();
     for (p, hw) in widened {
         let nbrs = s.work.adjacency.of(p);
         let off = s.work.adjacency.offsets[p];
@@ -780,62 +807,44 @@ fn fallback<const D: usize>(
             still_failed.push(p);
         }
     }
-    for p in still_failed {
-        if shape.outcomes[p].converged {
-            continue;
-        }
-        let nbrs = s.work.adjacency.of(p).to_vec();
-        let x = points[p];
-        let h = shape.h[p];
-        let c = nbrs
-            .iter()
-            .fold(Vector::<D>::zeros(), |acc, &a| acc + nodes[a as usize])
-            / nbrs.len().max(1) as f64;
-        let k = nbrs.len();
-        let mut best: Option<(Vec<f64>, Vec<Vector<D>>, Vector<D>)> = None;
-        let (mut lo, mut hi) = (0.0f64, 1.0f64);
-        // s = 0 (the centroid) must work for a non-degenerate neighbourhood.
-        for it in 0..32 {
-            let sv = if it == 0 { 0.0 } else { 0.5 * (lo + hi) };
-            let xs = c + (x - c) * sv;
-            let mut n = vec![0.0; k];
-            let mut gr = vec![Vector::<D>::zeros(); k];
-            let mut mu = Vector::<D>::zeros();
-            let out = max_ent::evaluate(
-                &xs,
-                nodes,
-                &nbrs,
-                h,
-                gamma,
-                &newton,
-                &mut mu,
-                &mut n,
-                &mut gr,
-                &mut scratch,
-            );
-            if out.converged {
-                best = Some((n, gr, mu));
-                lo = sv;
-            } else if it == 0 {
-                break;
-            } else {
-                hi = sv;
-            }
-        }
-        let Some((n, gr, mu)) = best else {
+    // (3) The centroid bisection, one task per MP still failing.
+    still_failed.retain(|&p| !shape.outcomes[p].converged);
+    let centred: Vec<Option<PointShape<D>>> = {
+        let adjacency = &s.work.adjacency;
+        let h_mp = &shape.h;
+        still_failed
+            .par_iter()
+            .map_init(Scratch::<D>::default, |scratch, &p| {
+                centroid_shape(
+                    &points[p],
+                    nodes,
+                    adjacency.of(p),
+                    h_mp[p],
+                    gamma,
+                    &newton,
+                    scratch,
+                )
+            })
+            .collect()
+    };
+    for (p, found) in still_failed.into_iter().zip(centred) {
+        let Some((n, gr, mu)) = found else {
             return Err(SolverError::StepFailed {
                 step: s.report.step,
                 time: s.time,
                 attempts: 1,
                 dt: 0.0,
                 reason: format!(
-                    "shape functions of material point {p} failed even at the centroid of its {k} \
+                    "shape functions of material point {p} failed even at the centroid of its {} \
                      neighbours (degenerate neighbourhood; residual {:e} after {} iterations)",
-                    shape.outcomes[p].residual, shape.outcomes[p].iterations
+                    s.work.adjacency.of(p).len(),
+                    shape.outcomes[p].residual,
+                    shape.outcomes[p].iterations
                 ),
             });
         };
         let off = s.work.adjacency.offsets[p];
+        let k = n.len();
         shape.n[off..off + k].copy_from_slice(&n);
         shape.grad[off..off + k].copy_from_slice(&gr);
         shape.mu[p] = mu;
@@ -843,6 +852,63 @@ fn fallback<const D: usize>(
         s.report.newton_fallbacks += 1;
     }
     Ok(shape)
+}
+
+/// One MP's shape functions, their gradients and its Lagrange multiplier.
+type PointShape<const D: usize> = (Vec<f64>, Vec<Vector<D>>, Vector<D>);
+
+/// Fallback (3) for one MP: the shape functions at `x* = c + s (x - c)`, c the centroid of the
+/// neighbours `nbrs`, for the largest s in [0, 1] at which Newton converges (bisection); None if
+/// not even the centroid converges (a degenerate neighbourhood).
+fn centroid_shape<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    h: f64,
+    gamma: f64,
+    newton: &max_ent::NewtonSettings,
+    scratch: &mut Scratch<D>,
+) -> Option<PointShape<D>> {
+    let c = nbrs
+        .iter()
+        .fold(Vector::<D>::zeros(), |acc, &a| acc + nodes[a as usize])
+        / nbrs.len().max(1) as f64;
+    let k = nbrs.len();
+    let mut best = None;
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    // s = 0 (the centroid) must work for a non-degenerate neighbourhood.
+    for it in 0..32 {
+        let sv = if it == 0 { 0.0 } else { 0.5 * (lo + hi) };
+        let xs = c + (x - c) * sv;
+        let mut n = vec![0.0; k];
+        let mut gr = vec![Vector::<D>::zeros(); k];
+        let mut mu = Vector::<D>::zeros();
+        let out = max_ent::evaluate(
+            &xs, nodes, nbrs, h, gamma, newton, &mut mu, &mut n, &mut gr, scratch,
+        );
+        if out.converged {
+            best = Some((n, gr, mu));
+            lo = sv;
+        } else if it == 0 {
+            break;
+        } else {
+            hi = sv;
+        }
+    }
+    best
+}
+
+/// `Err(Interrupted)` once [`Solver::interrupt_handle`] has been set: the step in progress is
+/// abandoned before its commit, so the state stays that of the last completed step.
+fn interruption<const D: usize>(s: &Solver<D>) -> Result<(), SolverError> {
+    if s.interrupt.load(Ordering::Relaxed) {
+        Err(SolverError::Interrupted {
+            step: s.report.step,
+            time: s.time,
+        })
+    } else {
+        Ok(())
+    }
 }
 
 /// Nodally averaged volume change (an F-bar-type update of `v_p`):

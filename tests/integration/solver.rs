@@ -185,6 +185,40 @@ fn material_point_outside_the_hull_uses_the_fallback() {
     assert!(s.points().iter().all(|x| x.iter().all(|c| c.is_finite())));
 }
 
+/// The interrupt flag (for a prompt node shutdown during a long step): a step started with it
+/// set fails with `Interrupted` and changes nothing; once cleared, stepping goes on exactly as
+/// if it had never been set.
+#[test]
+fn an_interrupted_step_changes_nothing_and_a_cleared_flag_steps_on() {
+    let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, Settings::default());
+    let mut twin = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, Settings::default());
+    s.step().unwrap();
+    twin.step().unwrap();
+    let (x0, n0, v0, t0) = (
+        s.points().to_vec(),
+        s.nodes().to_vec(),
+        s.volumes().to_vec(),
+        s.time(),
+    );
+    let flag = s.interrupt_handle();
+    flag.store(true, std::sync::atomic::Ordering::SeqCst);
+    let e = s.step().unwrap_err();
+    assert!(matches!(e, SolverError::Interrupted { step: 1, .. }), "{e}");
+    assert!(s.advance(0.1).is_err());
+    assert_eq!(s.points(), &x0[..]);
+    assert_eq!(s.nodes(), &n0[..]);
+    assert_eq!(s.volumes(), &v0[..]);
+    assert_eq!(s.time(), t0);
+    assert_eq!(s.report().step, 1);
+
+    flag.store(false, std::sync::atomic::Ordering::SeqCst);
+    s.step().unwrap();
+    twin.step().unwrap();
+    assert_eq!(s.points(), twin.points());
+    assert_eq!(s.volumes(), twin.volumes());
+    assert_eq!(s.time(), twin.time());
+}
+
 #[test]
 fn a_single_material_point_diffuses() {
     let nodes = vec![

@@ -25,6 +25,7 @@ float64 min_det_f               # smallest det F_p of the last step [1]
 uint32 newton_iterations_max    # most Newton iterations of a max-ent solve in the last step [1]
 uint64 newton_fallbacks         # max-ent solves that fell back to the safeguarded method [1]
 uint64 neighbourhood_growths    # neighbourhoods enlarged to keep the shape functions solvable [1]
+uint32 failed_solves            # max-ent solves that failed in the last step before the fallback fixed them (many make a slow step) [1]
 uint64 rebuilds                 # neighbour-list rebuilds [1]
 uint64 rejected_steps           # steps rejected (det F <= 0) and redone smaller [1]
 bool under_resolved             # a concave wall is under-resolved: spill_ratio above the limit (paper eq. 47)

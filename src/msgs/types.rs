@@ -442,6 +442,7 @@ pub struct SolverStatus {
     pub newton_iterations_max: u32,
     pub newton_fallbacks: u64,
     pub neighbourhood_growths: u64,
+    pub failed_solves: u32,
     pub rebuilds: u64,
     pub rejected_steps: u64,
     pub under_resolved: bool,

@@ -208,6 +208,8 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     kv("newton iterations max", s.newton_iterations_max),
                     kv("newton fallbacks", s.newton_fallbacks),
                     kv("neighbourhood growths", s.neighborhood_growths),
+                    kv("shape solves failed in the last step", s.failed_solves),
+                    kv("largest neighbourhood [nodes]", s.neighbors_max),
                     kv("rebuilds", s.rebuilds),
                     kv("rejected steps", s.rejected_steps),
                     kv("nodes projected", s.nodes_projected),
@@ -225,7 +227,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                 // Behind: the last tick's budget ran out before its simulated time was reached
                 // (the tick rate holds, the real-time factor drops), or a single step took longer
                 // than the period (the tick came late).
-                let cause = if t.step_wall > period {
+                let mut cause = if t.step_wall > period {
                     format!(
                         "steps of {step_ms:.1} ms, {} took {:.1} ms > period {:.1} ms",
                         t.substeps.max(1),
@@ -239,6 +241,13 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                         t.budget_seconds * 1e3
                     )
                 };
+                if s.failed_solves > 0 {
+                    // What makes a step slow: each failed solve is redone with more nodes.
+                    cause += &format!(
+                        "; {} shape-function solves failed in the last step",
+                        s.failed_solves
+                    );
+                }
                 (
                     diagnostic_level::WARN,
                     format!(

@@ -521,6 +521,7 @@ pub fn solver_status(
         newton_iterations_max: r.newton_iterations_max,
         newton_fallbacks: r.newton_fallbacks,
         neighbourhood_growths: r.neighborhood_growths,
+        failed_solves: u32::try_from(r.failed_solves).unwrap_or(u32::MAX),
         rebuilds: r.rebuilds,
         rejected_steps: r.rejected_steps,
         under_resolved: r.under_resolved,
@@ -770,6 +771,7 @@ mod tests {
             newton_iterations_max: 18,
             newton_fallbacks: 19,
             neighborhood_growths: 20,
+            failed_solves: 33,
             rebuilds: 21,
             rejected_steps: 22,
             nodes_projected: 23,
@@ -828,6 +830,7 @@ mod tests {
             u64::from(s.newton_iterations_max),
             s.newton_fallbacks,
             s.neighbourhood_growths,
+            u64::from(s.failed_solves),
             s.rebuilds,
             s.rejected_steps,
             s.nodes_projected,
@@ -836,7 +839,7 @@ mod tests {
             s.short_ticks,
             s.late_ticks,
         ];
-        assert_eq!(ints, [2, 9, 10, 18, 19, 20, 21, 22, 23, 24, 27, 31, 32]);
+        assert_eq!(ints, [2, 9, 10, 18, 19, 20, 33, 21, 22, 23, 24, 27, 31, 32]);
         assert_eq!(s.dt_limited_by, "wall");
         assert!(s.under_resolved && s.paused);
         assert_eq!(s.accuracy, "precise");

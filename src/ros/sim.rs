@@ -14,13 +14,16 @@
 //! restarts from there (no burst). Ticks of `StepSimulation` (while paused) have no budget: each
 //! advances exactly `real_time_factor / rate_hz`, a deterministic control.
 //! Commands (parameter changes, shutdown) are taken between ticks, i.e. at the next step; with the
-//! budget a tick ends within about one step of its budget, so shutdown stays responsive.
+//! budget a tick ends within about one step of its budget. Shutdown does not wait for a step:
+//! it also sets the simulation's interrupt flag ([`Simulation::set_interrupt`]), which abandons
+//! the step in progress at its next stage boundary (a single step can take minutes at 1e5 MPs
+//! when many shape-function solves fail).
 //!
 //! The output channel is bounded: when the publisher side is behind, a tick's output is dropped
 //! (counted in [`TickOutput::dropped_outputs`]) rather than blocking the solver.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -131,6 +134,12 @@ pub trait Simulation: Send {
     fn apply(&mut self, params: &PhysicsParams) -> Result<(), String>;
     /// Back to the initial state at t = 0 (current parameters kept).
     fn reset(&mut self);
+    /// Takes the flag that [`SimThread::shutdown`] sets to abandon a step in progress (the
+    /// solver's [`crate::solver::Solver::set_interrupt_handle`]). The default ignores it: a
+    /// simulation whose steps are short needs none.
+    fn set_interrupt(&mut self, flag: Arc<AtomicBool>) {
+        let _ = flag;
+    }
 }
 
 /// A request to the simulation thread.
@@ -194,6 +203,8 @@ pub struct SimThread {
     pub outputs: Receiver<TickOutput>,
     /// The current `SimulationState` value, updated as soon as it changes.
     pub state: Arc<AtomicU8>,
+    /// Set by [`Self::shutdown`]: abandons the step in progress.
+    interrupt: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -211,10 +222,12 @@ impl SimThread {
         let (otx, orx) = mpsc::sync_channel(2);
         let state = Arc::new(AtomicU8::new(simulation_state::PLAYING));
         let shared = state.clone();
+        let interrupt = Arc::new(AtomicBool::new(false));
+        let flag = interrupt.clone();
         let handle = std::thread::Builder::new()
             .name("otm-sim".into())
             .spawn(move || {
-                let mut looper = LoopState::new(sim, physics, looping, otx, shared);
+                let mut looper = LoopState::new(sim, physics, looping, otx, shared, flag);
                 if threads == 0 {
                     // The simulation brings its own pool (the solver does).
                     return looper.run(crx);
@@ -235,12 +248,15 @@ impl SimThread {
             commands: ctx,
             outputs: orx,
             state,
+            interrupt,
             handle: Some(handle),
         })
     }
 
-    /// Stops the thread and waits for it.
+    /// Stops the thread and waits for it: a step in progress is abandoned (its state is not
+    /// committed), not waited for.
     pub fn shutdown(&mut self) {
+        self.interrupt.store(true, Ordering::SeqCst);
         let _ = self.commands.send(Command::Shutdown);
         if let Some(h) = self.handle.take() {
             let _ = h.join();
@@ -287,6 +303,7 @@ struct LoopState {
     out: SyncSender<TickOutput>,
     state: u8,
     shared_state: Arc<AtomicU8>,
+    interrupt: Arc<AtomicBool>,
     tick: u64,
     late_ticks: u64,
     short_ticks: u64,
@@ -302,7 +319,9 @@ impl LoopState {
         looping: LoopParams,
         out: SyncSender<TickOutput>,
         shared_state: Arc<AtomicU8>,
+        interrupt: Arc<AtomicBool>,
     ) -> Self {
+        sim.set_interrupt(interrupt.clone());
         if let Err(e) = sim.apply(&physics) {
             eprintln!("otm-sim: initial parameters rejected by the solver: {e}");
         }
@@ -313,12 +332,18 @@ impl LoopState {
             out,
             state: simulation_state::PLAYING,
             shared_state,
+            interrupt,
             tick: 0,
             late_ticks: 0,
             short_ticks: 0,
             dropped: 0,
             window: Vec::new(),
         }
+    }
+
+    /// Whether shutdown has begun (the step in progress was abandoned, or will be).
+    fn interrupted(&self) -> bool {
+        self.interrupt.load(Ordering::SeqCst)
     }
 
     fn set_state(&mut self, state: u8) {
@@ -361,6 +386,9 @@ impl LoopState {
                 }
             }
             self.tick_once(true);
+            if self.interrupted() {
+                return;
+            }
             next += self.period();
             let now = Instant::now();
             if next < now {
@@ -426,6 +454,13 @@ impl LoopState {
                 } else {
                     let mut result = SimResult::ok();
                     for _ in 0..n {
+                        if self.interrupted() {
+                            let _ = reply.send(SimResult::err(
+                                result_code::OPERATION_FAILED,
+                                "the node is shutting down",
+                            ));
+                            return false;
+                        }
                         if let Some(e) = self.tick_once(false) {
                             result = SimResult::err(result_code::OPERATION_FAILED, e);
                             break;
@@ -435,6 +470,7 @@ impl LoopState {
                 }
             }
             Command::Replace(mut sim, physics, reply) => {
+                sim.set_interrupt(self.interrupt.clone());
                 let r = match sim.apply(&physics) {
                     Ok(()) => {
                         self.sim = sim;
@@ -490,6 +526,7 @@ impl LoopState {
                 self.emit(tick, None, snapshot);
                 None
             }
+            Err(e) if self.interrupted() => Some(e),
             Err(e) => {
                 // A failed tick pauses the simulation: nothing half-done is published.
                 self.set_state(simulation_state::PAUSED);
@@ -750,6 +787,83 @@ pub(crate) mod tests {
             self.t = 0.0;
             self.steps = 0;
         }
+    }
+
+    /// A test double whose one step never ends on its own (within a 60 s bound): it works until
+    /// the interrupt flag is set, as a solver step that meets thousands of failing shape-function
+    /// solves would. It says on `started` when the step has begun.
+    struct Endless {
+        flag: Option<Arc<AtomicBool>>,
+        started: mpsc::Sender<()>,
+        t: f64,
+    }
+
+    impl Simulation for Endless {
+        fn advance(&mut self, duration: f64) -> Result<u32, String> {
+            let _ = self.started.send(());
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(60) {
+                if self.flag.as_ref().is_some_and(|f| f.load(Ordering::SeqCst)) {
+                    return Err("interrupted".into());
+                }
+                std::hint::spin_loop();
+            }
+            self.t += duration;
+            Ok(1)
+        }
+        fn summary(&self) -> Summary {
+            Summary {
+                time: self.t,
+                ..Summary::default()
+            }
+        }
+        fn snapshot(&self) -> Snapshot {
+            Snapshot::default()
+        }
+        fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+            Ok(())
+        }
+        fn reset(&mut self) {
+            self.t = 0.0;
+        }
+        fn set_interrupt(&mut self, flag: Arc<AtomicBool>) {
+            self.flag = Some(flag);
+        }
+    }
+
+    /// Issue 4 (the node at 1e5 MPs): SIGINT while one solver step runs for minutes must not
+    /// wait for it. Shutdown sets the interrupt flag; the step is abandoned uncommitted and the
+    /// thread ends at once, publishing no error for it (without the flag: 60 s).
+    #[test]
+    fn shutdown_abandons_a_step_in_progress() {
+        let (started, step_began) = mpsc::channel();
+        let sim = Endless {
+            flag: None,
+            started,
+            t: 0.0,
+        };
+        let looping = LoopParams {
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publish_every: 1,
+        };
+        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        step_began.recv_timeout(Duration::from_secs(10)).unwrap();
+        let start = Instant::now();
+        t.shutdown();
+        let shutdown = start.elapsed();
+        assert!(
+            shutdown < Duration::from_secs(2),
+            "shutdown took {shutdown:?}"
+        );
+        let outputs: Vec<TickOutput> = t.outputs.try_iter().collect();
+        assert!(
+            outputs
+                .iter()
+                .all(|o| o.error.is_none() && o.summary.time == 0.0),
+            "{:?}",
+            outputs.iter().map(|o| &o.error).collect::<Vec<_>>()
+        );
     }
 
     /// Collects tick outputs for `span` of wall time, with their arrival instants.

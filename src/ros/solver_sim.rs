@@ -194,4 +194,8 @@ impl Simulation for SolverSim {
     fn reset(&mut self) {
         self.solver.reset();
     }
+
+    fn set_interrupt(&mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+        self.solver.set_interrupt_handle(flag);
+    }
 }

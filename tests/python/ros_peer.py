@@ -192,6 +192,7 @@ class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
     newton_iterations_max: uint32
     newton_fallbacks: uint64
     neighbourhood_growths: uint64
+    failed_solves: uint32
     rebuilds: uint64
     rejected_steps: uint64
     under_resolved: bool

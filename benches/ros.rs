@@ -22,8 +22,8 @@
 //!    recording on, a tuned reliable subscriber, and /diagnostics read for 15 s.
 
 use std::os::unix::process::CommandExt as _;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -34,15 +34,10 @@ use otm_sim::ros::params::{ParamStore, otm_sim_specs};
 use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
 use serde_json::Value;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("OTM_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join("target/pyenv/bin/python"))
-}
+// The tests' plumbing: the repository root, the venv Python, bounded child processes.
+#[path = "../tests/integration/support.rs"]
+mod support;
+use support::{python, root};
 
 fn isolated() -> bool {
     std::fs::read_to_string("/proc/self/net/dev").is_ok_and(|dev| {
@@ -126,27 +121,8 @@ impl Simulation for WallGrid {
     fn reset(&mut self) {}
 }
 
-fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn peer");
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            return child.wait_with_output().expect("output");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let out = run_bounded(
+    let (out, _) = support::run_within(
         Command::new(python())
             .arg(root().join("tests/python/cloud_peer.py"))
             .args(args)

@@ -59,6 +59,22 @@ impl Drop for Guarded {
 /// stdout and stderr are drained by threads while it runs, so a chatty child never blocks on a
 /// full pipe.
 pub fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
+    let (out, finished) = run_within(cmd, limit);
+    if !finished {
+        panic!(
+            "{cmd:?} did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    out
+}
+
+/// Runs a command with a time bound, killing it (by its own PID) at the bound; returns its
+/// output and whether it finished by itself. stdout and stderr are drained by threads while it
+/// runs: a child whose output outgrows the pipe buffer (64 KiB) would otherwise block in
+/// `write` until the bound (the bench's tick part lost its /diagnostics that way).
+pub fn run_within(cmd: &mut Command, limit: Duration) -> (Output, bool) {
     use std::io::Read;
     let mut child = cmd
         .stdout(Stdio::piped())
@@ -87,28 +103,22 @@ pub fn run_bounded(cmd: &mut Command, limit: Duration) -> Output {
             .map(|s| Box::new(s) as Box<dyn Read + Send>),
     );
     let start = Instant::now();
-    let status = loop {
+    let (status, finished) = loop {
         match child.try_wait().expect("try_wait") {
-            Some(status) => break status,
+            Some(status) => break (status, true),
             None if start.elapsed() > limit => {
                 let _ = child.kill();
-                let _ = child.wait();
-                let stdout = out.join().unwrap_or_default();
-                let stderr = err.join().unwrap_or_default();
-                panic!(
-                    "{cmd:?} did not finish within {limit:?}\nstdout:\n{}\nstderr:\n{}",
-                    String::from_utf8_lossy(&stdout),
-                    String::from_utf8_lossy(&stderr)
-                );
+                break (child.wait().expect("wait"), false);
             }
             None => std::thread::sleep(Duration::from_millis(20)),
         }
     };
-    Output {
+    let output = Output {
         status,
         stdout: out.join().unwrap_or_default(),
         stderr: err.join().unwrap_or_default(),
-    }
+    };
+    (output, finished)
 }
 
 /// Runs a Python peer script from `tests/python/` with the venv interpreter, bounded in time.

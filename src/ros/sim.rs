@@ -14,17 +14,20 @@
 //! restarts from there (no burst). Ticks of `StepSimulation` (while paused) have no budget: each
 //! advances exactly `real_time_factor / rate_hz`, a deterministic control.
 //! Commands (parameter changes, shutdown) are taken between ticks, i.e. at the next step; with the
-//! budget a tick ends within about one step of its budget. Shutdown does not wait for a step:
-//! it also sets the simulation's interrupt flag ([`Simulation::set_interrupt`]), which abandons
-//! the step in progress at its next stage boundary (a single step can take minutes at 1e5 MPs
-//! when many shape-function solves fail).
+//! budget a tick ends within about one step of its budget. A due tick first takes the commands
+//! already sent, so they are taken even when every tick is late (steps longer than the period).
+//! Shutdown does not wait for a step: it also sets the simulation's interrupt flag
+//! ([`Simulation::set_interrupt`]), which abandons the step in progress at its next stage
+//! boundary (one step of a 1e5-MP scene takes about a second).
 //!
 //! The output channel is bounded: when the publisher side is behind, a tick's output is dropped
 //! (counted in [`TickOutput::dropped_outputs`]) rather than blocking the solver.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
+use std::sync::mpsc::{
+    self, Receiver, RecvTimeoutError, Sender, SyncSender, TryRecvError, TrySendError,
+};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -367,7 +370,20 @@ impl LoopState {
                     Duration::from_millis(100)
                 };
                 if self.state == simulation_state::PLAYING && wait.is_zero() {
-                    break;
+                    // A due tick first takes the commands already sent. When every tick is late
+                    // (one solver step longer than the period, e.g. 1e5 MPs) the wait is always
+                    // zero, and without this no command (parameters, pause, shutdown) was ever
+                    // taken: SIGINT waited forever.
+                    match commands.try_recv() {
+                        Ok(cmd) => {
+                            if !self.command(cmd) {
+                                return;
+                            }
+                            continue;
+                        }
+                        Err(TryRecvError::Empty) => break,
+                        Err(TryRecvError::Disconnected) => return,
+                    }
                 }
                 match commands.recv_timeout(wait) {
                     Ok(cmd) => {
@@ -789,9 +805,42 @@ pub(crate) mod tests {
         }
     }
 
+    /// Issue 4 (the node at 1e5 MPs): when every step is longer than the period, every tick is
+    /// late and the next one is due at once; commands must still be taken between ticks (they
+    /// were not: parameters, pause and shutdown waited forever). Steps of 60 ms at 30 Hz.
+    #[test]
+    fn commands_are_taken_when_every_tick_is_late() {
+        let rate = 30.0;
+        let sim = Costly {
+            t: 0.0,
+            dt: 1.0 / rate,
+            cost: Duration::from_millis(60),
+            steps: 0,
+        };
+        let looping = LoopParams {
+            rate_hz: rate,
+            real_time_factor: 1.0,
+            publish_every: 1,
+        };
+        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        // Two late ticks first.
+        let late = recv_until(&t, |o| o.late_ticks >= 2);
+        assert_eq!(late.state, simulation_state::PLAYING);
+        let (tx, rx) = mpsc::channel();
+        t.commands
+            .send(Command::SetState(simulation_state::PAUSED, tx))
+            .unwrap();
+        let reply = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("the pause is taken between two late ticks");
+        assert_eq!(reply.result, result_code::OK);
+        assert_eq!(t.state.load(Ordering::SeqCst), simulation_state::PAUSED);
+        t.shutdown();
+    }
+
     /// A test double whose one step never ends on its own (within a 60 s bound): it works until
-    /// the interrupt flag is set, as a solver step that meets thousands of failing shape-function
-    /// solves would. It says on `started` when the step has begun.
+    /// the interrupt flag is set (a model of any step longer than a user will wait for a
+    /// shutdown). It says on `started` when the step has begun.
     struct Endless {
         flag: Option<Arc<AtomicBool>>,
         started: mpsc::Sender<()>,
@@ -831,8 +880,7 @@ pub(crate) mod tests {
         }
     }
 
-    /// Issue 4 (the node at 1e5 MPs): SIGINT while one solver step runs for minutes must not
-    /// wait for it. Shutdown sets the interrupt flag; the step is abandoned uncommitted and the
+    /// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the interrupt flag; the step is abandoned uncommitted and the
     /// thread ends at once, publishing no error for it (without the flag: 60 s).
     #[test]
     fn shutdown_abandons_a_step_in_progress() {

@@ -41,12 +41,12 @@ const MAX_ATTEMPTS: u32 = 40;
 
 /// Largest neighbourhood the fallback gives one MP \[nodes\]: the nearest this many nodes of
 /// the widened cutoff ball. At 2^4 times the support spacing that ball holds 16^D times the nodes
-/// of a normal neighbourhood, i.e. the whole mesh of a 1e5-MP scene (19,238 nodes), where one
-/// Newton solve costs up to 50 iterations x 40 line-search evaluations over every node; with
-/// many failing MPs a step took tens of minutes (issue 4: the node at 1e5 MPs). Any node set
-/// whose hull holds the MP gives valid max-ent shape functions (non-negative, a partition of
-/// unity, linearly reproducing): the cap only cuts the far tail of the widened weights. The
-/// scene meshes have at most 724 nodes, so their runs never meet it.
+/// of a normal neighbourhood, up to the whole mesh of a 1e5-MP scene (19,238 nodes), where one
+/// Newton solve costs up to 50 iterations x 40 line-search evaluations over every node, and the
+/// widened list stays in the adjacency until the next rebuild. The cap bounds that work per
+/// failed MP. Any node set whose hull holds the MP gives valid max-ent shape functions
+/// (non-negative, a partition of unity, linearly reproducing): the cap only cuts the far tail of
+/// the widened weights. The scene meshes have at most 724 nodes, so their runs never meet it.
 pub(super) const MAX_FALLBACK_NEIGHBORS: usize = 1024;
 
 /// Caches of the diffusive stage, rebuilt as needed.

@@ -880,8 +880,9 @@ pub(crate) mod tests {
         }
     }
 
-    /// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the interrupt flag; the step is abandoned uncommitted and the
-    /// thread ends at once, publishing no error for it (without the flag: 60 s).
+    /// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the
+    /// interrupt flag; the step is abandoned uncommitted and the thread ends at once, publishing
+    /// no error for it (without the flag: 60 s).
     #[test]
     fn shutdown_abandons_a_step_in_progress() {
         let (started, step_began) = mpsc::channel();

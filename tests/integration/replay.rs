@@ -82,11 +82,15 @@ fn wait_bounded(child: &mut Guarded, limit: Duration, what: &str) -> ExitStatus 
     }
 }
 
-fn replay_cmd(bag: &Path, args: &[&str], stderr: &Path) -> Command {
+/// `otm_sim replay` on DDS domain `domain`: each test has its own, since the tests run in
+/// parallel in one network namespace (on one domain a subscriber saw another test's replay
+/// writer as a second publisher of its topic).
+fn replay_cmd(bag: &Path, args: &[&str], stderr: &Path, domain: u16) -> Command {
     let mut cmd = Command::new(support::otm_sim_bin());
     cmd.arg("replay")
         .arg(bag)
         .args(args)
+        .env("ROS_DOMAIN_ID", domain.to_string())
         .stdout(Stdio::null())
         .stderr(File::create(stderr).expect("stderr file"));
     cmd
@@ -129,6 +133,9 @@ fn first_full_pass<'a>(got: &'a [(f64, Value)], want: &[(u64, Value)]) -> &'a [(
     &got[start..start + n]
 }
 
+/// The DDS domain of the pace test's replay and subscriber.
+const PACE_DOMAIN: u16 = 80;
+
 #[test]
 fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
     support::require_isolated_netns();
@@ -151,6 +158,7 @@ fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
             .arg(format!("{POINTS}={need}"))
             .arg(format!("{STATUS}={need}"))
             .arg("/clock=0")
+            .env("ROS_DOMAIN_ID", PACE_DOMAIN.to_string())
             .stdout(Stdio::null())
             .stderr(File::create(dir.join("sub.err")).unwrap())
             .spawn()
@@ -161,9 +169,14 @@ fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
     let rate = 0.25;
     let replay_err = dir.join("replay.err");
     let mut replay = Guarded(
-        replay_cmd(&bag, &["--rate", "0.25", "--loop"], &replay_err)
-            .spawn()
-            .expect("spawn otm_sim replay"),
+        replay_cmd(
+            &bag,
+            &["--rate", "0.25", "--loop"],
+            &replay_err,
+            PACE_DOMAIN,
+        )
+        .spawn()
+        .expect("spawn otm_sim replay"),
     );
 
     let status = wait_bounded(&mut sub, Duration::from_secs(25), "replay_sub.py");
@@ -272,7 +285,7 @@ fn replay_without_loop_plays_once_and_exits() {
     let err = dir.join("replay.err");
     let start = Instant::now();
     let mut replay = Guarded(
-        replay_cmd(&bag, &["--rate", "5"], &err)
+        replay_cmd(&bag, &["--rate", "5"], &err, 81)
             .spawn()
             .expect("spawn otm_sim replay"),
     );
@@ -339,7 +352,7 @@ fn replay_stops_cleanly_on_sigterm() {
     let bag = headless_bag(&dir);
     let err = dir.join("replay.err");
     let mut replay = Guarded(
-        replay_cmd(&bag, &["--loop"], &err)
+        replay_cmd(&bag, &["--loop"], &err, 82)
             .spawn()
             .expect("spawn otm_sim replay"),
     );

@@ -672,6 +672,21 @@ pub(crate) mod tests {
         }
     }
 
+    /// The loop on `sim` at `rate_hz` and `real_time_factor`, a snapshot every tick, in a pool
+    /// of one thread.
+    fn spawn_loop(
+        sim: impl Simulation + 'static,
+        rate_hz: f64,
+        real_time_factor: f64,
+    ) -> SimThread {
+        let looping = LoopParams {
+            rate_hz,
+            real_time_factor,
+            publish_every: 1,
+        };
+        SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap()
+    }
+
     fn recv_until(t: &SimThread, pred: impl Fn(&TickOutput) -> bool) -> TickOutput {
         let deadline = Instant::now() + Duration::from_secs(10);
         while Instant::now() < deadline {
@@ -692,12 +707,7 @@ pub(crate) mod tests {
             omega: 0.0,
             steps: 0,
         };
-        let looping = LoopParams {
-            rate_hz: 100.0,
-            real_time_factor: 0.5,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let mut t = spawn_loop(sim, 100.0, 0.5);
         let o = recv_until(&t, |o| o.tick >= 3 && o.snapshot.is_some());
         // Each tick adds exactly 0.5 / 100 s of simulated time.
         assert!((o.summary.time - o.tick as f64 * 0.005).abs() < 1e-12);
@@ -754,6 +764,16 @@ pub(crate) mod tests {
     }
 
     impl Costly {
+        /// At t = 0, steps of `dt` \[s\] costing `cost` of wall time each.
+        fn new(dt: f64, cost: Duration) -> Self {
+            Self {
+                t: 0.0,
+                dt,
+                cost,
+                steps: 0,
+            }
+        }
+
         fn step(&mut self, target: f64) -> f64 {
             std::thread::sleep(self.cost);
             self.steps += 1;
@@ -811,18 +831,8 @@ pub(crate) mod tests {
     #[test]
     fn commands_are_taken_when_every_tick_is_late() {
         let rate = 30.0;
-        let sim = Costly {
-            t: 0.0,
-            dt: 1.0 / rate,
-            cost: Duration::from_millis(60),
-            steps: 0,
-        };
-        let looping = LoopParams {
-            rate_hz: rate,
-            real_time_factor: 1.0,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let sim = Costly::new(1.0 / rate, Duration::from_millis(60));
+        let mut t = spawn_loop(sim, rate, 1.0);
         // Two late ticks first.
         let late = recv_until(&t, |o| o.late_ticks >= 2);
         assert_eq!(late.state, simulation_state::PLAYING);
@@ -891,12 +901,7 @@ pub(crate) mod tests {
             started,
             t: 0.0,
         };
-        let looping = LoopParams {
-            rate_hz: 30.0,
-            real_time_factor: 1.0,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let mut t = spawn_loop(sim, 30.0, 1.0);
         step_began.recv_timeout(Duration::from_secs(10)).unwrap();
         let start = Instant::now();
         t.shutdown();
@@ -934,18 +939,8 @@ pub(crate) mod tests {
     fn tick_rate_holds_when_the_solver_is_behind() {
         let rate = 30.0;
         let requested = 1.0 / rate;
-        let sim = Costly {
-            t: 0.0,
-            dt: requested / 20.0,
-            cost: Duration::from_millis(5),
-            steps: 0,
-        };
-        let looping = LoopParams {
-            rate_hz: rate,
-            real_time_factor: 1.0,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let sim = Costly::new(requested / 20.0, Duration::from_millis(5));
+        let mut t = spawn_loop(sim, rate, 1.0);
         // Skip the first ticks (the 1 s window of the reported rates fills up).
         collect(&t, Duration::from_millis(1100));
         let ticks = collect(&t, Duration::from_millis(1500));
@@ -1023,18 +1018,8 @@ pub(crate) mod tests {
     fn ticks_that_keep_up_are_exact_and_step_simulation_has_no_budget() {
         let rate = 100.0;
         let requested = 0.5 / rate;
-        let sim = Costly {
-            t: 0.0,
-            dt: requested / 4.0,
-            cost: Duration::ZERO,
-            steps: 0,
-        };
-        let looping = LoopParams {
-            rate_hz: rate,
-            real_time_factor: 0.5,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let sim = Costly::new(requested / 4.0, Duration::ZERO);
+        let mut t = spawn_loop(sim, rate, 0.5);
         let o = recv_until(&t, |o| o.tick >= 20);
         let sum = (0..o.tick).fold(0.0, |t: f64, _| t + requested);
         assert_eq!(o.summary.time, sum);
@@ -1043,18 +1028,8 @@ pub(crate) mod tests {
         t.shutdown();
 
         // Steps of 5 ms, 20 per tick: StepSimulation still advances whole ticks.
-        let sim = Costly {
-            t: 0.0,
-            dt: 1.0 / 30.0 / 20.0,
-            cost: Duration::from_millis(5),
-            steps: 0,
-        };
-        let looping = LoopParams {
-            rate_hz: 30.0,
-            real_time_factor: 1.0,
-            publish_every: 1,
-        };
-        let mut t = SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap();
+        let sim = Costly::new(1.0 / 30.0 / 20.0, Duration::from_millis(5));
+        let mut t = spawn_loop(sim, 30.0, 1.0);
         let (tx, rx) = mpsc::channel();
         t.commands
             .send(Command::SetState(simulation_state::PAUSED, tx.clone()))

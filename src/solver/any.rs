@@ -83,10 +83,6 @@ impl AnySolver {
     pub fn set_settings(&mut self, settings: Settings) -> Result<(), SolverError> {
         both!(self, s => s.set_settings(settings))
     }
-    /// See [`Solver::interrupt_handle`].
-    pub fn interrupt_handle(&self) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
-        both!(self, s => s.interrupt_handle())
-    }
     /// See [`Solver::set_interrupt_handle`].
     pub fn set_interrupt_handle(&mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
         both!(self, s => s.set_interrupt_handle(flag))

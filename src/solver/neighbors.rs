@@ -395,6 +395,16 @@ pub fn build_lists<const D: usize>(
 mod tests {
     use super::*;
 
+    /// `n` deterministic points scattered over [-1, 1]^3.
+    fn scattered(n: usize) -> Vec<Vector<3>> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64;
+                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
+            })
+            .collect()
+    }
+
     fn brute(nodes: &[Vector<3>], x: &Vector<3>, r: f64) -> Vec<u32> {
         (0..nodes.len() as u32)
             .filter(|&a| (nodes[a as usize] - x).norm_squared() <= r * r)
@@ -441,12 +451,7 @@ mod tests {
     /// above, exactly the `cap` nearest nodes of the ball, indices ascending.
     #[test]
     fn within_capped_keeps_the_nearest_of_the_ball() {
-        let nodes: Vec<Vector<3>> = (0..4000)
-            .map(|i| {
-                let t = i as f64;
-                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
-            })
-            .collect();
+        let nodes = scattered(4000);
         let tree = NodeTree::new(&nodes);
         let x = Vector::<3>::new(0.1, -0.2, 0.05);
         for r in [0.1, 0.5, 3.0] {
@@ -472,12 +477,7 @@ mod tests {
     /// The direct CSR build equals the list build, bitwise, for any chunking of the MPs.
     #[test]
     fn build_adjacency_matches_lists() {
-        let nodes: Vec<Vector<3>> = (0..3000)
-            .map(|i| {
-                let t = i as f64;
-                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
-            })
-            .collect();
+        let nodes = scattered(3000);
         let points: Vec<Vector<3>> = (0..5000)
             .map(|i| {
                 let t = i as f64 + 0.5;
@@ -510,12 +510,7 @@ mod tests {
 
     #[test]
     fn nearest_matches_brute_force() {
-        let nodes: Vec<Vector<3>> = (0..200)
-            .map(|i| {
-                let t = i as f64;
-                Vector::<3>::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 0.13).sin())
-            })
-            .collect();
+        let nodes = scattered(200);
         let tree = NodeTree::new(&nodes);
         let x = Vector::<3>::new(0.05, 0.1, -0.2);
         let mut d: Vec<f64> = nodes.iter().map(|n| (n - x).norm_squared()).collect();

@@ -58,6 +58,8 @@ pub(super) struct Work<const D: usize> {
     shape_grad: Vec<Vector<D>>,
     pub(super) nodal_mass: Vec<f64>,
     pub(super) flux: Vec<Vector<D>>,
+    /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
+    h: Option<Vec<f64>>,
     /// Estimates from the last accepted step, for the next step's first dt.
     dt_diffusive: Option<f64>,
     dt_displacement: Option<f64>,
@@ -66,6 +68,7 @@ pub(super) struct Work<const D: usize> {
 impl<const D: usize> Work<D> {
     pub(super) fn invalidate(&mut self) {
         self.valid = false;
+        self.h = None;
         self.dt_diffusive = None;
         self.dt_displacement = None;
     }
@@ -247,6 +250,7 @@ fn shape_stage<const D: usize>(
     nodes: &[Vector<D>],
     points: &[Vector<D>],
     mu0: &[Vector<D>],
+    h0: Option<&[f64]>,
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
     let total = adj.nodes.len();
@@ -276,10 +280,27 @@ fn shape_stage<const D: usize>(
                 let nbrs = adj.of(p);
                 let x = &points[p];
                 let h = neighbors::kth_distance(x, nodes, nbrs, k, buf);
-                let mut mu = mu0[p];
-                let out = max_ent::evaluate(
+                // mu = lambda h: the warm start's lambda at the new spacing.
+                let mut mu = match h0.map(|h0| h0[p]) {
+                    Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
+                        mu0[p] * (h / h_old)
+                    }
+                    _ => mu0[p],
+                };
+                let mut out = max_ent::evaluate(
                     x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
                 );
+                if !out.converged && mu0[p] != Vector::<D>::zeros() {
+                    // A warm start from a far-off multiplier (that of a widened support, or of
+                    // an MP that was outside its nodes' hull) can leave Newton where the weights
+                    // sit on one node; the cold start is the one the solve is sure of.
+                    let iterations = out.iterations;
+                    mu = Vector::<D>::zeros();
+                    out = max_ent::evaluate(
+                        x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
+                    );
+                    out.iterations += iterations;
+                }
                 (mu, h, out)
             },
         )
@@ -322,12 +343,158 @@ fn max_distortion<const D: usize>(stretch: &[Matrix<D>]) -> f64 {
         .reduce(|| 0.0, f64::max)
 }
 
+/// Stages 2-5 of a step at one configuration: shape functions (with the fallback), lumped mass,
+/// flux, nodal velocities and the time-step limits that follow from them.
+///
+/// For a rigid motion chi(x) = Q x + c these are computed once, before the step's advection, at
+/// the configuration the step starts from: `N_a(x_p)` and `h_p` depend only on the distances
+/// between the MP and its nodes, which chi keeps, while gradients, fluxes and velocities turn
+/// with the frame (`grad N_a(chi(x_p)) = Q grad N_a(x_p)`, `f_a -> Q f_a`, `v_a -> Q v_a`) and every
+/// limit is a norm. So the step's dt is known before anything is advected, and a shorter dt (or
+/// a rejected step) redoes only the advection and the update, never the shape functions.
+struct Diffusion<const D: usize> {
+    shape: ShapeStage<D>,
+    failed_solves: usize,
+    nodal_mass: Vec<f64>,
+    flux: Vec<Vector<D>>,
+    velocity: Vec<Vector<D>>,
+    h_min: f64,
+    h_lme: f64,
+    dt_diff: f64,
+    dt_disp: f64,
+}
+
+fn diffusion<const D: usize>(
+    s: &mut Solver<D>,
+    nodes: &[Vector<D>],
+    points: &[Vector<D>],
+    spacing: &[f64],
+    times: &mut super::StageTimes,
+) -> Result<Diffusion<D>, SolverError> {
+    // 2. Shape functions.
+    let started = Instant::now();
+    let mut shape = shape_stage(
+        s,
+        &s.work.adjacency,
+        nodes,
+        points,
+        &s.mu,
+        s.work.h.as_deref(),
+    );
+    let failed: Vec<usize> = (0..points.len())
+        .filter(|&p| !shape.outcomes[p].converged)
+        .collect();
+    interruption(s)?;
+    let failed_solves = failed.len();
+    if !failed.is_empty() {
+        shape = fallback(s, nodes, points, shape, &failed)?;
+    }
+    times.shape_functions += started.elapsed().as_secs_f64();
+
+    // 3-4. Lumped mass, flux, velocities.
+    let started = Instant::now();
+    let adj = &s.work.adjacency;
+    let kappa = s.kappa;
+    let masses = &s.masses;
+    let h_mp = &shape.h;
+    let gathered: Vec<(f64, Vector<D>, f64)> = (0..nodes.len())
+        .into_par_iter()
+        .map(|a| {
+            let mut m = 0.0;
+            let mut f = Vector::<D>::zeros();
+            let mut h = f64::INFINITY;
+            for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                let slot = slot as usize;
+                let p = adj.slot_point[slot] as usize;
+                let mp = masses[p];
+                m += mp * shape.n[slot];
+                f += shape.grad[slot] * (mp * kappa);
+                h = h.min(h_mp[p]);
+            }
+            (m, f, h)
+        })
+        .collect();
+    let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
+    let flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
+    // The length each node's motion is measured against: the smallest support spacing h_p
+    // of the MPs that see it (what a fold would have to cross).
+    let h_node: Vec<f64> = gathered.iter().map(|g| g.2).collect();
+    let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
+    times.fluxes += started.elapsed().as_secs_f64();
+
+    // 5. Time-step limits from the nodes that carry mass.
+    let mean_mass = s.report.total_mass / nodes.len() as f64;
+    let carrying = |a: usize| nodal_mass[a] > CARRYING_FRACTION * mean_mass;
+    let h_min = (0..nodes.len())
+        .filter(|&a| carrying(a))
+        .map(|a| spacing[a])
+        .fold(f64::INFINITY, f64::min);
+    // eq. 46 with Delta x the smallest LME support spacing h_p (distance from an MP to its
+    // (D+1)-th nearest node): the shape-function gradients, hence the stiffness of the
+    // discrete diffusion, scale as 1/h_p. The smallest node-node distance (the paper's
+    // literal Delta x) is not that scale: on the paper's surface-dense meshes pairs of front
+    // nodes slide together tangentially (fine mesh: 0.13 -> 0.03 by t = 0.15) while every
+    // MP keeps its support, and a dt bound on their distance collapsed 13x for nothing.
+    let h_lme = shape.h.iter().copied().fold(f64::INFINITY, f64::min);
+    let dt_diff = s.settings.dt_factor * h_lme * h_lme / kappa;
+    let dt_disp = (0..nodes.len())
+        .filter(|&a| carrying(a))
+        .map(|a| {
+            let v = velocity[a].norm();
+            if v > 0.0 {
+                s.settings.max_displacement * h_node[a] / v
+            } else {
+                f64::INFINITY
+            }
+        })
+        .fold(f64::INFINITY, f64::min);
+    Ok(Diffusion {
+        shape,
+        failed_solves,
+        nodal_mass,
+        flux,
+        velocity,
+        h_min,
+        h_lme,
+        dt_diff,
+        dt_disp,
+    })
+}
+
+/// `M^-T` of a 2x2 or 3x3 matrix (cofactors over the determinant): how a covector such as the
+/// max-ent multiplier transforms under the linear map `M`.
+fn inverse_transpose<const D: usize>(m: &Matrix<D>) -> Matrix<D> {
+    let det = super::det(m);
+    let mut c = Matrix::<D>::zeros();
+    match D {
+        2 => {
+            c[(0, 0)] = m[(1, 1)];
+            c[(0, 1)] = -m[(1, 0)];
+            c[(1, 0)] = -m[(0, 1)];
+            c[(1, 1)] = m[(0, 0)];
+        }
+        3 => {
+            for i in 0..3 {
+                for j in 0..3 {
+                    let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+                    let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
+                    c[(i, j)] = m[(i1, j1)] * m[(i2, j2)] - m[(i1, j2)] * m[(i2, j1)];
+                }
+            }
+        }
+        _ => unreachable!("the solver is 2-D or 3-D"),
+    }
+    c / det
+}
+
 fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
     let mut times = super::StageTimes::default();
     let t0 = s.time;
     let remaining = t_max - t0;
     let advecting = !s.advection.is_none();
     let rigid = s.advection.is_rigid();
+    // Rigid motions (and no motion) leave the diffusive stages unchanged: `Diffusion` doc.
+    let invariant = !advecting || rigid;
 
     // Neighbour lists: rebuild when invalid or too distorted. The tree of the current nodes also
     // gives the node spacings of the time-step limits.
@@ -343,7 +510,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     times.neighbors = started.elapsed().as_secs_f64();
 
     // Courant limit of a non-rigid field (rigid motions commute with the diffusive step up to
-    // the wall and are exact for any dt; FINDINGS: rotation + diffusion = diffusion alone to 4e-15).
+    // the wall and are exact for any dt: rotation + diffusion = diffusion alone to round-off).
     let dt_adv = if advecting && !rigid {
         let h_med = median(spacing.iter().copied().filter(|h| h.is_finite()));
         let speed = s.advection.max_speed(
@@ -368,18 +535,32 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         // Velocities change little from step to step: allow 25 % growth of the last limit.
         dt = dt.min(1.25 * d);
     }
+    // walls.rs: eq. 48 at a concave wall (infinite without one).
+    let dt_wall = super::walls::dt_limit(&s.container, s.kappa);
+
+    // The diffusive stages of a frame-invariant step, once, at the state the step starts from.
+    let start_nodes = s.nodes.clone();
+    let start_points = s.points.clone();
+    let once = if invariant {
+        let d = diffusion(s, &start_nodes, &start_points, &spacing, &mut times)?;
+        dt = dt.min(d.dt_diff).min(d.dt_disp).min(dt_wall);
+        Some(d)
+    } else {
+        None
+    };
 
     if advecting && !dt.is_finite() {
-        // (scenes) An open-ended first step (`step()`) with a field: the advected state needs a
-        // finite dt before the limits exist; eq. 46 on the node spacing as a first guess (the
-        // limits below then shorten it). Without this, chi_{t -> inf} is NaN and halving inf
-        // stays inf.
+        // (scenes) An open-ended first step (`step()`) with a non-rigid field: the advected
+        // state needs a finite dt before the limits exist; eq. 46 on the node spacing as a first
+        // guess (the limits below then shorten it). Without this, chi_{t -> inf} is NaN and
+        // halving inf stays inf.
         let h = spacing.iter().copied().fold(f64::INFINITY, f64::min);
         dt = s.settings.dt_factor * h * h / s.kappa;
     }
     let mut attempts = 0;
     let mut last_reason = String::new();
     let mut rejected = false;
+    let mut per_attempt: Option<Diffusion<D>> = None;
     loop {
         interruption(s)?;
         attempts += 1;
@@ -392,14 +573,22 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
                 reason: last_reason,
             });
         }
-        // 1. Advection.
+        // 1. Advection (a rigid map in closed form: its rotation turns the diffusive stages).
         let started = Instant::now();
-        let (adv_nodes, adv_points, adv_jac) = if advecting {
-            let (n, _) = advect(&s.advection, &s.nodes, t0, t0 + dt, false);
-            let (p, j) = advect(&s.advection, &s.points, t0, t0 + dt, !rigid);
-            (n, p, j)
+        let mut rotation: Option<Matrix<D>> = None;
+        let (adv_nodes, adv_points, adv_jac) = if !advecting {
+            (start_nodes.clone(), start_points.clone(), None)
+        } else if let Some(step) = s.advection.rigid_step(t0, t0 + dt) {
+            rotation = Some(step.rotation);
+            (
+                start_nodes.par_iter().map(|x| step.apply(x)).collect(),
+                start_points.par_iter().map(|x| step.apply(x)).collect(),
+                None,
+            )
         } else {
-            (s.nodes.clone(), s.points.clone(), None)
+            let (n, _) = advect(&s.advection, &start_nodes, t0, t0 + dt, false);
+            let (p, j) = advect(&s.advection, &start_points, t0, t0 + dt, true);
+            (n, p, j)
         };
         if let Err(reason) = check_finite(&adv_nodes, &adv_points) {
             last_reason = reason;
@@ -410,97 +599,35 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         }
         times.advection += started.elapsed().as_secs_f64();
 
-        // 2. Shape functions.
-        let started = Instant::now();
-        let mut shape = shape_stage(s, &s.work.adjacency, &adv_nodes, &adv_points, &s.mu);
-        let failed: Vec<usize> = (0..adv_points.len())
-            .filter(|&p| !shape.outcomes[p].converged)
-            .collect();
-        interruption(s)?;
-        let failed_solves = failed.len();
-        if !failed.is_empty() {
-            shape = fallback(s, &adv_nodes, &adv_points, shape, &failed)?;
-        }
-        times.shape_functions += started.elapsed().as_secs_f64();
-
-        // 3-4. Lumped mass, flux, velocities.
-        let started = Instant::now();
-        let adj = &s.work.adjacency;
-        let kappa = s.kappa;
-        let masses = &s.masses;
-        let h_mp = &shape.h;
-        let gathered: Vec<(f64, Vector<D>, f64)> = (0..adv_nodes.len())
-            .into_par_iter()
-            .map(|a| {
-                let mut m = 0.0;
-                let mut f = Vector::<D>::zeros();
-                let mut h = f64::INFINITY;
-                for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
-                    let slot = slot as usize;
-                    let p = adj.slot_point[slot] as usize;
-                    let mp = masses[p];
-                    m += mp * shape.n[slot];
-                    f += shape.grad[slot] * (mp * kappa);
-                    h = h.min(h_mp[p]);
+        // 2-5 at the advected state of a non-rigid field (they depend on dt through it).
+        let d: &Diffusion<D> = match &once {
+            Some(d) => d,
+            None => {
+                per_attempt = Some(diffusion(s, &adv_nodes, &adv_points, &spacing, &mut times)?);
+                let d = per_attempt.as_ref().expect("just set");
+                let allowed = d.dt_diff.min(d.dt_disp).min(dt_wall);
+                if dt > allowed * (1.0 + 1e-12) {
+                    // The advected state was for the longer dt: redo it.
+                    dt = allowed;
+                    s.report.shortened_steps += 1;
+                    continue;
                 }
-                (m, f, h)
-            })
-            .collect();
-        let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
-        let flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
-        // The length each node's motion is measured against: the smallest support spacing h_p
-        // of the MPs that see it (what a fold would have to cross).
-        let h_node: Vec<f64> = gathered.iter().map(|g| g.2).collect();
-        let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
-        times.fluxes += started.elapsed().as_secs_f64();
-
-        // 5. Time-step limits from the nodes that carry mass.
-        let mean_mass = s.report.total_mass / adv_nodes.len() as f64;
-        let carrying = |a: usize| nodal_mass[a] > CARRYING_FRACTION * mean_mass;
-        let h_min = (0..adv_nodes.len())
-            .filter(|&a| carrying(a))
-            .map(|a| spacing[a])
-            .fold(f64::INFINITY, f64::min);
-        // eq. 46 with Delta x the smallest LME support spacing h_p (distance from an MP to its
-        // (D+1)-th nearest node): the shape-function gradients, hence the stiffness of the
-        // discrete diffusion, scale as 1/h_p. The smallest node-node distance (the paper's
-        // literal Delta x) is not that scale: on the paper's surface-dense meshes pairs of front
-        // nodes slide together tangentially (fine mesh: 0.13 -> 0.03 by t = 0.15) while every
-        // MP keeps its support, and a dt bound on their distance collapsed 13x for nothing.
-        let h_lme = shape.h.iter().copied().fold(f64::INFINITY, f64::min);
-        let dt_diff = s.settings.dt_factor * h_lme * h_lme / kappa;
-        let dt_disp = (0..adv_nodes.len())
-            .filter(|&a| carrying(a))
-            .map(|a| {
-                let v = velocity[a].norm();
-                if v > 0.0 {
-                    s.settings.max_displacement * h_node[a] / v
-                } else {
-                    f64::INFINITY
-                }
-            })
-            .fold(f64::INFINITY, f64::min);
-        // walls.rs: eq. 48 at a concave wall (infinite without one).
-        let dt_wall = super::walls::dt_limit(&s.container, kappa);
-        let allowed = dt_diff.min(dt_disp).min(dt_wall);
-        if dt > allowed * (1.0 + 1e-12) {
-            if advecting {
-                // The advected state was for the longer dt: redo it.
-                dt = allowed;
-                s.report.shortened_steps += 1;
-                continue;
+                d
             }
-            // Without advection the velocities do not depend on dt: just take the shorter step.
-            dt = allowed;
-        }
+        };
+        let shape = &d.shape;
 
-        // 6. Nodes.
+        // 6. Nodes: x_a <- P(chi(x_a) + dt Q v_a).
         let started = Instant::now();
         let container = &s.container;
         let moved: Vec<(Vector<D>, bool)> = adv_nodes
             .par_iter()
-            .zip(&velocity)
+            .zip(&d.velocity)
             .map(|(x, v)| {
+                let v = match &rotation {
+                    Some(q) => q * v,
+                    None => *v,
+                };
                 let trial = x + v * dt;
                 let p = container.project(&trial);
                 let projected = p != trial;
@@ -515,19 +642,23 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             .map(|(n, o)| n - o)
             .collect();
 
-        // 7. MPs: incremental update.
+        // 7. MPs: incremental update, F = I + sum_a dx_a (x) Q grad N_a.
         let adj = &s.work.adjacency;
         let updated: Vec<(Vector<D>, Matrix<D>, f64)> = (0..adv_points.len())
             .into_par_iter()
             .map(|p| {
                 let r = adj.offsets[p]..adj.offsets[p + 1];
                 let mut disp = Vector::<D>::zeros();
-                let mut f = Matrix::<D>::identity();
+                let mut g = Matrix::<D>::zeros();
                 for slot in r {
                     let d = dx[adj.nodes[slot] as usize];
                     disp += d * shape.n[slot];
-                    f += d * shape.grad[slot].transpose();
+                    g += d * shape.grad[slot].transpose();
                 }
+                let f = match &rotation {
+                    Some(q) => Matrix::<D>::identity() + g * q.transpose(),
+                    None => Matrix::<D>::identity() + g,
+                };
                 (adv_points[p] + disp, f, super::det(&f))
             })
             .collect();
@@ -571,23 +702,50 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         }
 
         // Commit.
+        let (dt_diff, dt_disp, h_min, h_lme, failed_solves) =
+            (d.dt_diff, d.dt_disp, d.h_min, d.h_lme, d.failed_solves);
+        let d = match (once, per_attempt) {
+            (Some(d), _) | (None, Some(d)) => d,
+            (None, None) => unreachable!("a diffusion stage ran"),
+        };
+        let Diffusion {
+            shape,
+            nodal_mass,
+            flux,
+            ..
+        } = d;
         let mut min_det = f64::INFINITY;
+        let mut mu = shape.mu;
         for (p, (x, f, det)) in updated.into_iter().enumerate() {
             s.points[p] = x;
             let mut v = s.volumes[p] * volume_factor[p];
             // A non-rigid field's own volume change and stretch (rigid: det 1, and F^T F is
             // blind to the rotation).
             let mut stretch = f * s.stretch[p];
+            // The whole step's map around the MP, for the next warm start.
+            // (The shape functions of a non-rigid field were solved at the advected state, those
+            // of a rigid one before its rotation.)
+            let mut whole = f;
             if let Some(j) = &adv_jac {
                 v *= j[p].0;
                 stretch = f * j[p].1 * s.stretch[p];
+            } else if let Some(q) = &rotation {
+                whole = f * q;
+            }
+            // Warm start of the next Newton solve: the multiplier is a covector of the
+            // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
+            // map of MP and nodes, a rotation in particular; the next solve rescales it by the
+            // ratio of the new to the old support spacing, as mu = lambda h).
+            let m = inverse_transpose(&whole);
+            if m.iter().all(|c| c.is_finite()) {
+                mu[p] = m * mu[p];
             }
             s.volumes[p] = v;
             s.stretch[p] = stretch;
             min_det = min_det.min(det);
         }
         s.nodes = new_nodes;
-        s.mu = shape.mu;
+        s.mu = mu;
         s.time = if dt >= remaining { t_max } else { t0 + dt };
 
         let iters: u64 = shape.outcomes.iter().map(|o| o.iterations as u64).sum();
@@ -642,11 +800,15 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         s.work.shape_n = shape.n;
         s.work.shape_grad = shape.grad;
         s.work.nodal_mass = nodal_mass;
-        s.work.flux = flux;
+        s.work.flux = match &rotation {
+            Some(q) => flux.iter().map(|f| q * f).collect(),
+            None => flux,
+        };
         s.work.dt_diffusive = Some(dt_diff);
         s.work.dt_displacement = Some(dt_disp);
         // walls.rs: MPs that a concave wall let through go back onto it.
         super::walls::after_step(s, Some(&h));
+        s.work.h = Some(h);
         return Ok(());
     }
 }
@@ -707,9 +869,9 @@ fn fallback<const D: usize>(
     let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
-    // (1) and (2), one task per failed MP: Some((list, spacing)) when a larger neighbourhood or
-    // a wider support converges.
-    let fixes: Vec<Option<(Vec<u32>, f64)>> = {
+    // (1) and (2), one task per failed MP: the list, the spacing and the converged shape
+    // functions when a larger neighbourhood or a wider support converges.
+    let fixes: Vec<Option<Fix<D>>> = {
         let adjacency = &s.work.adjacency;
         let interrupt = &*s.interrupt;
         let h_mp = &shape.h;
@@ -735,13 +897,20 @@ fn fallback<const D: usize>(
                         continue;
                     }
                     let mut n = vec![0.0; list.len()];
-                    let mut gr = vec![Vector::<D>::zeros(); list.len()];
+                    let mut grad = vec![Vector::<D>::zeros(); list.len()];
                     let mut mu = Vector::<D>::zeros();
-                    let out = max_ent::evaluate(
-                        x, nodes, &list, hw, gamma, &newton, &mut mu, &mut n, &mut gr, scratch,
+                    let outcome = max_ent::evaluate(
+                        x, nodes, &list, hw, gamma, &newton, &mut mu, &mut n, &mut grad, scratch,
                     );
-                    if out.converged {
-                        return Some((list, hw));
+                    if outcome.converged {
+                        return Some(Fix {
+                            list,
+                            h: hw,
+                            n,
+                            grad,
+                            mu,
+                            outcome,
+                        });
                     }
                 }
                 None
@@ -750,63 +919,58 @@ fn fallback<const D: usize>(
     };
     interruption(s)?;
     let mut still_failed = Vec::new();
-    // MPs whose support was widened, with the widened spacing [m].
-    let mut widened: Vec<(usize, f64)> = Vec::new();
-    let mut lists: Option<Vec<Vec<u32>>> = None;
+    let mut fixed: Vec<Option<Fix<D>>> = Vec::new();
     for (&p, fix) in failed.iter().zip(fixes) {
         match fix {
-            Some((list, hw)) => {
-                let lists = lists.get_or_insert_with(|| {
-                    (0..points.len())
-                        .map(|q| s.work.adjacency.of(q).to_vec())
-                        .collect()
-                });
-                lists[p] = list;
-                if hw != shape.h[p] {
-                    widened.push((p, hw));
+            Some(f) => {
+                if fixed.is_empty() {
+                    fixed.resize_with(points.len(), || None);
                 }
+                fixed[p] = Some(f);
                 s.report.neighborhood_growths += 1;
             }
             None => still_failed.push(p),
         }
     }
-    let mut shape = match lists {
-        Some(lists) => {
-            s.work.adjacency = Adjacency::from_lists(lists, nodes.len());
-            shape_stage(s, &s.work.adjacency, nodes, points, &shape.mu)
+    let mut shape = if fixed.is_empty() {
+        shape
+    } else {
+        // The new adjacency, and the shape functions moved into its slots: those of the fixed
+        // MPs from their fix, every other MP's as they were (nothing is evaluated again).
+        let old = &s.work.adjacency;
+        let lists: Vec<Vec<u32>> = (0..points.len())
+            .map(|q| match &fixed[q] {
+                Some(f) => f.list.clone(),
+                None => old.of(q).to_vec(),
+            })
+            .collect();
+        let adjacency = Adjacency::from_lists(lists, nodes.len());
+        let total = adjacency.nodes.len();
+        let mut n = Vec::with_capacity(total);
+        let mut grad = Vec::with_capacity(total);
+        let mut shape = shape;
+        for (q, fix) in fixed.into_iter().enumerate() {
+            match fix {
+                Some(f) => {
+                    n.extend_from_slice(&f.n);
+                    grad.extend_from_slice(&f.grad);
+                    shape.h[q] = f.h;
+                    shape.mu[q] = f.mu;
+                    shape.outcomes[q] = f.outcome;
+                }
+                None => {
+                    let r = old.offsets[q]..old.offsets[q + 1];
+                    n.extend_from_slice(&shape.n[r.clone()]);
+                    grad.extend_from_slice(&shape.grad[r]);
+                }
+            }
         }
-        None => shape,
+        shape.n = n;
+        shape.grad = grad;
+        s.work.adjacency = adjacency;
+        shape
     };
     interruption(s)?;
-    // (2) The widened MPs again with their widened spacing (shape_stage used h_p).
-    let mut scratch = Scratch::<D>::default();
-    for (p, hw) in widened {
-        let nbrs = s.work.adjacency.of(p);
-        let off = s.work.adjacency.offsets[p];
-        let k = nbrs.len();
-        let mut mu = Vector::<D>::zeros();
-        let out = max_ent::evaluate(
-            &points[p],
-            nodes,
-            nbrs,
-            hw,
-            gamma,
-            &newton,
-            &mut mu,
-            &mut shape.n[off..off + k],
-            &mut shape.grad[off..off + k],
-            &mut scratch,
-        );
-        shape.outcomes[p] = out;
-        if out.converged {
-            shape.h[p] = hw;
-            shape.mu[p] = mu;
-        } else {
-            // Deterministic re-evaluation of a converged solve: cannot happen; the centroid
-            // stage below still gets a chance.
-            still_failed.push(p);
-        }
-    }
     // (3) The centroid bisection, one task per MP still failing.
     still_failed.retain(|&p| !shape.outcomes[p].converged);
     let centred: Vec<Option<PointShape<D>>> = {
@@ -852,6 +1016,17 @@ fn fallback<const D: usize>(
         s.report.newton_fallbacks += 1;
     }
     Ok(shape)
+}
+
+/// A failed MP's shape functions from a larger neighbourhood or a wider support.
+struct Fix<const D: usize> {
+    list: Vec<u32>,
+    /// The support spacing they were solved at \[m\].
+    h: f64,
+    n: Vec<f64>,
+    grad: Vec<Vector<D>>,
+    mu: Vector<D>,
+    outcome: Outcome,
 }
 
 /// One MP's shape functions, their gradients and its Lagrange multiplier.

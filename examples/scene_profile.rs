@@ -1,0 +1,76 @@
+//! Per-stage cost of a scene run headless (development aid for issue 11):
+//!
+//! ```text
+//! cargo run --release --example scene_profile -- config/scenes/bucket.yaml 10 [threads]
+//! ```
+//!
+//! Steps the scene to the end time with the solver's own dt (no snapshot intervals) and prints
+//! the wall time of each stage, the mean neighbourhood size, Newton iterations, growths and
+//! rebuilds.
+use otm_sim::config::scene::Scene;
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let path = args
+        .get(1)
+        .map(String::as_str)
+        .unwrap_or("config/scenes/bucket.yaml");
+    let until: f64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(10.0);
+    let scene = Scene::load(path)?;
+    let mut solver = scene.build()?;
+    if let Some(t) = args.get(3) {
+        let mut s = solver.settings().clone();
+        s.threads = t.parse()?;
+        solver.set_settings(s)?;
+    }
+    let start = std::time::Instant::now();
+    let mut st = otm_sim::solver::StageTimes::default();
+    let (mut steps, mut k_sum, mut k_max, mut newton, mut failed) =
+        (0u64, 0.0, 0usize, 0.0, 0usize);
+    while solver.time() < until {
+        let r = solver.step_until(until)?;
+        steps += 1;
+        let s = &r.stage_seconds;
+        st.advection += s.advection;
+        st.neighbors += s.neighbors;
+        st.shape_functions += s.shape_functions;
+        st.fluxes += s.fluxes;
+        st.update += s.update;
+        k_sum += r.neighbors_mean;
+        k_max = k_max.max(r.neighbors_max);
+        newton += r.newton_iterations_mean;
+        failed += r.failed_solves;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let r = solver.report();
+    let n = steps as f64;
+    let staged = st.advection + st.neighbors + st.shape_functions + st.fluxes + st.update;
+    println!(
+        "{path} to t = {until}: {steps} steps, {:.3} s wall, {:.2} ms/step, {:.2} us/MP-step ({} MPs, {} nodes)",
+        wall,
+        1e3 * wall / n,
+        1e6 * wall / (n * r.point_count as f64),
+        r.point_count,
+        r.node_count
+    );
+    println!(
+        "stages [s]: advection {:.3} neighbors {:.3} shape {:.3} fluxes {:.3} update {:.3} other {:.3}",
+        st.advection,
+        st.neighbors,
+        st.shape_functions,
+        st.fluxes,
+        st.update,
+        wall - staged
+    );
+    println!(
+        "K mean {:.1} max {k_max}, newton mean {:.2}, failed solves {failed}, growths {}, rebuilds {}, rejected {}, shortened {}, V {:.5}",
+        k_sum / n,
+        newton / n,
+        r.neighborhood_growths,
+        r.rebuilds,
+        r.rejected_steps,
+        r.shortened_steps,
+        r.occupied_volume
+    );
+    Ok(())
+}

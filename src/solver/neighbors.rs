@@ -214,6 +214,33 @@ impl Adjacency {
         }
     }
 
+    /// The same adjacency with the lists of some MPs replaced (`replaced` ascending in MP, each
+    /// list ascending); the other MPs keep theirs, slot for slot in the same order.
+    pub fn with_replaced(&self, replaced: &[(usize, Vec<u32>)], node_count: usize) -> Self {
+        let m = self.point_count();
+        let added: usize = replaced.iter().map(|(_, l)| l.len()).sum();
+        let removed: usize = replaced.iter().map(|(p, _)| self.of(*p).len()).sum();
+        let total = self.nodes.len() + added - removed;
+        let mut offsets = Vec::with_capacity(m + 1);
+        offsets.push(0);
+        let mut nodes = Vec::with_capacity(total);
+        let mut slot_point = Vec::with_capacity(total);
+        let mut next = replaced.iter().peekable();
+        for p in 0..m {
+            let list = match next.peek() {
+                Some((q, l)) if *q == p => {
+                    next.next();
+                    &l[..]
+                }
+                _ => self.of(p),
+            };
+            nodes.extend_from_slice(list);
+            slot_point.extend(std::iter::repeat_n(p as u32, list.len()));
+            offsets.push(nodes.len());
+        }
+        Self::from_csr(offsets, nodes, slot_point, node_count)
+    }
+
     /// Number of MPs.
     pub fn point_count(&self) -> usize {
         self.offsets.len().saturating_sub(1)
@@ -373,6 +400,25 @@ pub fn build_adjacency<const D: usize>(
     Adjacency::from_csr(offsets, nodes, slot_point, node_count)
 }
 
+/// The neighbour lists of the MPs `which` (ascending) from the tree, in parallel: the lists
+/// [`build_adjacency`] would give them.
+pub fn lists_of<const D: usize>(
+    tree: &NodeTree<D>,
+    points: &[Vector<D>],
+    which: &[usize],
+    k: usize,
+    cutoff_factor: f64,
+) -> Vec<(usize, Vec<u32>)> {
+    which
+        .par_iter()
+        .map(|&p| {
+            let x = &points[p];
+            let h = tree.kth_distinct_distance(x, k);
+            (p, tree.within(x, h * cutoff_factor))
+        })
+        .collect()
+}
+
 /// Builds the neighbour lists of all MPs from the tree (in parallel, deterministic).
 ///
 /// Returns the lists and, per MP, the spacing `h_p` (k-th nearest node distance).
@@ -493,6 +539,31 @@ mod tests {
         assert_eq!(a.slot_point, b.slot_point);
         assert_eq!(a.t_offsets, b.t_offsets);
         assert_eq!(a.t_slots, b.t_slots);
+    }
+
+    /// Replacing some MPs' lists (a partial rebuild) gives exactly the adjacency built from the
+    /// lists with those MPs' lists swapped in, transpose included.
+    #[test]
+    fn with_replaced_matches_lists_with_the_replacements() {
+        let nodes = scattered(500);
+        let points: Vec<Vector<3>> = scattered(800).iter().map(|x| x * 0.7).collect();
+        let tree = NodeTree::new(&nodes);
+        let (mut lists, _) = build_lists(&tree, &points, 4, 2.77);
+        let old = Adjacency::from_lists(lists.clone(), nodes.len());
+        let moved: Vec<Vector<3>> = points.iter().map(|x| x * 0.9).collect();
+        let which = [0usize, 7, 8, 400, 799];
+        let fresh = lists_of(&tree, &moved, &which, 4, 2.77);
+        for (p, l) in &fresh {
+            assert_ne!(&lists[*p], l, "the test must change MP {p}'s list");
+            lists[*p] = l.clone();
+        }
+        let want = Adjacency::from_lists(lists, nodes.len());
+        let got = old.with_replaced(&fresh, nodes.len());
+        assert_eq!(got.offsets, want.offsets);
+        assert_eq!(got.nodes, want.nodes);
+        assert_eq!(got.slot_point, want.slot_point);
+        assert_eq!(got.t_offsets, want.t_offsets);
+        assert_eq!(got.t_slots, want.t_slots);
     }
 
     #[test]

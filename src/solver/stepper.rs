@@ -322,6 +322,41 @@ fn shape_stage<const D: usize>(
     }
 }
 
+/// Rebuilds the neighbour lists of the MPs whose neighbourhood has distorted past
+/// `rebuild_tolerance` since their own last rebuild (the seed paper, Sec. 2.3: "neighbor-list
+/// updates only when the distortion of a local neighborhood reaches a certain prespecified
+/// tolerance"); the others keep theirs. Every list is what a full rebuild would give that MP at
+/// the time it was built.
+fn rebuild_distorted<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
+    let tolerance = s.settings.rebuild_tolerance;
+    let stale: Vec<usize> = s
+        .stretch
+        .par_iter()
+        .enumerate()
+        .filter(|(_, f)| distortion(f) > tolerance)
+        .map(|(p, _)| p)
+        .collect();
+    if stale.is_empty() {
+        return;
+    }
+    if stale.len() * 2 > s.points.len() {
+        return rebuild(s, tree);
+    }
+    let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
+    let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
+    let lists = neighbors::lists_of(tree, &s.points, &stale, k, factor);
+    s.work.adjacency = s.work.adjacency.with_replaced(&lists, s.nodes.len());
+    for &p in &stale {
+        s.stretch[p] = Matrix::<D>::identity();
+    }
+    s.report.rebuilds += 1;
+}
+
+/// `|F^T F - I|` (Frobenius): the distortion of a neighbourhood, blind to rigid rotations.
+fn distortion<const D: usize>(f: &Matrix<D>) -> f64 {
+    (f.transpose() * f - Matrix::<D>::identity()).norm()
+}
+
 /// Rebuilds the neighbour lists from a tree over `nodes`.
 fn rebuild<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
@@ -332,15 +367,6 @@ fn rebuild<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
         *f = Matrix::<D>::identity();
     }
     s.report.rebuilds += 1;
-}
-
-/// Largest `|F^T F - I|` (Frobenius) over the MPs: the distortion of the neighbourhoods since
-/// the last rebuild, blind to rigid rotations.
-fn max_distortion<const D: usize>(stretch: &[Matrix<D>]) -> f64 {
-    stretch
-        .par_iter()
-        .map(|f| (f.transpose() * f - Matrix::<D>::identity()).norm())
-        .reduce(|| 0.0, f64::max)
 }
 
 /// Stages 2-5 of a step at one configuration: shape functions (with the fallback), lumped mass,
@@ -500,11 +526,10 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     // gives the node spacings of the time-step limits.
     let started = Instant::now();
     let tree = NodeTree::new(&s.nodes);
-    if !s.work.valid
-        || s.work.adjacency.point_count() != s.points.len()
-        || max_distortion(&s.stretch) > s.settings.rebuild_tolerance
-    {
+    if !s.work.valid || s.work.adjacency.point_count() != s.points.len() {
         rebuild(s, &tree);
+    } else {
+        rebuild_distorted(s, &tree);
     }
     let spacing = node_spacing(&tree, &s.nodes);
     times.neighbors = started.elapsed().as_secs_f64();
@@ -719,19 +744,20 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         for (p, (x, f, det)) in updated.into_iter().enumerate() {
             s.points[p] = x;
             let mut v = s.volumes[p] * volume_factor[p];
-            // A non-rigid field's own volume change and stretch (rigid: det 1, and F^T F is
-            // blind to the rotation).
-            let mut stretch = f * s.stretch[p];
-            // The whole step's map around the MP, for the next warm start.
-            // (The shape functions of a non-rigid field were solved at the advected state, those
-            // of a rigid one before its rotation.)
-            let mut whole = f;
-            if let Some(j) = &adv_jac {
-                v *= j[p].0;
-                stretch = f * j[p].1 * s.stretch[p];
-            } else if let Some(q) = &rotation {
-                whole = f * q;
-            }
+            // The stretch since the MP's last rebuild composes the gradients of the whole step
+            // maps (advection included), so its F^T F is that of the material and blind to any
+            // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
+            // one. A non-rigid field also changes the volume (rigid: det 1).
+            // `whole` is the map from where the shape functions were solved to the new state
+            // (a non-rigid field's were solved at the advected state, a rigid one's before it).
+            let (stretch, whole) = match (&adv_jac, &rotation) {
+                (Some(j), _) => {
+                    v *= j[p].0;
+                    (f * j[p].1 * s.stretch[p], f)
+                }
+                (None, Some(q)) => (f * q * s.stretch[p], f * q),
+                (None, None) => (f * s.stretch[p], f),
+            };
             // Warm start of the next Newton solve: the multiplier is a covector of the
             // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
             // map of MP and nodes, a rotation in particular; the next solve rescales it by the
@@ -938,13 +964,12 @@ fn fallback<const D: usize>(
         // The new adjacency, and the shape functions moved into its slots: those of the fixed
         // MPs from their fix, every other MP's as they were (nothing is evaluated again).
         let old = &s.work.adjacency;
-        let lists: Vec<Vec<u32>> = (0..points.len())
-            .map(|q| match &fixed[q] {
-                Some(f) => f.list.clone(),
-                None => old.of(q).to_vec(),
-            })
+        let lists: Vec<(usize, Vec<u32>)> = fixed
+            .iter()
+            .enumerate()
+            .filter_map(|(q, f)| f.as_ref().map(|f| (q, f.list.clone())))
             .collect();
-        let adjacency = Adjacency::from_lists(lists, nodes.len());
+        let adjacency = old.with_replaced(&lists, nodes.len());
         let total = adjacency.nodes.len();
         let mut n = Vec::with_capacity(total);
         let mut grad = Vec::with_capacity(total);

@@ -102,8 +102,9 @@ pub fn evaluate<const D: usize>(
 ) -> Outcome {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
             return unsafe {
                 evaluate_avx2(
                     x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
@@ -116,10 +117,12 @@ pub fn evaluate<const D: usize>(
     )
 }
 
-/// [`evaluate_impl`] compiled for AVX2 (the same operations, no fused multiply-add: results are
-/// bitwise those of the portable build; tested).
+/// [`evaluate_impl`] compiled for AVX2 and FMA. The kernel's multiply-adds are written as
+/// `f64::mul_add` (one rounding), which this build turns into FMA instructions and the portable
+/// build into calls of the correctly rounded `fma`: results are bitwise those of the portable
+/// build (tested), only faster.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
 fn evaluate_avx2<const D: usize>(
     x: &Vector<D>,
@@ -339,7 +342,7 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
         for l in 0..LANES {
             let mut e = wc[l];
             for c in 0..D {
-                e += mu[c] * dl[c][l];
+                e = mu[c].mul_add(dl[c][l], e);
             }
             qc[l] = e;
             emax_l[l] = emax_l[l].max(e);
@@ -364,7 +367,7 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
                 let qd = qc[l] * dl[c][l];
                 r_l[c][l] += qd;
                 for e in c..D {
-                    j_l[c][e][l] += qd * dl[e][l];
+                    j_l[c][e][l] = qd.mul_add(dl[e][l], j_l[c][e][l]);
                 }
             }
         }
@@ -423,9 +426,9 @@ fn exp_nonpositive(x: f64) -> f64 {
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
     let x = if x < -708.0 { -708.0 } else { x };
-    let t = x * LOG2E + MAGIC;
+    let t = x.mul_add(LOG2E, MAGIC);
     let n = t - MAGIC;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, x));
     // 1/k!, k = 13 down to 2.
     const C: [f64; 12] = [
         1.0 / 6_227_020_800.0,
@@ -443,9 +446,9 @@ fn exp_nonpositive(x: f64) -> f64 {
     ];
     let mut p = C[0];
     for c in &C[1..] {
-        p = p * r + c;
+        p = p.mul_add(r, *c);
     }
-    let p = (p * r + 1.0) * r + 1.0;
+    let p = p.mul_add(r, 1.0).mul_add(r, 1.0);
     // t's low mantissa bits hold n (two's complement): 2^n = (n + 1023) << 52.
     let n_int = t.to_bits().wrapping_sub(MAGIC.to_bits());
     let scale = f64::from_bits(n_int.wrapping_add(1023) << 52);
@@ -597,12 +600,15 @@ mod tests {
         assert_eq!(exp_nonpositive(-1e6), exp_nonpositive(-708.0));
     }
 
-    /// The AVX2 build of the kernel gives bitwise the portable build's results (no fused
-    /// multiply-add, same order), so results do not depend on the machine's instruction set.
+    /// The AVX2+FMA build of the kernel gives bitwise the portable build's results (every
+    /// multiply-add is an `f64::mul_add`, same order), so results do not depend on the machine's
+    /// instruction set.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn avx2_and_portable_kernels_agree_bitwise() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
             return;
         }
         let nodes = lattice_nodes();
@@ -618,7 +624,7 @@ mod tests {
                 let mut g = vec![Vector::<3>::zeros(); nodes.len()];
                 let mut mu = Vector::<3>::zeros();
                 let mut s = Scratch::default();
-                // SAFETY: AVX2 is available (checked above).
+                // SAFETY: AVX2 and FMA are available (checked above).
                 let out = if avx {
                     unsafe {
                         evaluate_avx2(

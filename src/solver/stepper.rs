@@ -56,6 +56,9 @@ pub(super) struct Work<const D: usize> {
     valid: bool,
     shape_n: Vec<f64>,
     shape_grad: Vec<Vector<D>>,
+    /// The arrays of the step before, reused by the next shape stage.
+    spare_n: Vec<f64>,
+    spare_grad: Vec<Vector<D>>,
     pub(super) nodal_mass: Vec<f64>,
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
@@ -251,11 +254,16 @@ fn shape_stage<const D: usize>(
     points: &[Vector<D>],
     mu0: &[Vector<D>],
     h0: Option<&[f64]>,
+    spare: (Vec<f64>, Vec<Vector<D>>),
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
     let total = adj.nodes.len();
-    let mut n = vec![0.0; total];
-    let mut grad = vec![Vector::<D>::zeros(); total];
+    // The last step's arrays, reused: no fresh pages (and page faults) for them every step.
+    let (mut n, mut grad) = spare;
+    n.clear();
+    n.resize(total, 0.0);
+    grad.clear();
+    grad.resize(total, Vector::<D>::zeros());
     // Per-MP disjoint output slices.
     let mut slices: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(points.len());
     {
@@ -399,6 +407,10 @@ fn diffusion<const D: usize>(
 ) -> Result<Diffusion<D>, SolverError> {
     // 2. Shape functions.
     let started = Instant::now();
+    let spare = (
+        std::mem::take(&mut s.work.spare_n),
+        std::mem::take(&mut s.work.spare_grad),
+    );
     let mut shape = shape_stage(
         s,
         &s.work.adjacency,
@@ -406,6 +418,7 @@ fn diffusion<const D: usize>(
         points,
         &s.mu,
         s.work.h.as_deref(),
+        spare,
     );
     let failed: Vec<usize> = (0..points.len())
         .filter(|&p| !shape.outcomes[p].converged)
@@ -823,8 +836,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         };
         r.stage_seconds = times;
         let h = shape.h;
-        s.work.shape_n = shape.n;
-        s.work.shape_grad = shape.grad;
+        s.work.spare_n = std::mem::replace(&mut s.work.shape_n, shape.n);
+        s.work.spare_grad = std::mem::replace(&mut s.work.shape_grad, shape.grad);
         s.work.nodal_mass = nodal_mass;
         s.work.flux = match &rotation {
             Some(q) => flux.iter().map(|f| q * f).collect(),

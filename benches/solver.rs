@@ -3,6 +3,7 @@
 //! ```text
 //!   cargo bench --bench solver                          # all groups, sizes 1e3 1e4 1e5 1e6
 //!   OTM_BENCH_SIZES=1e4,1e5 cargo bench --bench solver  # chosen step sizes
+//!   cargo bench --bench solver -- scene                 # one step of the paper scenes
 //!   cargo bench --bench solver -- shape                 # the kernel only
 //! ```
 //!
@@ -486,8 +487,53 @@ fn wanted(group: &str) -> bool {
             .any(|f| f.starts_with(group) || group.starts_with(f.as_str()))
 }
 
+/// The scenes of `bench_scene`: file, warm-up time (the state the timed steps start from:
+/// past the first contact with the walls) and the time after which the run is reset \[s\].
+const SCENES: [(&str, f64, f64); 3] = [
+    ("bucket", 2.0, 6.0),
+    ("hollow_cylinder", 2.0, 6.0),
+    ("annulus_2d", 1.0, 5.0),
+];
+
+/// One natural step (the solver's own dt) of each paper scene as the node runs it, from a
+/// warmed-up state; `scene/<name>` in criterion's output.
+fn bench_scene(c: &mut Criterion) {
+    let mut group = c.benchmark_group("scene");
+    group.sample_size(20);
+    group.warm_up_time(Duration::from_secs(1));
+    group.measurement_time(Duration::from_secs(5));
+    for (name, warm, reset_after) in SCENES {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenes")
+            .join(format!("{name}.yaml"));
+        let scene = otm_sim::config::scene::Scene::load(&path).expect("scene file");
+        let mut s = scene.build().expect("scene builds");
+        s.advance(warm).expect("warm-up");
+        group.throughput(Throughput::Elements(s.point_count() as u64));
+        group.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut timed = Duration::ZERO;
+                for _ in 0..iters {
+                    if s.time() > reset_after {
+                        s.reset();
+                        s.advance(warm).expect("warm-up");
+                    }
+                    let t = Instant::now();
+                    s.step().expect("step");
+                    timed += t.elapsed();
+                }
+                timed
+            })
+        });
+    }
+    group.finish();
+}
+
 fn main() {
     let mut c = Criterion::default().configure_from_args();
+    if wanted("scene") {
+        bench_scene(&mut c);
+    }
     if wanted("shape") {
         bench_shape(&mut c);
     }

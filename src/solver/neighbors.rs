@@ -166,6 +166,9 @@ pub struct Adjacency {
     pub t_offsets: Vec<usize>,
     /// Slots of each node, ascending.
     pub t_slots: Vec<u32>,
+    /// Where each slot stands in `t_slots` (the inverse permutation: `t_slots[t_position[s]] = s`),
+    /// so that a pass in MP order can write per-slot values straight into node order.
+    pub t_position: Vec<u32>,
 }
 
 impl Adjacency {
@@ -201,8 +204,11 @@ impl Adjacency {
         }
         let mut fill = t_offsets.clone();
         let mut t_slots = vec![0u32; nodes.len()];
+        let mut t_position = vec![0u32; nodes.len()];
         for (s, &a) in nodes.iter().enumerate() {
-            t_slots[fill[a as usize]] = s as u32;
+            let i = fill[a as usize];
+            t_slots[i] = s as u32;
+            t_position[s] = i as u32;
             fill[a as usize] += 1;
         }
         Self {
@@ -211,6 +217,7 @@ impl Adjacency {
             slot_point,
             t_offsets,
             t_slots,
+            t_position,
         }
     }
 
@@ -564,6 +571,9 @@ mod tests {
         assert_eq!(got.slot_point, want.slot_point);
         assert_eq!(got.t_offsets, want.t_offsets);
         assert_eq!(got.t_slots, want.t_slots);
+        for (i, &slot) in got.t_slots.iter().enumerate() {
+            assert_eq!(got.t_position[slot as usize] as usize, i);
+        }
     }
 
     #[test]

@@ -49,6 +49,11 @@ const MAX_ATTEMPTS: u32 = 40;
 /// the widened weights. The scene meshes have at most 724 nodes, so their runs never meet it.
 pub(super) const MAX_FALLBACK_NEIGHBORS: usize = 1024;
 
+/// A pointer to per-slot outputs that tasks write at disjoint indices (see its one use).
+struct SlotWriter<T>(*mut T);
+// SAFETY: shared only by tasks that write disjoint elements (the permutation `t_position`).
+unsafe impl<T: Send> Sync for SlotWriter<T> {}
+
 /// Caches of the diffusive stage, rebuilt as needed.
 #[derive(Default)]
 pub(super) struct Work<const D: usize> {
@@ -59,6 +64,7 @@ pub(super) struct Work<const D: usize> {
     /// The arrays of the step before, reused by the next shape stage.
     spare_n: Vec<f64>,
     spare_grad: Vec<Vector<D>>,
+    spare_major: Vec<(f64, Vector<D>, f64)>,
     pub(super) nodal_mass: Vec<f64>,
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
@@ -436,23 +442,45 @@ fn diffusion<const D: usize>(
     let kappa = s.kappa;
     let masses = &s.masses;
     let h_mp = &shape.h;
+    // Each slot's (m_p N_a, m_p kappa grad N_a, h_p) written in MP order straight into node
+    // order, then summed per node over a contiguous range, in ascending slot order as before
+    // (bitwise the same sums). Reading the per-slot arrays in node order instead was a random
+    // walk through them, a fifth of the step.
+    let mut major: Vec<(f64, Vector<D>, f64)> = std::mem::take(&mut s.work.spare_major);
+    major.clear();
+    major.resize(adj.nodes.len(), (0.0, Vector::<D>::zeros(), 0.0));
+    {
+        let out = SlotWriter(major.as_mut_ptr());
+        let out = &out;
+        (0..points.len()).into_par_iter().for_each(|p| {
+            let mp = masses[p];
+            let hp = h_mp[p];
+            for slot in adj.offsets[p]..adj.offsets[p + 1] {
+                let i = adj.t_position[slot] as usize;
+                // SAFETY: `t_position` is a permutation of 0..slots (from_csr), so every index
+                // is written by exactly one slot, hence one task; `major` has that length and
+                // outlives the loop.
+                unsafe {
+                    *out.0.add(i) = (mp * shape.n[slot], shape.grad[slot] * (mp * kappa), hp);
+                }
+            }
+        });
+    }
     let gathered: Vec<(f64, Vector<D>, f64)> = (0..nodes.len())
         .into_par_iter()
         .map(|a| {
             let mut m = 0.0;
             let mut f = Vector::<D>::zeros();
             let mut h = f64::INFINITY;
-            for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
-                let slot = slot as usize;
-                let p = adj.slot_point[slot] as usize;
-                let mp = masses[p];
-                m += mp * shape.n[slot];
-                f += shape.grad[slot] * (mp * kappa);
-                h = h.min(h_mp[p]);
+            for &(mn, mg, hp) in &major[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                m += mn;
+                f += mg;
+                h = h.min(hp);
             }
             (m, f, h)
         })
         .collect();
+    s.work.spare_major = major;
     let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
     let flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
     // The length each node's motion is measured against: the smallest support spacing h_p

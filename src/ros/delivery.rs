@@ -42,7 +42,8 @@
 //! counts as not acknowledged. A best-effort reader never
 //! acknowledges: delivery to it cannot be confirmed, and the report says so. The writer is a raw
 //! RustDDS endpoint of the node's participant (as the services are): ros2-client's `Publisher`
-//! hides its DataWriter, so the cloud writer is not listed in the node's `ros_discovery_info`.
+//! hides its DataWriter. The node lists it in its `ros_discovery_info` entry itself
+//! ([`CloudWriter::guid`], `Node::add_writer` of the vendored ros2-client), again after a reset.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
@@ -238,6 +239,12 @@ impl CloudWriter {
             self.resolve(Outcome::Skipped);
         }
         self.poll(now);
+    }
+
+    /// The GUID of the current DDS writer (it changes when the writer is recreated).
+    pub fn guid(&self) -> GUID {
+        use rustdds::RTPSEntity;
+        self.writer.guid()
     }
 
     /// Resolves the cloud in flight (acknowledged, or past its bound) and writes the waiting

@@ -177,13 +177,12 @@ fn qos(reliable: bool, depth: usize) -> QosProfile {
 }
 
 struct Pubs {
+    /// The cloud goes through a raw RustDDS writer for its acknowledgements; the node lists
+    /// that writer in its `ros_discovery_info` entry (`ros2 node info`, rqt_graph), see
+    /// [`list_cloud_writer`].
     points: CloudWriter,
-    /// A ros2-client publisher of `~/material_points` that never writes: ros2-client lists only
-    /// its own endpoints in the node's `ros_discovery_info` entry (its `add_writer` is private),
-    /// and the cloud goes through the raw RustDDS [`CloudWriter`] for its acknowledgements. This
-    /// entry is what `ros2 node info` and rqt_graph show as the node's cloud publisher (`ros2
-    /// topic info` counts two writers: this silent one and the raw one).
-    _points_graph_entry: Publisher<PointCloud2>,
+    /// The cloud writer GUID the entry lists.
+    points_listed: rustdds::GUID,
     nodes: Option<Publisher<PointCloud2>>,
     diagnostics: Publisher<DiagnosticArray>,
     clock: Publisher<Clock>,
@@ -197,6 +196,18 @@ fn mk<M: serde::Serialize>(
 ) -> anyhow::Result<Publisher<M>> {
     node.create_publisher(topic, None)
         .map_err(|e| anyhow!("publisher on {}: {e:?}", topic.name()))
+}
+
+/// Lists the cloud writer in the node's `ros_discovery_info` entry, and after the writer was
+/// recreated (a new GUID) lists the new one instead: one publisher of `~/material_points` in the
+/// graph, the one that sends.
+fn list_cloud_writer(node: &mut Node, pubs: &mut Pubs) {
+    let now = pubs.points.guid();
+    if now != pubs.points_listed {
+        node.remove_writer(pubs.points_listed.into());
+        node.add_writer(now.into());
+        pubs.points_listed = now;
+    }
 }
 
 fn wall_ns() -> i64 {
@@ -274,10 +285,12 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let dds_pub = participant
         .create_publisher(&dds_qos)
         .context("DDS publisher for services")?;
+    let points = CloudWriter::new(&participant, &dds_pub, &t_points)
+        .context("the ~/material_points writer")?;
+    node.add_writer(points.guid().into());
     let pubs = Pubs {
-        points: CloudWriter::new(&participant, &dds_pub, &t_points)
-            .context("the ~/material_points writer")?,
-        _points_graph_entry: mk(&mut node, &t_points)?,
+        points_listed: points.guid(),
+        points,
         nodes: if setup.params.boolean("publish.nodes") {
             Some(mk(&mut node, &t_nodes)?)
         } else {
@@ -408,6 +421,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
 
         // 3. The cloud in flight: acknowledged yet? (never blocks)
         pubs.points.poll(Instant::now());
+        list_cloud_writer(&mut node, &mut pubs);
 
         // 4. Diagnostics at their period.
         if Instant::now() >= next_diag {

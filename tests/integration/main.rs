@@ -8,6 +8,7 @@ mod recorder;
 mod replay;
 mod ros;
 mod ros_delivery;
+mod ros_rclpy;
 mod scenes;
 mod solver;
 mod study;

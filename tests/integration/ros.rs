@@ -103,13 +103,13 @@ impl Simulation for Circle {
 }
 
 /// An in-process node; stopped (SIGINT path: the shutdown flag) when dropped.
-struct RunningNode {
+pub(crate) struct RunningNode {
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<anyhow::Result<()>>>,
 }
 
 impl RunningNode {
-    fn start(name: &str, namespace: &str, domain: u16, rate_hz: f64) -> Self {
+    pub(crate) fn start(name: &str, namespace: &str, domain: u16, rate_hz: f64) -> Self {
         let mut params = ParamStore::new(otm_sim_specs());
         params
             .set_initial(
@@ -139,7 +139,7 @@ impl RunningNode {
 
     /// The node as the binary sets it up (`ros::app::prepare`: parameter files, `-p`, `-r`, the
     /// scene's solver and the scene loader), in `domain`; with the recorder when `record`.
-    fn prepared(ros_args: &[String], domain: u16, record: bool) -> Self {
+    pub(crate) fn prepared(ros_args: &[String], domain: u16, record: bool) -> Self {
         let args = std::iter::once("--ros-args".to_string()).chain(ros_args.iter().cloned());
         let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
         let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
@@ -986,11 +986,11 @@ fn solver_run_binary_changes_physics_while_running_and_stops_on_sigint() {
 }
 
 /// `-p NAME:=VALUE` pairs (and other ROS args) as owned strings.
-fn ros_args(args: &[&str]) -> Vec<String> {
+pub(crate) fn ros_args(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()
 }
 
-fn scene_arg(file: &str) -> String {
+pub(crate) fn scene_arg(file: &str) -> String {
     format!(
         "scene:={}",
         support::root().join("config/scenes").join(file).display()

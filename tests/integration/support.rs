@@ -127,3 +127,42 @@ pub fn run_python(script: &str, args: &[&str], limit: Duration) -> Output {
     cmd.arg(root().join("tests/python").join(script)).args(args);
     run_bounded(&mut cmd, limit)
 }
+
+/// The environment of the genuine ROS 2 peer (rclpy on rmw_fastrtps_cpp from the Jazzy wheels,
+/// with otm_msgs and simulation_interfaces built by rosidl): the `KEY=VALUE` lines of
+/// `target/rosenv/env` (or `$OTM_ROS_ENV`), written by `tests/ros2/setup.sh`, which
+/// `tests/run_all.sh` runs.
+pub fn rosenv() -> Vec<(String, String)> {
+    let path = std::env::var_os("OTM_ROS_ENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target/rosenv/env"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        panic!(
+            "the ROS 2 peer's environment {} is missing ({e}); run tests/run_all.sh \
+             (it runs tests/ros2/setup.sh)",
+            path.display()
+        )
+    });
+    text.lines()
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect()
+}
+
+/// A command running `args` with the ROS 2 peer's Python (see [`rosenv`]) on DDS `domain`.
+pub fn rclpy_command(domain: u16, args: &[&str]) -> Command {
+    let env = rosenv();
+    let python = env
+        .iter()
+        .find(|(k, _)| k == "OTM_ROS_PYTHON")
+        .map(|(_, v)| v.clone())
+        .expect("OTM_ROS_PYTHON in the ROS 2 peer's environment");
+    let mut cmd = Command::new(python);
+    cmd.args(args)
+        .envs(env.iter().filter(|(k, _)| k != "OTM_ROS_PYTHON").cloned())
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        // Discovery as ROS 2's defaults have it, whatever the caller's shell says.
+        .env_remove("ROS_LOCALHOST_ONLY")
+        .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE");
+    cmd
+}

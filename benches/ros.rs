@@ -18,6 +18,9 @@
 //!    Delivered = clouds received / snapshots taken while it listened; latency = receive time -
 //!    stamp; MB/s and rate over the listening window; `RcvbufErrors` from /proc/net/snmp of the
 //!    namespace (datagrams the kernel dropped because a socket receive buffer was full).
+//! 1c. The same with a Fast DDS subscriber (part `fastdds`: Jazzy rclpy on rmw_fastrtps_cpp,
+//!    `tests/python/rclpy_peer.py sub`, the environment of `tests/ros2/setup.sh`), Fast DDS's
+//!    default receive buffer or a 4 MB one through its XML profile.
 //! 2. Tick budget: the `otm_sim` binary on benches/ros_1e5.yaml (1.0e5 MPs) at 30 Hz with
 //!    recording on, a tuned reliable subscriber, and /diagnostics read for 15 s.
 
@@ -135,6 +138,27 @@ fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
     })
 }
 
+/// The Fast DDS subscriber (`tests/python/rclpy_peer.py sub`: Jazzy rclpy on rmw_fastrtps_cpp,
+/// the environment of `tests/ros2/setup.sh`), same arguments and JSON as `cloud_peer.py sub`.
+fn fastdds_peer(domain: u16, args: &[&str], limit: Duration) -> Value {
+    let script = root().join("tests/python/rclpy_peer.py");
+    let mut all = vec![script.to_str().expect("UTF-8 path")];
+    // cloud_peer.py's --check/--timeout spelling: rclpy_peer.py sub always checks the index.
+    let mut it = args.iter().copied();
+    while let Some(a) = it.next() {
+        if a == "--check" {
+            it.next();
+        } else {
+            all.push(a);
+        }
+    }
+    let (out, _) = support::run_within(&mut support::rclpy_command(domain, &all), limit);
+    let s = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(s.trim()).unwrap_or_else(|_| {
+        serde_json::json!({"error": format!("no JSON: {s} {}", String::from_utf8_lossy(&out.stderr))})
+    })
+}
+
 fn percentile(v: &mut [f64], p: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -149,6 +173,8 @@ struct Row {
     plain: bool,
     reliable: bool,
     rcvbuf: &'static str,
+    /// The subscriber is Fast DDS (rclpy), not Cyclone.
+    fast_dds: bool,
     offered: usize,
     received: usize,
     complete: usize,
@@ -172,6 +198,7 @@ fn delivery_run(
     plain: bool,
     reliable: bool,
     rcvbuf: &'static str,
+    fast_dds: bool,
 ) -> Row {
     // SAFETY: no other thread of this process reads the environment now (the previous run's
     // node has been joined; the next one starts below and reads it once, in CloudWriter::new).
@@ -222,7 +249,11 @@ fn delivery_run(
     if !reliable {
         args.push("--best-effort");
     }
-    let v = peer(domain, &args, Duration::from_secs(40));
+    let v = if fast_dds {
+        fastdds_peer(domain, &args, Duration::from_secs(40))
+    } else {
+        peer(domain, &args, Duration::from_secs(40))
+    };
     stop.store(true, Ordering::SeqCst);
     let _ = node.join();
     let mut row = Row {
@@ -231,6 +262,7 @@ fn delivery_run(
         plain,
         reliable,
         rcvbuf,
+        fast_dds,
         offered: 0,
         received: 0,
         complete: 0,
@@ -331,10 +363,11 @@ fn delivery_table(rows: &[Row]) -> String {
             } else {
                 "best effort"
             },
-            if r.rcvbuf == "default" {
-                "Cyclone default (1 MiB asked)"
-            } else {
-                "4MB (tuned)"
+            match (r.fast_dds, r.rcvbuf == "default") {
+                (false, true) => "Cyclone default (1 MiB asked)",
+                (false, false) => "4MB (tuned)",
+                (true, true) => "Fast DDS default",
+                (true, false) => "4MB (XML profile)",
             },
             r.received,
             r.offered,
@@ -593,7 +626,7 @@ fn main() {
         for &points in &sizes() {
             for reliable in [true, false] {
                 for rcvbuf in ["default", "4MB"] {
-                    let r = delivery_run(domain, points, RATE_HZ, false, reliable, rcvbuf);
+                    let r = delivery_run(domain, points, RATE_HZ, false, reliable, rcvbuf, false);
                     domain += 1;
                     eprintln!(
                         "{points} {} {rcvbuf}: {}/{} delivered, {} complete, median {:.1} ms, {:.1} MB/s, {:.1} Hz {}",
@@ -623,12 +656,47 @@ fn main() {
         doc += &delivery_table(&rows);
         doc += "\n";
     }
+    if want("fastdds") {
+        let mut rows = Vec::new();
+        for &points in &sizes() {
+            for reliable in [true, false] {
+                for rcvbuf in ["default", "4MB"] {
+                    let r = delivery_run(domain, points, RATE_HZ, false, reliable, rcvbuf, true);
+                    domain += 1;
+                    eprintln!(
+                        "fastdds {points} {} {rcvbuf}: {}/{} delivered, {} complete, median {:.1} ms, {:.1} MB/s, {:.1} Hz {}",
+                        if reliable { "reliable" } else { "best-effort" },
+                        r.received,
+                        r.offered,
+                        r.complete,
+                        r.median_ms,
+                        r.mb_s,
+                        r.rate_hz,
+                        r.note
+                    );
+                    rows.push(r);
+                }
+            }
+        }
+        doc += "## 1c. Cloud delivery to a Fast DDS subscriber
+
+";
+        doc += &format!(
+            "As table 1, with a Fast DDS subscriber: ROS 2 Jazzy rclpy 7.1.6 on rmw_fastrtps_cpp \
+             8.4.3 / Fast DDS 2.14.5 (`tests/python/rclpy_peer.py sub`, keep last 2, callback \
+             on each cloud), listening {LISTEN_S} s after its first cloud. *4MB (XML profile)*: \
+             `FASTRTPS_DEFAULT_PROFILES_FILE` naming a profile whose UDPv4 transport has \
+             `receiveBufferSize` 4000000 (README, Large clouds); *Fast DDS default*: no profile.\n\n"
+        );
+        doc += &delivery_table(&rows);
+        doc += "\n";
+    }
     if want("writer") {
         let mut rows = Vec::new();
         for &points in &[150_000, 200_000, 300_000] {
             for rcvbuf in ["default", "4MB"] {
                 for plain in [true, false] {
-                    let r = delivery_run(domain, points, 10.0, plain, true, rcvbuf);
+                    let r = delivery_run(domain, points, 10.0, plain, true, rcvbuf, false);
                     domain += 1;
                     eprintln!(
                         "writer {points} plain={plain} {rcvbuf}: {}/{} delivered, {:.1} MB/s, {} RcvbufErrors",

@@ -18,9 +18,11 @@
 //!    Delivered = clouds received / snapshots taken while it listened; latency = receive time -
 //!    stamp; MB/s and rate over the listening window; `RcvbufErrors` from /proc/net/snmp of the
 //!    namespace (datagrams the kernel dropped because a socket receive buffer was full).
-//! 1c. The same with a Fast DDS subscriber (part `fastdds`: Jazzy rclpy on rmw_fastrtps_cpp,
-//!    `tests/python/rclpy_peer.py sub`, the environment of `tests/ros2/setup.sh`), Fast DDS's
-//!    default receive buffer or a 4 MB one through its XML profile.
+//!
+//!    Part `fastdds` (table 1c): the same with a Fast DDS subscriber (Jazzy rclpy on
+//!    rmw_fastrtps_cpp, `tests/python/rclpy_peer.py sub`, the environment of
+//!    `tests/ros2/setup.sh`), Fast DDS's default receive buffer or a 4 MB one through its XML
+//!    profile.
 //! 2. Tick budget: the `otm_sim` binary on benches/ros_1e5.yaml (1.0e5 MPs) at 30 Hz with
 //!    recording on, a tuned reliable subscriber, and /diagnostics read for 15 s.
 

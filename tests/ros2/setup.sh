@@ -11,6 +11,8 @@
 #
 #   tests/ros2/setup.sh           install/build if needed, print the env file's path
 set -euo pipefail
+# stdout carries only the env file's path (tests/run_all.sh captures it); the rest goes to stderr.
+exec 3>&1 1>&2
 cd "$(dirname "$0")/../.."
 root=$(pwd)
 venv="$root/target/rosenv"
@@ -23,7 +25,7 @@ want=$(cat tests/ros2/requirements.txt tests/ros2/setup.sh \
   tests/ros2/simulation_interfaces/msg/*.msg tests/ros2/simulation_interfaces/srv/*.srv |
   sha256sum | cut -d' ' -f1)
 if [[ -x "$venv/bin/python" && -f "$venv/env" && "$(cat "$stamp" 2>/dev/null)" == "$want" ]]; then
-  echo "$venv/env"
+  echo "$venv/env" >&3
   exit 0
 fi
 
@@ -80,4 +82,4 @@ LD_LIBRARY_PATH=$ws/lib
 RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 EOF
 echo "$want" >"$stamp"
-echo "$venv/env"
+echo "$venv/env" >&3

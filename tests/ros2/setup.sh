@@ -31,6 +31,9 @@ fi
 
 # The wheels are built for CPython 3.11 (cp311, manylinux x86_64).
 py=$(command -v python3.11 || true)
+if [[ -z "$py" ]] && python3 -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
+  py=$(command -v python3)
+fi
 if [[ -z "$py" ]]; then
   echo "tests/ros2/setup.sh: the ROS 2 Jazzy wheels need python3.11 (none on PATH)" >&2
   exit 1
@@ -49,6 +52,9 @@ rm -rf "$venv"
 # interpreter's Python and NumPy headers.
 pyinc=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 npinc=$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')
+if [[ ! -f "$pyinc/Python.h" ]]; then # rosidl_generator_py compiles against the headers
+  apt-get update -qq && apt-get install -y -qq python3.11-dev
+fi
 grep -rl --include='*.cmake' '/opt/python/cp311-cp311/' "$venv/share" | while read -r f; do
   sed -i -e "s#/opt/python/cp311-cp311/include/python3.11#$pyinc#g" \
     -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$npinc#g" "$f"

@@ -4,3 +4,4 @@
 pub mod params_file;
 pub mod ros_args;
 pub mod scene;
+pub mod scene_file;

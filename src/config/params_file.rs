@@ -326,19 +326,24 @@ pub struct ParamsFile {
 impl ParamsFile {
     /// Reads and parses a parameter file.
     pub fn load(path: &Path) -> Result<Self, ParamsFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamsFileError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+        // Bounded and non-blocking, as scene files (super::scene_file).
+        let text = super::scene_file::read_limited(path, super::scene_file::MAX_SCENE_BYTES)
+            .map_err(|source| ParamsFileError::Io {
+                path: path.to_owned(),
+                source,
+            })?;
         Self::parse(&text, path)
     }
 
     /// Parses parameter-file text; `path` is used in messages only.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ParamsFileError> {
-        let root: Yaml = serde_saphyr::from_str(text).map_err(|e| ParamsFileError::Yaml {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+        let root: Yaml =
+            serde_saphyr::from_str_with_options(text, super::scene_file::yaml_options()).map_err(
+                |e| ParamsFileError::Yaml {
+                    path: path.to_owned(),
+                    message: super::scene_file::explain_parse(&e.to_string()),
+                },
+            )?;
         let mut nodes = Vec::new();
         match root {
             Yaml::Null => {}

@@ -336,19 +336,25 @@ impl Scene {
     /// Reads and validates a scene file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, SceneError> {
         let path = path.as_ref().to_path_buf();
-        let text = std::fs::read_to_string(&path).map_err(|source| SceneError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        // A regular file of bounded size, opened without blocking (a FIFO or /dev/zero is
+        // refused, never read): see super::scene_file.
+        let text = super::scene_file::read_limited(&path, super::scene_file::MAX_SCENE_BYTES)
+            .map_err(|source| SceneError::Io {
+                path: path.clone(),
+                source,
+            })?;
         Self::from_str(&text, path)
     }
 
     /// Parses and validates scene text (`path` names it in errors).
     pub fn from_str(text: &str, path: PathBuf) -> Result<Self, SceneError> {
-        let file: SceneFile = serde_saphyr::from_str(text).map_err(|e| SceneError::Parse {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let file: SceneFile =
+            serde_saphyr::from_str_with_options(text, super::scene_file::yaml_options()).map_err(
+                |e| SceneError::Parse {
+                    path: path.clone(),
+                    message: super::scene_file::explain_parse(&e.to_string()),
+                },
+            )?;
         let scene = Self { path, file };
         scene.validate()?;
         Ok(scene)

@@ -133,6 +133,11 @@ pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()>
     Ok(())
 }
 
+/// The latest end time a headless run takes \[s\]: at 1e12 s a double still resolves 1.2e-4 s, a
+/// few percent of the smallest steps here; at 1e308 every step overflowed a position and the
+/// run ended with a misleading "non-finite position".
+pub const MAX_UNTIL: f64 = 1e12;
+
 /// Runs `otm_sim headless`.
 pub fn run(args: &HeadlessArgs) -> Result<()> {
     let mut scene = Scene::load(&args.scene)?;
@@ -140,8 +145,11 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         scene.apply_override(o)?;
     }
     let until = match args.until.or(scene.file.end_time) {
-        Some(t) if t.is_finite() && t >= 0.0 => t,
-        Some(t) => bail!("--until must be finite and >= 0 [s], got {t}"),
+        Some(t) if t.is_finite() && (0.0..=MAX_UNTIL).contains(&t) => t,
+        Some(t) => bail!(
+            "--until must be in [0, {MAX_UNTIL:e}] s (beyond, a double no longer resolves a \
+             step's time), got {t:e}"
+        ),
         None => bail!(
             "{}: no end time: give --until T or the scene's end_time",
             args.scene.display()

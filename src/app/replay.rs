@@ -191,11 +191,22 @@ fn display_type(type_name: &str) -> &str {
     }
 }
 
+/// The replay rates `--rate` accepts \[1\]: a millionth of the recorded pace to a million times
+/// it (a message a second at 1e-300 would be due in 1e300 s, past anything a clock holds).
+pub const RATE_RANGE: (f64, f64) = (1e-6, 1e6);
+
 /// When a message recorded at `log_time` \[ns\] is due: `start + (log_time - first) / rate`
-/// (messages before `first` are due at `start`).
+/// (messages before `first` are due at `start`). A time past what `Instant` can hold (a tiny
+/// rate) saturates at about a century from `start` rather than panicking.
 pub fn due_at(start: Instant, first: u64, log_time: u64, rate: f64) -> Instant {
+    const FAR: Duration = Duration::from_secs(100 * 365 * 86_400);
     let recorded = log_time.saturating_sub(first) as f64 * 1e-9;
-    start + Duration::from_secs_f64(recorded / rate)
+    let wait = Duration::try_from_secs_f64(recorded / rate)
+        .unwrap_or(FAR)
+        .min(FAR);
+    start
+        .checked_add(wait)
+        .unwrap_or(start + FAR.min(Duration::from_secs(86_400)))
 }
 
 /// Parses an `offered_qos_profiles` value (the YAML block sequence rosbag2 and the recorder write,
@@ -455,8 +466,12 @@ pub struct Played {
 
 /// Runs `otm_sim replay` until the bag ends (or, with `--loop`, until SIGINT/SIGTERM).
 pub fn run(args: &ReplayArgs, ros: &RosArgs) -> anyhow::Result<()> {
-    if !(args.rate.is_finite() && args.rate > 0.0) {
-        bail!("--rate {} must be a positive, finite factor", args.rate);
+    let (lo, hi) = RATE_RANGE;
+    if !(args.rate.is_finite() && args.rate >= lo && args.rate <= hi) {
+        bail!(
+            "--rate {} is outside [{lo:e}, {hi:e}] (a factor on the recorded pace)",
+            args.rate
+        );
     }
     let reader = BagReader::open(&args.bag)
         .with_context(|| format!("opening the bag {}", args.bag.display()))?;
@@ -634,6 +649,9 @@ mod tests {
         assert_eq!(at(100_000_000, 0.25), Duration::from_millis(400));
         // A message older than the first is due at once.
         assert_eq!(due_at(start, first, first - 5, 2.0), start);
+        // Issue 14: a rate of 1e-300 panicked (a Duration of 1e299 s); now it saturates.
+        assert!(at(100_000_000, 1e-300) >= Duration::from_secs(86_400));
+        assert!(at(u64::MAX - first, f64::MIN_POSITIVE) >= Duration::from_secs(86_400));
     }
 
     #[test]

@@ -105,6 +105,29 @@ pub enum MeshError {
         /// Largest allowed spacing \[m\] (radius / 2).
         max: f64,
     },
+    /// A graded mesh's boundary point count is above [`MAX_NODES`].
+    #[error("surface_points {count} is too many (at most {max})")]
+    TooManySurfacePoints {
+        /// The count given.
+        count: usize,
+        /// [`MAX_NODES`].
+        max: usize,
+    },
+    /// A graded mesh's margin must be finite, >= 0 and less than one radius (margin x spacing <
+    /// radius).
+    #[error(
+        "margin {margin} (interior spacings) is invalid for interior spacing {spacing} m and radius {radius} m (must be >= 0 and < {max:.4e})"
+    )]
+    InvalidMargin {
+        /// The margin given \[1\].
+        margin: f64,
+        /// The interior spacing \[m\].
+        spacing: f64,
+        /// The ball radius \[m\].
+        radius: f64,
+        /// The largest margin for this spacing (radius / spacing) \[1\].
+        max: f64,
+    },
     /// The de-duplication tolerance must be finite and >= 0.
     #[error("node de-duplication tolerance {tolerance} m is invalid (must be finite and >= 0)")]
     InvalidTolerance {
@@ -288,15 +311,28 @@ pub fn ball<const D: usize>(
             let h = interior_spacing / radius;
             // Interior nodes ~ volume / h^D: the same node-count limit as a uniform mesh.
             let min = (MAX_NODES as f64).powf(-1.0 / D as f64);
-            if !(h.is_finite() && h >= min && h <= 0.5)
-                || surface_points > MAX_NODES
-                || !(margin.is_finite() && margin >= 0.0 && margin * h < 1.0)
-            {
+            // Each limit has its own error: one message for all three named the spacing even
+            // when the spacing was fine (issue 14).
+            if !(h.is_finite() && h >= min && h <= 0.5) {
                 return Err(MeshError::InvalidSpacing {
                     spacing: interior_spacing,
                     radius,
                     min: min * radius,
                     max: 0.5 * radius,
+                });
+            }
+            if surface_points > MAX_NODES {
+                return Err(MeshError::TooManySurfacePoints {
+                    count: surface_points,
+                    max: MAX_NODES,
+                });
+            }
+            if !(margin.is_finite() && margin >= 0.0 && margin * h < 1.0) {
+                return Err(MeshError::InvalidMargin {
+                    margin,
+                    spacing: interior_spacing,
+                    radius,
+                    max: 1.0 / h,
                 });
             }
             (surface_points, h, margin)

@@ -432,19 +432,40 @@ fn graded_mesh_hits_the_channel_counts() {
     let d = ball::<3>(c, 0.125, &kind, 1).unwrap();
     check_ball(&d, c, 0.125);
     assert_eq!((d.nodes.len(), d.points.len()), (724, 2218));
-    for bad in [
-        BallMesh::Graded {
+    let e = ball::<3>(
+        c,
+        0.125,
+        &BallMesh::Graded {
             surface_points: 625,
             interior_spacing: 0.1,
             margin: 0.6,
         },
-        BallMesh::Graded {
+        1,
+    )
+    .unwrap_err();
+    assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
+    // Issue 14: a bad margin or surface count named the (valid) spacing. Each names itself.
+    for margin in [f64::NAN, 1e9, -1.0] {
+        let bad = BallMesh::Graded {
             surface_points: 625,
             interior_spacing: 0.03875,
-            margin: f64::NAN,
-        },
-    ] {
+            margin,
+        };
         let e = ball::<3>(c, 0.125, &bad, 1).unwrap_err();
-        assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
+        assert!(matches!(e, MeshError::InvalidMargin { .. }), "{e}");
+        assert!(
+            e.to_string().starts_with(&format!("margin {margin} ")),
+            "{e}"
+        );
     }
+    let bad = BallMesh::Graded {
+        surface_points: 100_000_000,
+        interior_spacing: 0.03875,
+        margin: 0.6,
+    };
+    let e = ball::<3>(c, 0.125, &bad, 1).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        format!("surface_points 100000000 is too many (at most {MAX_NODES})")
+    );
 }

@@ -21,6 +21,8 @@ use super::sim::Simulation;
 use super::solver_sim::SolverSim;
 use crate::config::params_file::{ParamOverride, ParamValue, ParamsFile};
 use crate::config::ros_args::RosArgs;
+use crate::config::scene::Scene;
+use crate::config::scene_file::{SceneDirs, remote_message};
 
 /// The node's default base name.
 pub const NODE_NAME: &str = "otm_sim";
@@ -111,8 +113,13 @@ pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepa
         )
         .map_err(|e| anyhow!("{e}"))?;
 
-    let loader: SceneLoader = Box::new(|path: &str| {
-        let (sim, defaults) = SolverSim::from_scene(Path::new(path))?;
+    // LoadScene reads only scene files under the allowed directories (config/scenes, the
+    // start-up scene's directory, $OTM_SCENE_DIRS), and its errors quote no file content.
+    let dirs = SceneDirs::node_default(&scene_path);
+    let loader: SceneLoader = Arc::new(move |path: &str| {
+        let file = dirs.resolve(path)?;
+        let scene = Scene::load(&file).map_err(|e| remote_message(&e))?;
+        let (sim, defaults) = SolverSim::from_loaded(&scene).map_err(|e| remote_message(&e))?;
         Ok((Box::new(sim) as Box<dyn Simulation>, defaults))
     });
     Ok(Prepared {

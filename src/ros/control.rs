@@ -4,7 +4,15 @@
 //! `~/load_scene` (`otm_msgs/srv/LoadScene`).
 //!
 //! Each request is forwarded to the simulation thread; the reply is held until the thread has
-//! answered (StepSimulation answers once the steps are done, as its definition asks).
+//! answered (StepSimulation answers once the steps are done, as its definition asks; the thread
+//! takes other commands between its ticks, see [`super::sim`]).
+//!
+//! LoadScene reads and builds the new scene in the background ([`SceneLoads`]): the services,
+//! the parameters and SIGINT are served meanwhile. One load at a time: a second request while
+//! one runs is answered at once (`success: false`, naming the scene being loaded).
+//!
+//! ResetSimulation resets time and state together: only `SCOPE_DEFAULT` and `SCOPE_ALL` are
+//! supported; any other scope answers `FEATURE_UNSUPPORTED` and resets nothing.
 
 use std::sync::mpsc::{self, Receiver, TryRecvError};
 
@@ -22,8 +30,19 @@ struct Waiting {
     note: String,
 }
 
-/// Builds a new simulation and its physics parameters from a scene path (LoadScene).
-pub type LoadFn<'a> = dyn FnMut(&str) -> Result<(Box<dyn Simulation>, PhysicsParams), String> + 'a;
+/// A finished scene load: the new simulation and its physics parameters, or why it failed.
+pub type LoadOutcome = Result<(Box<dyn Simulation>, PhysicsParams), String>;
+
+/// The node's side of LoadScene: loads run in the background, one at a time.
+pub trait SceneLoads {
+    /// Starts loading the scene at `path` in the background; `Err`: refused at once (the
+    /// message is the reply).
+    fn start(&mut self, path: &str) -> Result<(), String>;
+    /// The load started last, once it has finished: the new simulation with its physics
+    /// parameters (already applied to the node's parameters), or why it failed. `None`: still
+    /// loading.
+    fn finished(&mut self) -> Option<LoadOutcome>;
+}
 
 /// The control servers.
 pub struct ControlServices {
@@ -36,6 +55,8 @@ pub struct ControlServices {
     waiting_reset: Vec<Waiting>,
     waiting_step: Vec<Waiting>,
     waiting_load: Vec<Waiting>,
+    /// The LoadScene request whose scene is being loaded, and its path.
+    loading: Option<(RequestToken, String)>,
 }
 
 const MAX_PER_POLL: usize = 64;
@@ -95,6 +116,7 @@ impl ControlServices {
             waiting_reset: Vec::new(),
             waiting_step: Vec::new(),
             waiting_load: Vec::new(),
+            loading: None,
         })
     }
 
@@ -112,17 +134,18 @@ impl ControlServices {
             answered: a.answered + s.answered,
             malformed: a.malformed + s.malformed,
             unmatched_replies: a.unmatched_replies + s.unmatched_replies,
+            oversized_replies: a.oversized_replies + s.oversized_replies,
         })
     }
 
     /// Takes requests, forwards them, and answers what the simulation thread has finished.
     /// `state` is the current simulation state; `send` forwards a command (false if the thread
-    /// is gone); `load` builds a new simulation for LoadScene. Returns malformed-request messages.
+    /// is gone); `loads` loads scenes for LoadScene. Returns malformed-request messages.
     pub fn poll(
         &mut self,
         state: u8,
         send: &mut dyn FnMut(Command) -> bool,
-        load: &mut LoadFn,
+        loads: &mut dyn SceneLoads,
     ) -> Vec<String> {
         let mut malformed = Vec::new();
         for _ in 0..MAX_PER_POLL {
@@ -152,7 +175,7 @@ impl ControlServices {
                         }
                         Some(Incoming::Request(token, $req)) => {
                             let ($tx, rx) = mpsc::channel();
-                            let cmd: Result<Command, String> = $cmd;
+                            let cmd: Result<Command, SimResult> = $cmd;
                             match cmd.map(|c| send(c)) {
                                 Ok(true) => self.$waiting.push(Waiting {
                                     token,
@@ -168,12 +191,9 @@ impl ControlServices {
                                         ),
                                     },
                                 ),
-                                Err(e) => self.$server.reply(
-                                    token,
-                                    &ResultResponse {
-                                        result: SimResult::err(result_code::OPERATION_FAILED, e),
-                                    },
-                                ),
+                                Err(result) => {
+                                    self.$server.reply(token, &ResultResponse { result })
+                                }
                             }
                         }
                     }
@@ -202,11 +222,26 @@ impl ControlServices {
             req.state.state,
             tx
         )));
-        forward!(reset, waiting_reset, |_req, tx| Ok(Command::Reset(tx)));
-        forward!(step, waiting_step, |req, tx| if req.steps == 0 {
-            Err("steps must be at least 1".to_string())
-        } else {
-            Ok(Command::Step(req.steps, tx))
+        forward!(reset, waiting_reset, |req, tx| match req.scope {
+            reset_scope::DEFAULT | reset_scope::ALL => Ok(Command::Reset(tx)),
+            s => Err(SimResult::err(
+                result_code::FEATURE_UNSUPPORTED,
+                format!(
+                    "reset scope {s} is not supported: the node resets time and state together \
+                     (SCOPE_DEFAULT 0 or SCOPE_ALL 255); nothing was reset"
+                ),
+            )),
+        });
+        forward!(step, waiting_step, |req, tx| {
+            let max = super::sim::MAX_STEP_TICKS;
+            if req.steps == 0 || req.steps > max {
+                Err(SimResult::err(
+                    result_code::OPERATION_FAILED,
+                    format!("steps must be in [1, {max}], got {}", req.steps),
+                ))
+            } else {
+                Ok(Command::Step(req.steps, tx))
+            }
         });
 
         // LoadScene has its own response type.
@@ -216,34 +251,65 @@ impl ControlServices {
                 Some(Incoming::Malformed(m)) => {
                     malformed.push(format!("dropped a malformed request: {m}"))
                 }
-                Some(Incoming::Request(token, req)) => match load(&req.scene) {
-                    Ok((sim, physics)) => {
-                        let s = sim.summary();
-                        let note = format!(
-                            "loaded {}: {} nodes, {} material points",
-                            req.scene, s.node_count, s.point_count
+                Some(Incoming::Request(token, req)) => {
+                    if let Some((_, busy)) = &self.loading {
+                        let message = format!(
+                            "another scene is being loaded ({}); try again once it is answered",
+                            crate::config::scene_file::shorten(busy)
                         );
-                        let (tx, rx) = mpsc::channel();
-                        if send(Command::Replace(sim, physics, tx)) {
-                            self.waiting_load.push(Waiting { token, rx, note });
-                        } else {
-                            self.load.reply(
-                                token,
-                                &LoadSceneResponse {
-                                    success: false,
-                                    message: "the simulation thread has stopped".into(),
-                                },
-                            );
-                        }
+                        self.load.reply(
+                            token,
+                            &LoadSceneResponse {
+                                success: false,
+                                message,
+                            },
+                        );
+                        continue;
                     }
-                    Err(e) => self.load.reply(
-                        token,
-                        &LoadSceneResponse {
-                            success: false,
-                            message: e,
-                        },
-                    ),
-                },
+                    match loads.start(&req.scene) {
+                        Ok(()) => self.loading = Some((token, req.scene)),
+                        Err(message) => self.load.reply(
+                            token,
+                            &LoadSceneResponse {
+                                success: false,
+                                message,
+                            },
+                        ),
+                    }
+                }
+            }
+        }
+        if self.loading.is_some()
+            && let Some(result) = loads.finished()
+            && let Some((token, scene)) = self.loading.take()
+        {
+            match result {
+                Ok((sim, physics)) => {
+                    let s = sim.summary();
+                    let note = format!(
+                        "loaded {scene}: {} nodes, {} material points",
+                        s.node_count, s.point_count
+                    );
+                    let (tx, rx) = mpsc::channel();
+                    if send(Command::Replace(sim, physics, tx)) {
+                        self.waiting_load.push(Waiting { token, rx, note });
+                    } else {
+                        self.load.reply(
+                            token,
+                            &LoadSceneResponse {
+                                success: false,
+                                message: "the simulation thread has stopped".into(),
+                            },
+                        );
+                    }
+                }
+                Err(message) => self.load.reply(
+                    token,
+                    &LoadSceneResponse {
+                        success: false,
+                        message,
+                    },
+                ),
             }
         }
         let mut still = Vec::new();

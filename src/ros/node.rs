@@ -55,8 +55,83 @@ pub trait Tap: Send {
 }
 
 /// Builds a new simulation from a scene path (LoadScene); the physics parameters are the scene's.
+/// Runs on a background thread of its own (a load may take seconds); its `Err` is the reply a
+/// remote caller gets, so it must not quote the file (see [`crate::config::scene_file`]).
 pub type SceneLoader =
-    Box<dyn FnMut(&str) -> Result<(Box<dyn Simulation>, SceneDefaults), String> + Send>;
+    Arc<dyn Fn(&str) -> Result<(Box<dyn Simulation>, SceneDefaults), String> + Send + Sync>;
+
+/// What a background scene load sends back.
+type Loaded = Result<(Box<dyn Simulation>, SceneDefaults), String>;
+
+/// The node's scene loads: at most one in flight, on its own thread.
+struct Loads {
+    loader: Option<SceneLoader>,
+    inflight: Option<(String, std::sync::mpsc::Receiver<Loaded>)>,
+}
+
+impl Loads {
+    fn start(&mut self, path: &str) -> Result<(), String> {
+        let loader = self
+            .loader
+            .clone()
+            .ok_or_else(|| "this node cannot load scenes".to_string())?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        let owned = path.to_owned();
+        std::thread::Builder::new()
+            .name("otm-load".into())
+            .spawn(move || {
+                let _ = tx.send(loader(&owned));
+            })
+            .map_err(|e| format!("cannot start the scene load: {e}"))?;
+        self.inflight = Some((path.to_owned(), rx));
+        Ok(())
+    }
+
+    /// The finished load (path, result), if any.
+    fn take_finished(&mut self) -> Option<(String, Loaded)> {
+        let (_, rx) = self.inflight.as_ref()?;
+        let r = match rx.try_recv() {
+            Ok(r) => r,
+            Err(std::sync::mpsc::TryRecvError::Empty) => return None,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                Err("the scene load ended without an answer".into())
+            }
+        };
+        self.inflight.take().map(|(p, _)| (p, r))
+    }
+}
+
+/// [`super::control::SceneLoads`] for one turn of the node loop: a finished load's scene
+/// values go into the node's parameters (`scene_changes` collects them for
+/// `/parameter_events`).
+struct TurnLoads<'a> {
+    loads: &'a mut Loads,
+    params: &'a mut ParamStore,
+    physics: &'a mut PhysicsParams,
+    scene_changes: &'a mut Vec<Change>,
+}
+
+impl super::control::SceneLoads for TurnLoads<'_> {
+    fn start(&mut self, path: &str) -> Result<(), String> {
+        self.loads.start(path)
+    }
+
+    fn finished(&mut self) -> Option<super::control::LoadOutcome> {
+        let (path, loaded) = self.loads.take_finished()?;
+        Some(loaded.and_then(|(new_sim, defaults)| {
+            let mut trial = self.params.clone();
+            apply_scene_defaults(&mut trial, &defaults)?;
+            trial.set_initial(
+                "scene",
+                crate::config::params_file::ParamValue::String(path),
+            )?;
+            self.scene_changes.extend(trial.changes_since(self.params));
+            *self.params = trial;
+            *self.physics = physics_params(self.params);
+            Ok((new_sim, self.physics.clone()))
+        }))
+    }
+}
 
 /// The parameter values a scene sets (kappa and the advection field).
 #[derive(Clone, Debug, PartialEq)]
@@ -215,8 +290,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let mut node = context
         .new_node(
             node_name,
+            // The node's own /rosout writer (super::rosout): ros2-client's keeps one line.
             NodeOptions::new()
-                .enable_rosout(true)
+                .enable_rosout(false)
                 .start_parameter_services(false),
         )
         .map_err(|e| anyhow!("creating node {fqn}: {e:?}"))?;
@@ -268,6 +344,13 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         "ParameterEvent",
         qos(true, 1000),
     )?;
+    // rcl's rosout profile: reliable, transient local, keep last 1000.
+    let t_rosout = publisher(
+        absolute("rosout")?,
+        "rcl_interfaces",
+        "Log",
+        qos(true, 1000).durability(Durability::TransientLocal),
+    )?;
     // The services and the cloud writer, on raw RustDDS endpoints of the same participant.
     let participant = context.domain_participant();
     let dds_qos = rustdds::QosPolicyBuilder::new().build();
@@ -313,7 +396,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         .tap
         .take()
         .map(|t| Box::new(super::remap::RemappedTap::new(t, table)) as Box<dyn Tap>);
-    let rosout = super::rosout::Rosout::new(node.logging_handle());
+    let rosout = super::rosout::Rosout::new(Some(mk(&mut node, &t_rosout)?), &setup.name);
     use crate::msgs::log_level::{ERROR, INFO, WARN};
     rosout.log(
         &mut tap,
@@ -328,14 +411,32 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let mut stats = PublisherStats::default();
     let mut timings = CloudTimings::default();
     let mut next_diag = Instant::now();
-    let mut loader = setup.loader.take();
+    let mut loads = Loads {
+        loader: setup.loader.take(),
+        inflight: None,
+    };
     let mut params = setup.params;
 
+    // Whether a recorder failure has been said on /rosout (once, as soon as it happens).
+    let mut recorder_failure_said = false;
     while !shutdown.load(Ordering::SeqCst) {
+        // 0. A recorder that cannot record says so at once: /rosout now, /diagnostics now.
+        if !recorder_failure_said
+            && let Some(RecorderState::Failed(reason)) = tap.as_ref().map(|t| t.state())
+        {
+            recorder_failure_said = true;
+            rosout.log(
+                &mut tap,
+                ERROR,
+                &format!("recorder stopped, the simulation goes on without a bag: {reason}"),
+            );
+            next_diag = Instant::now();
+        }
         // 1. Services.
         let (changes, warnings) = param_services.poll(&mut params);
         for m in warnings {
-            rosout.log(&mut tap, WARN, &m);
+            // Rate-limited: any peer can cause these at any rate.
+            rosout.log_limited(&mut tap, "parameter services", WARN, &m);
         }
         if !changes.is_empty() {
             publish_event(&pubs, &mut tap, &fqn, &changes);
@@ -356,26 +457,16 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         let commands = sim.commands.clone();
         let mut send = |c: Command| commands.send(c).is_ok();
         let mut scene_changes: Vec<Change> = Vec::new();
-        let mut load = |path: &str| -> Result<(Box<dyn Simulation>, PhysicsParams), String> {
-            let loader = loader
-                .as_mut()
-                .ok_or_else(|| "this node cannot load scenes".to_string())?;
-            let (new_sim, defaults) = loader(path)?;
-            let mut trial = params.clone();
-            apply_scene_defaults(&mut trial, &defaults)?;
-            trial.set_initial(
-                "scene",
-                crate::config::params_file::ParamValue::String(path.to_owned()),
-            )?;
-            scene_changes.extend(trial.changes_since(&params));
-            params = trial;
-            physics = physics_params(&params);
-            Ok((new_sim, physics.clone()))
+        let mut turn = TurnLoads {
+            loads: &mut loads,
+            params: &mut params,
+            physics: &mut physics,
+            scene_changes: &mut scene_changes,
         };
         let current = sim.state.load(Ordering::SeqCst);
-        let warnings = control.poll(current, &mut send, &mut load);
+        let warnings = control.poll(current, &mut send, &mut turn);
         for m in warnings {
-            rosout.log(&mut tap, WARN, &m);
+            rosout.log_limited(&mut tap, "control services", WARN, &m);
         }
         if !scene_changes.is_empty() {
             // LoadScene set the new scene's values.
@@ -411,6 +502,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
 
         // 4. Diagnostics at their period.
         if Instant::now() >= next_diag {
+            rosout.flush_suppressed(&mut tap, Duration::from_secs(1));
             timings.fill(&mut stats, pubs.points.report());
             let period = params.double("diagnostic_updater.period");
             next_diag = Instant::now() + Duration::from_secs_f64(period);
@@ -422,6 +514,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                     answered: a.answered + b.answered,
                     malformed: a.malformed + b.malformed,
                     unmatched_replies: a.unmatched_replies + b.unmatched_replies,
+                    oversized_replies: a.oversized_replies + b.oversized_replies,
                 }
             };
             let msg = diagnostics::build(&DiagnosticsInput {

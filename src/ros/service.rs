@@ -25,6 +25,17 @@
 //!
 //! Malformed requests (short, wrong encapsulation, CDR that does not decode) are counted and
 //! dropped; they never panic and never reach the handler.
+//!
+//! Large replies (issue 14): RustDDS 0.15.1 writes a DATA_FRAG submessage's inline QoS as a
+//! speedy `Option` (`DataFrag::write_to` calls `write_value(&self.inline_qos)`), i.e. with a
+//! one-byte tag in front of the parameter list, so every fragmented sample that carries the
+//! related-sample-identity is malformed (Cyclone: "plist: parameter length ... mod 4 != 0",
+//! "malformed packet"); unfragmented DATA is written correctly. Replies are fragmented above one
+//! datagram (about 64 KB on loopback). So: Cyclone-layout replies carry no inline QoS (the
+//! 16-byte header in the payload is what rmw_cyclonedds matches on) and arrive at any size;
+//! Enhanced-layout replies need the inline QoS, and one above [`MAX_ENHANCED_REPLY`] is
+//! replaced by the empty response of its type (an answer the client can see, rather than a
+//! reply that never arrives), counted in [`ServerStats::oversized_replies`].
 
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
@@ -50,6 +61,11 @@ fn prefix(g: &GUID) -> GuidPrefix {
     p.copy_from_slice(&b[..12]);
     p
 }
+
+/// The largest Enhanced-layout reply payload sent \[bytes\]: below one loopback datagram with
+/// its headers (see the module doc: larger ones would be fragmented, and RustDDS's fragments
+/// with inline QoS are malformed).
+pub const MAX_ENHANCED_REPLY: usize = 60_000;
 
 /// How long a reply waits for the client's reply reader to be matched \[s\].
 pub const MATCH_WAIT: Duration = Duration::from_secs(2);
@@ -157,6 +173,8 @@ pub struct ServerStats {
     pub malformed: u64,
     /// Replies sent after [`MATCH_WAIT`] without a matched reply reader.
     pub unmatched_replies: u64,
+    /// Enhanced-layout replies above [`MAX_ENHANCED_REPLY`], answered empty instead.
+    pub oversized_replies: u64,
 }
 
 /// A request payload as it arrived: every byte after the 4-byte encapsulation header.
@@ -234,7 +252,7 @@ pub struct ServiceError {
     pub message: String,
 }
 
-impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
+impl<Req: DeserializeOwned, Resp: Serialize + Default> Server<Req, Resp> {
     /// Creates the endpoints for the service `service_name` (fully qualified, e.g.
     /// `/otm_sim/get_parameters`) of type `package/srv/Type`.
     pub fn new(
@@ -330,6 +348,22 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
     /// matched (or after [`MATCH_WAIT`]). Call [`Self::flush`] regularly.
     pub fn reply(&mut self, token: RequestToken, response: &Resp) {
         let payload = match encode_reply(&token, response) {
+            Ok(p) if token.layout == Layout::Enhanced && p.len() > MAX_ENHANCED_REPLY => {
+                self.stats.oversized_replies += 1;
+                if self.stats.oversized_replies.is_power_of_two() {
+                    eprintln!(
+                        "{}: a {}-byte reply to a Fast DDS-layout client is above {MAX_ENHANCED_REPLY} \
+                         bytes (RustDDS fragments it malformed); answered empty ({} so far)",
+                        self.name,
+                        p.len(),
+                        self.stats.oversized_replies
+                    );
+                }
+                match encode_reply(&token, &Resp::default()) {
+                    Ok(p) => p,
+                    Err(_) => return,
+                }
+            }
             Ok(p) => p,
             Err(e) => {
                 // Our own message types always serialise; a failure here is a bug, reported once.
@@ -414,9 +448,12 @@ impl<Req: DeserializeOwned, Resp: Serialize> Server<Req, Resp> {
                 }
             }
         };
-        let mut options = WriteOptionsBuilder::new()
-            .source_timestamp(Timestamp::now())
-            .related_sample_identity(p.token.identity);
+        let mut options = WriteOptionsBuilder::new().source_timestamp(Timestamp::now());
+        // Cyclone layout: no inline QoS (the payload header identifies the request), so a
+        // fragmented reply is well-formed (module doc).
+        if p.token.layout == Layout::Enhanced {
+            options = options.related_sample_identity(p.token.identity);
+        }
         if let Some(reader) = target {
             options = options.to_single_reader(reader);
         }
@@ -517,6 +554,17 @@ fn decode_request<Req: DeserializeOwned>(
             "neither layout decodes: as Cyclone ({c}); as Enhanced ({e})"
         )),
     }
+}
+
+/// [`decode_request`] of a payload from an unknown writer, as the fuzzers drive it (no inline
+/// QoS: the payload alone decides the layout).
+#[cfg(test)]
+pub(crate) fn fuzz_decode<Req: DeserializeOwned>(bytes: &[u8]) -> Result<Req, String> {
+    let sample = RawSample {
+        bytes: bytes.to_vec(),
+        encoding: RepresentationIdentifier::CDR_LE,
+    };
+    decode_request::<Req>(&sample, GUID::GUID_UNKNOWN, 1, None).map(|(_, r)| r)
 }
 
 fn cyclone_token<Req>(

@@ -16,6 +16,11 @@
 //! Commands (parameter changes, shutdown) are taken between ticks, i.e. at the next step; with the
 //! budget a tick ends within about one step of its budget. A due tick first takes the commands
 //! already sent, so they are taken even when every tick is late (steps longer than the period).
+//! `StepSimulation` runs one tick per loop turn, taking the commands sent meanwhile between two
+//! of its ticks (parameter sets apply to the next tick; shutdown is taken); it ends early, answering
+//! `OPERATION_FAILED` with how far it got, when `SetSimulationState`, `ResetSimulation` or a scene
+//! load comes in while it runs (a pause request stops it and answers OK: the simulation is paused
+//! either way). At most [`MAX_STEP_TICKS`] ticks per request.
 //! Shutdown does not wait for a step: it also sets the simulation's interrupt flag
 //! ([`Simulation::set_interrupt`]), which abandons the step in progress at its next stage
 //! boundary (one step of a 1e5-MP scene takes about a second).
@@ -82,6 +87,10 @@ pub use crate::solver::Snapshot;
 /// The numbers of the last solver step that the node reports: the solver's own step report
 /// (test doubles fill the fields they model and leave the rest at their defaults).
 pub use crate::solver::StepReport as Summary;
+
+/// The most ticks one `StepSimulation` request may ask for \[ticks\] (at the default 30 Hz and a
+/// real-time factor of 1, about 55 minutes of simulated time).
+pub const MAX_STEP_TICKS: u64 = 100_000;
 
 /// The fraction of the tick period \[1\] that a tick's solver steps may use. The rest is left for
 /// copying the snapshot and for the publisher thread, which serialises and writes the cloud on
@@ -313,6 +322,15 @@ struct LoopState {
     dropped: u64,
     /// (end of a tick, simulated seconds it advanced) over the last second.
     window: Vec<(Instant, f64)>,
+    /// The `StepSimulation` in progress, if any.
+    stepping: Option<Stepping>,
+}
+
+/// A `StepSimulation` in progress: `done` of `total` ticks taken.
+struct Stepping {
+    total: u64,
+    done: u64,
+    reply: Sender<SimResult>,
 }
 
 impl LoopState {
@@ -341,6 +359,7 @@ impl LoopState {
             short_ticks: 0,
             dropped: 0,
             window: Vec::new(),
+            stepping: None,
         }
     }
 
@@ -364,12 +383,15 @@ impl LoopState {
             // Sleep until the next tick, taking commands as they come.
             loop {
                 let now = Instant::now();
-                let wait = if self.state == simulation_state::PLAYING {
+                let stepping = self.stepping.is_some();
+                let wait = if stepping {
+                    Duration::ZERO
+                } else if self.state == simulation_state::PLAYING {
                     next.saturating_duration_since(now)
                 } else {
                     Duration::from_millis(100)
                 };
-                if self.state == simulation_state::PLAYING && wait.is_zero() {
+                if (stepping || self.state == simulation_state::PLAYING) && wait.is_zero() {
                     // A due tick first takes the commands already sent. When every tick is late
                     // (one solver step longer than the period, e.g. 1e5 MPs) the wait is always
                     // zero, and without this no command (parameters, pause, shutdown) was ever
@@ -401,6 +423,14 @@ impl LoopState {
                     Err(RecvTimeoutError::Disconnected) => return,
                 }
             }
+            if self.stepping.is_some() {
+                // One tick of the StepSimulation in progress, then the commands again.
+                if !self.step_tick() {
+                    return;
+                }
+                next = Instant::now();
+                continue;
+            }
             self.tick_once(true);
             if self.interrupted() {
                 return;
@@ -414,9 +444,64 @@ impl LoopState {
         }
     }
 
+    /// One tick of the `StepSimulation` in progress; answers it when it is done or failed.
+    /// `false`: shutdown has begun.
+    fn step_tick(&mut self) -> bool {
+        if self.interrupted() {
+            self.cancel_step("the node is shutting down");
+            return false;
+        }
+        let error = self.tick_once(false);
+        if let Some(s) = self.stepping.as_mut() {
+            s.done += 1;
+            let result = match error {
+                Some(e) => Some(SimResult::err(
+                    result_code::OPERATION_FAILED,
+                    format!("step {} of {} failed: {e}", s.done, s.total),
+                )),
+                None if s.done >= s.total => Some(SimResult::ok()),
+                None => None,
+            };
+            if let Some(r) = result
+                && let Some(s) = self.stepping.take()
+            {
+                let _ = s.reply.send(r);
+            }
+        }
+        !self.interrupted()
+    }
+
+    /// Ends the `StepSimulation` in progress (if any), answering `OPERATION_FAILED` with `why`.
+    fn cancel_step(&mut self, why: &str) {
+        if let Some(s) = self.stepping.take() {
+            let _ = s.reply.send(SimResult::err(
+                result_code::OPERATION_FAILED,
+                format!("{why} after {} of {} steps", s.done, s.total),
+            ));
+        }
+    }
+
     /// Handles a command; `false` ends the thread.
     fn command(&mut self, cmd: Command) -> bool {
         use simulation_state::*;
+        match &cmd {
+            Command::SetState(PAUSED, _) if self.stepping.is_some() => {
+                // Pausing stops the stepping; the simulation is paused, as asked.
+                self.cancel_step("stopped by SetSimulationState(PAUSED)");
+                if let Command::SetState(_, reply) = cmd {
+                    let _ = reply.send(SimResult::ok());
+                }
+                return true;
+            }
+            Command::SetState(t, _) => {
+                let why = format!("cancelled by SetSimulationState({t})");
+                self.cancel_step(&why);
+            }
+            Command::Reset(_) => self.cancel_step("cancelled by ResetSimulation"),
+            Command::Replace(..) => self.cancel_step("cancelled by LoadScene"),
+            Command::Shutdown => self.cancel_step("the node is shutting down"),
+            _ => {}
+        }
         match cmd {
             Command::Physics(p) => match self.sim.apply(&p) {
                 Ok(()) => self.physics = p,
@@ -433,10 +518,11 @@ impl LoopState {
                         self.set_state(target);
                         SimResult::ok()
                     }
-                    (STOPPED, PAUSED) => {
-                        self.set_state(PAUSED);
-                        SimResult::ok()
-                    }
+                    // simulation_interfaces' own example of an incorrect transition.
+                    (STOPPED, PAUSED) => SimResult::err(
+                        result_code::INCORRECT_TRANSITION,
+                        "cannot pause a STOPPED simulation: set PLAYING first",
+                    ),
                     (_, STOPPED) => {
                         self.sim.reset();
                         self.set_state(STOPPED);
@@ -467,22 +553,26 @@ impl LoopState {
                         result_code::INCORRECT_STATE,
                         "StepSimulation needs the simulation PAUSED",
                     ));
+                } else if let Some(s) = &self.stepping {
+                    let _ = reply.send(SimResult::err(
+                        result_code::OPERATION_FAILED,
+                        format!(
+                            "a StepSimulation is already running ({} of {} steps done)",
+                            s.done, s.total
+                        ),
+                    ));
+                } else if n == 0 || n > MAX_STEP_TICKS {
+                    let _ = reply.send(SimResult::err(
+                        result_code::OPERATION_FAILED,
+                        format!("steps must be in [1, {MAX_STEP_TICKS}], got {n}"),
+                    ));
                 } else {
-                    let mut result = SimResult::ok();
-                    for _ in 0..n {
-                        if self.interrupted() {
-                            let _ = reply.send(SimResult::err(
-                                result_code::OPERATION_FAILED,
-                                "the node is shutting down",
-                            ));
-                            return false;
-                        }
-                        if let Some(e) = self.tick_once(false) {
-                            result = SimResult::err(result_code::OPERATION_FAILED, e);
-                            break;
-                        }
-                    }
-                    let _ = reply.send(result);
+                    // Taken one tick per loop turn (run), commands in between.
+                    self.stepping = Some(Stepping {
+                        total: n,
+                        done: 0,
+                        reply,
+                    });
                 }
             }
             Command::Replace(mut sim, physics, reply) => {

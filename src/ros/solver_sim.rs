@@ -21,8 +21,13 @@ impl SolverSim {
     /// Loads and builds a scene; also returns the parameter values it sets.
     pub fn from_scene(path: &Path) -> Result<(Self, SceneDefaults), String> {
         let scene = Scene::load(path).map_err(|e| e.to_string())?;
-        let solver = scene.build().map_err(|e| e.to_string())?;
-        let defaults = scene_defaults(&scene).map_err(|e| e.to_string())?;
+        Self::from_loaded(&scene).map_err(|e| e.to_string())
+    }
+
+    /// The solver of a loaded scene, and the scene's parameter values.
+    pub fn from_loaded(scene: &Scene) -> Result<(Self, SceneDefaults), SceneError> {
+        let solver = scene.build()?;
+        let defaults = scene_defaults(scene)?;
         Ok((
             Self {
                 solver,

@@ -3,6 +3,7 @@
 mod accuracy;
 mod extremes;
 mod headless;
+mod hostile;
 mod node_bag;
 mod recorder;
 mod replay;

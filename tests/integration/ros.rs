@@ -1234,8 +1234,9 @@ fn load_scene_over_dds() {
     let _ = std::fs::remove_file(&bad_yaml);
     assert_eq!(r[0]["success"], false, "{r:?}");
     let m = r[0]["message"].as_str().unwrap();
+    // Outside the allowed scene directories (issue 14): refused before it is looked up.
     assert!(
-        m.contains("/nonexistent/scene.yaml") && m.contains("cannot read"),
+        m.contains("/nonexistent/scene.yaml") && m.contains("not a scene file in an allowed"),
         "{m}"
     );
     assert_eq!(r[1]["success"], false, "{r:?}");

@@ -1,0 +1,422 @@
+//! Issue 14: the node against hostile and careless peers (Cyclone DDS Python, the rmw_cyclonedds
+//! wire layout: tests/python/hostile_peer.py). Every test opens DDS, so each first calls
+//! `require_isolated_netns()` and uses its own ROS domain (90-99).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use otm_sim::config::params_file::ParamValue;
+use otm_sim::ros::node::{self, NodeSetup};
+use otm_sim::ros::params::{ParamStore, otm_sim_specs};
+use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use serde_json::{Value, json};
+
+use crate::support::{self, require_isolated_netns};
+
+/// A simulation whose ticks cost `cost` of wall time each (a model of the solver's work, not a
+/// synchronisation), reporting the kappa it was given.
+struct Slow {
+    t: f64,
+    kappa: f64,
+    steps: u64,
+    cost: Duration,
+}
+
+impl Simulation for Slow {
+    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+        std::thread::sleep(self.cost);
+        self.t += duration;
+        self.steps += 1;
+        Ok(1)
+    }
+    fn summary(&self) -> Summary {
+        Summary {
+            time: self.t,
+            step: self.steps,
+            kappa: self.kappa,
+            point_count: 4,
+            node_count: 4,
+            dimension: 2,
+            ..Summary::default()
+        }
+    }
+    fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            time: self.t,
+            points: vec![[0.0; 3]; 4],
+            nodes: vec![[0.0; 3]; 4],
+            densities: vec![1.0; 4],
+            volumes: vec![1.0; 4],
+            masses: vec![1.0; 4],
+        }
+    }
+    fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+        self.kappa = p.kappa;
+        Ok(())
+    }
+    fn reset(&mut self) {
+        self.t = 0.0;
+        self.steps = 0;
+    }
+}
+
+/// An in-process node, stopped (the SIGINT path) when dropped.
+struct Node {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Node {
+    fn slow(domain: u16, cost: Duration) -> Self {
+        let mut params = ParamStore::new(otm_sim_specs());
+        params
+            .set_initial("rate_hz", ParamValue::Double(20.0))
+            .unwrap();
+        let setup = NodeSetup {
+            name: "otm_sim".into(),
+            namespace: "/".into(),
+            domain_id: domain,
+            params,
+            sim: Box::new(Slow {
+                t: 0.0,
+                kappa: 0.0,
+                steps: 0,
+                cost,
+            }),
+            loader: None,
+            tap: None,
+            threads: 1,
+            remaps: vec![],
+        };
+        Self::run(setup)
+    }
+
+    /// The node as the binary prepares it (scene loader included), on `scene`.
+    fn prepared(domain: u16, scene: &Path, extra: &[&str]) -> Self {
+        let mut args = vec![
+            "--ros-args".to_string(),
+            "-p".into(),
+            format!("scene:={}", scene.display()),
+            "-p".into(),
+            "rate_hz:=20.0".into(),
+            "-p".into(),
+            "real_time_factor:=0.001".into(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
+        let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
+        p.setup.domain_id = domain;
+        if p.setup.params.boolean("recording.enabled") {
+            p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");
+        }
+        Self::run(p.setup)
+    }
+
+    fn run(setup: NodeSetup) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        Self {
+            stop,
+            handle: Some(std::thread::spawn(move || node::run(setup, s))),
+        }
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let r = h.join().expect("node thread panicked");
+            if !std::thread::panicking() {
+                r.expect("node returned an error");
+            }
+        }
+    }
+}
+
+fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/hostile_peer.py"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", domain.to_string());
+    let out = support::run_bounded(&mut cmd, limit);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "hostile_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+}
+
+/// The replies of a sequence of calls (each must be answered within `timeout` seconds overall).
+fn calls(domain: u16, ops: Value, timeout: u64) -> Vec<Value> {
+    let ops = ops.to_string();
+    let t = timeout.to_string();
+    let v = peer(
+        domain,
+        &["calls", "--ops", &ops, "--timeout", &t],
+        Duration::from_secs(timeout + 30),
+    );
+    v.as_array()
+        .expect("a list")
+        .iter()
+        .map(|r| r["reply"].clone())
+        .collect()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("otm_hostile_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Items 1, 2 and 6: `~/load_scene` of a FIFO, a device, a file over the size limit, a protected
+/// file, a non-scene file, and a 70,000-character path: each is answered at once with an error
+/// that names the problem and quotes nothing of the file; the node keeps ticking; a real scene
+/// in an allowed directory still loads. (On main: the FIFO froze the node, /dev/zero ate
+/// memory, /etc/shadow's first lines came back in the message, the long path's reply never
+/// arrived.)
+#[test]
+fn load_scene_refuses_what_is_not_a_scene_file() {
+    require_isolated_netns();
+    let domain = 90;
+    let dir = temp_dir("load");
+    let scenes = support::root().join("config/scenes");
+    let start = dir.join("start.yaml");
+    std::fs::copy(scenes.join("disc_2d.yaml"), &start).unwrap();
+    let fifo = dir.join("fifo.yaml");
+    let c = std::ffi::CString::new(fifo.as_os_str().as_encoded_bytes()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let big = dir.join("big.yaml");
+    let f = std::fs::File::create(&big).unwrap();
+    f.set_len(otm_sim::config::scene_file::MAX_SCENE_BYTES + 1)
+        .unwrap();
+    let secret = "root:$6$TOPSECRETHASH$x:19000:0:99999:7:::";
+    let shadow = dir.join("shadow.yaml");
+    std::fs::write(&shadow, format!("{secret}\nbin:*:19000:0:99999:7:::\n")).unwrap();
+    let notes = dir.join("notes.txt");
+    std::fs::write(&notes, format!("{secret}\n")).unwrap();
+    let outside = temp_dir("load_outside").join("elsewhere.yaml");
+    std::fs::copy(scenes.join("disc_2d.yaml"), &outside).unwrap();
+    let s = |p: &Path| p.display().to_string();
+
+    let _node = Node::prepared(domain, &start, &["-p", "recording.enabled:=false"]);
+    let r = calls(
+        domain,
+        json!([
+            ["load", s(&fifo)],
+            ["load", "/dev/zero"],
+            ["load", s(&big)],
+            ["load", s(&shadow)],
+            ["load", "/etc/shadow"],
+            ["load", s(&notes)],
+            ["load", s(&outside)],
+            ["load", "x*70000"],
+            ["get_state"],
+            ["load", s(&scenes.join("annulus_2d.yaml"))],
+            ["get", ["scene"]],
+        ]),
+        60,
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(outside.parent().unwrap());
+    let msg = |i: usize| -> String {
+        assert_eq!(r[i]["success"], false, "{i}: {:?}", r[i]);
+        let m = r[i]["message"].as_str().unwrap().to_owned();
+        assert!(!m.contains("TOPSECRET") && !m.contains("bin:"), "{i}: {m}");
+        m
+    };
+    assert!(msg(0).contains("a FIFO"), "{}", msg(0));
+    assert!(
+        msg(1).contains("not a scene file in an allowed"),
+        "{}",
+        msg(1)
+    );
+    assert!(msg(2).contains("above the limit"), "{}", msg(2));
+    assert!(msg(3).contains("not a valid scene file"), "{}", msg(3));
+    for i in [4, 5, 6, 7] {
+        assert!(
+            msg(i).contains("not a scene file in an allowed"),
+            "{}",
+            msg(i)
+        );
+    }
+    assert!(msg(7).len() < 2000 && msg(7).contains("70005 characters"));
+    assert_eq!(r[8]["result"], 1, "{:?}", r[8]);
+    assert_eq!(r[9]["success"], true, "{:?}", r[9]);
+    assert!(r[10][0].as_str().unwrap().ends_with("annulus_2d.yaml"));
+}
+
+/// Item 3 and 10: a StepSimulation of 2^64 - 1 steps is refused; one of 60 slow ticks (3 s)
+/// does not hold up a parameter set, and SetSimulationState(PAUSED) stops it (the step
+/// answers OPERATION_FAILED with how far it got); pausing a STOPPED simulation is an
+/// INCORRECT_TRANSITION; reset scopes other than ALL are FEATURE_UNSUPPORTED.
+#[test]
+fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
+    require_isolated_netns();
+    let domain = 91;
+    let _node = Node::slow(domain, Duration::from_millis(50));
+    let r = calls(
+        domain,
+        json!([
+            ["set_state", 2],
+            ["step", u64::MAX],
+            ["send_step", 60],
+            ["set", "kappa", 0.01],
+            ["get", ["kappa"]],
+            ["set_state", 2],
+            ["wait_step"],
+            ["step", 2],
+            ["reset", 1],
+            ["reset", 4],
+            ["reset", 255],
+            ["reset", 0],
+            ["set_state", 0],
+            ["set_state", 2],
+            ["get_state"],
+        ]),
+        60,
+    );
+    assert_eq!(r[0]["result"], 1, "{r:?}");
+    assert_eq!(r[1]["result"], 4, "{:?}", r[1]);
+    assert!(r[1]["message"].as_str().unwrap().contains("[1, 100000]"));
+    assert_eq!(r[3]["successful"], true, "{:?}", r[3]);
+    assert_eq!(r[4], json!([0.01]));
+    // The pause was taken while the 60 ticks ran; it stopped them.
+    assert_eq!(r[5]["result"], 1, "{:?}", r[5]);
+    assert_eq!(r[6]["result"], 4, "{:?}", r[6]);
+    let m = r[6]["message"].as_str().unwrap();
+    let done: u64 = m
+        .split(" after ")
+        .nth(1)
+        .and_then(|x| x.split(' ').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{m}"));
+    assert!(done < 60 && m.contains("of 60 steps"), "{m}");
+    assert_eq!(r[7]["result"], 1, "{:?}", r[7]);
+    // FEATURE_UNSUPPORTED = 0.
+    assert_eq!(r[8]["result"], 0, "{:?}", r[8]);
+    assert_eq!(r[9]["result"], 0, "{:?}", r[9]);
+    assert_eq!(r[10]["result"], 1);
+    assert_eq!(r[11]["result"], 1);
+    assert_eq!(r[12]["result"], 1);
+    // INCORRECT_TRANSITION = 103.
+    assert_eq!(r[13]["result"], 103, "{:?}", r[13]);
+    assert_eq!(r[14]["state"], 0);
+}
+
+/// Item 4: a reply of ~78 KB (get_parameters of 1,500 names) arrives, and the same client's
+/// next call too (on main neither did: Cyclone dropped the fragmented reply as malformed).
+#[test]
+fn large_replies_arrive() {
+    require_isolated_netns();
+    let domain = 92;
+    let _node = Node::slow(domain, Duration::ZERO);
+    let r = calls(
+        domain,
+        json!([
+            ["get_many", 1500],
+            ["get_many", 4000],
+            ["get", ["frame_id"]]
+        ]),
+        60,
+    );
+    assert_eq!(r[0]["count"], 1500, "{:?}", r[0]);
+    assert_eq!(r[0]["distinct"], json!(["world"]));
+    assert_eq!(r[1]["count"], 4000);
+    assert_eq!(r[2], json!(["world"]));
+}
+
+/// Item 7: five late subscribers of /rosout (transient local), one after the other, each get
+/// every line the node logged (on main the 4th and 5th got only the last one: ros2-client's
+/// writer kept one line).
+#[test]
+fn late_rosout_subscribers_get_the_history() {
+    require_isolated_netns();
+    let domain = 93;
+    let _node = Node::slow(domain, Duration::ZERO);
+    // 8 rejected sets: 8 WARN lines (within the rate limit's burst), after the start line.
+    let sets: Vec<Value> = (0..8)
+        .map(|i| json!(["set", "kappa", -1.0 - i as f64]))
+        .collect();
+    let r = calls(domain, Value::Array(sets), 30);
+    assert!(r.iter().all(|x| x["successful"] == false));
+    let subs = peer(
+        domain,
+        &[
+            "rosout",
+            "--subscribers",
+            "5",
+            "--min",
+            "9",
+            "--timeout",
+            "60",
+        ],
+        Duration::from_secs(90),
+    );
+    for (i, s) in subs.as_array().unwrap().iter().enumerate() {
+        assert!(
+            s["count"].as_u64().unwrap() >= 9,
+            "subscriber {i}: {s} (all: {subs})"
+        );
+        assert!(s["first"][0].as_str().unwrap().contains("started"), "{s}");
+    }
+}
+
+/// Item 12: a node whose recording directory cannot be created says so at once on /rosout
+/// (ERROR) and on /diagnostics (the recorder status at ERROR), and runs on without a bag.
+#[test]
+fn a_recorder_that_cannot_record_says_so_at_once() {
+    require_isolated_netns();
+    let domain = 94;
+    let dir = temp_dir("readonly");
+    // A regular file where the directory should be: no user (not even root) can create a
+    // directory under it.
+    let blocker = dir.join("not_a_dir");
+    std::fs::write(&blocker, "x").unwrap();
+    let scene = support::root().join("config/scenes/disc_2d.yaml");
+    let recdir = format!("recording.directory:={}", blocker.join("bags").display());
+    let _node = Node::prepared(
+        domain,
+        &scene,
+        &["-p", "recording.enabled:=true", "-p", &recdir],
+    );
+    let subs = peer(
+        domain,
+        &[
+            "rosout",
+            "--subscribers",
+            "1",
+            "--min",
+            "2",
+            "--timeout",
+            "30",
+        ],
+        Duration::from_secs(60),
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let lines = subs[0]["count"].as_u64().unwrap();
+    assert!(lines >= 2, "{subs}");
+    let mut cmd = Command::new(support::python());
+    cmd.arg(support::root().join("tests/python/ros_peer.py"))
+        .args([
+            "diagnostics",
+            "--require",
+            "otm_sim: recorder",
+            "--timeout",
+            "20",
+        ])
+        .env("ROS_DOMAIN_ID", domain.to_string());
+    let out = support::run_bounded(&mut cmd, Duration::from_secs(40));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let v: Value = serde_json::from_str(stdout.trim()).unwrap();
+    let rec = &v["otm_sim: recorder"];
+    assert_eq!(rec["level"], 2, "{v}");
+}

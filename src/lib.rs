@@ -19,3 +19,6 @@ pub mod recorder;
 pub mod ros;
 pub mod solver;
 pub mod study;
+
+#[cfg(test)]
+mod fuzz_tests;

@@ -97,6 +97,28 @@ struct OpenFile {
     pending_bytes: u64,
     /// Messages in closed chunks of this file.
     durable: Span,
+    /// File length \[bytes\] at the end of the last closed chunk that reached the file.
+    durable_bytes: u64,
+}
+
+/// Cuts `file` to `len` bytes (the end of its last closed chunk) and ends it as a valid MCAP
+/// without summary: a DataEnd record (data section CRC 0: not computed), a Footer (summary start
+/// 0, summary offset start 0, CRC 0: no summary) and the closing magic (MCAP spec, "Records").
+fn end_truncated(mut file: File, len: u64) -> io::Result<()> {
+    file.set_len(len)?;
+    file.seek(SeekFrom::Start(len))?;
+    let mut tail = Vec::with_capacity(13 + 29 + 8);
+    tail.push(0x0F); // DataEnd
+    tail.extend_from_slice(&4u64.to_le_bytes());
+    tail.extend_from_slice(&0u32.to_le_bytes());
+    tail.push(0x02); // Footer
+    tail.extend_from_slice(&20u64.to_le_bytes());
+    tail.extend_from_slice(&0u64.to_le_bytes());
+    tail.extend_from_slice(&0u64.to_le_bytes());
+    tail.extend_from_slice(&0u32.to_le_bytes());
+    tail.extend_from_slice(b"\x89MCAP0\r\n");
+    file.write_all(&tail)?;
+    file.sync_all()
 }
 
 /// Writes one bag directory.
@@ -224,10 +246,14 @@ impl BagWriter {
             pending_total: Span::default(),
             pending_bytes: 0,
             durable: Span::default(),
+            durable_bytes: 0,
         };
         for topic in &self.topics {
             Self::add_channel(&mut open, topic)?;
         }
+        // The header, schemas and channels on disk: what a failure truncates back to at least.
+        open.mcap.flush().map_err(|e| mcap_err(&open.path, e))?;
+        open.durable_bytes = open.len.load(Ordering::Relaxed);
         self.current = Some(open);
         Ok(())
     }
@@ -336,6 +362,7 @@ impl BagWriter {
             return Ok(());
         }
         open.mcap.flush().map_err(|e| mcap_err(&open.path, e))?;
+        open.durable_bytes = open.len.load(Ordering::Relaxed);
         for (i, span) in open.pending.iter_mut().enumerate() {
             self.topic_counts[i] += span.count;
             *span = Span::default();
@@ -419,11 +446,14 @@ impl BagWriter {
         self.open_next()
     }
 
-    /// Writes `metadata.yaml` for what is durable now.
+    /// Writes `metadata.yaml` for what is durable now (a failed write leaves no temporary file).
     pub fn write_metadata_yaml(&self) -> Result<(), RecorderError> {
         let path = self.dir.join("metadata.yaml");
         let tmp = self.dir.join(".metadata.yaml.tmp");
-        fs::write(&tmp, self.metadata().to_yaml()).map_err(|e| io_err("write", &tmp, e))?;
+        fs::write(&tmp, self.metadata().to_yaml()).map_err(|e| {
+            let _ = fs::remove_file(&tmp);
+            io_err("write", &tmp, e)
+        })?;
         fs::rename(&tmp, &path).map_err(|e| io_err("rename", &path, e))
     }
 
@@ -447,10 +477,18 @@ impl BagWriter {
                 duration: open.durable.end - open.durable.start,
                 message_count: open.durable.count,
             });
-            // Dropping the mcap writer would try to write a summary; leak the half-written
-            // state instead by taking the file out without finishing.
+            // Dropping the mcap writer would try to write a summary; take the file out
+            // without finishing, drop what is buffered, cut the file back to its last closed
+            // chunk (a full disk gets that space back) and end it with a DataEnd and a footer
+            // without summary: MCAP readers then read it whole (non-indexed), where the torn
+            // chunk made it unreadable.
             let file = open.mcap.into_inner();
-            drop(file.inner.into_parts());
+            let (file, _unwritten) = file.inner.into_parts();
+            let ended = end_truncated(file, open.durable_bytes)
+                .map_err(|e| io_err("truncate", &open.path, e));
+            self.finished = true;
+            let meta = self.write_metadata_yaml();
+            return ended.and(meta);
         }
         self.finished = true;
         self.write_metadata_yaml()

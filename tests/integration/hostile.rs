@@ -420,3 +420,71 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     let rec = &v["otm_sim: recorder"];
     assert_eq!(rec["level"], 2, "{v}");
 }
+
+/// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 4 MB with SIGXFSZ
+/// ignored, so writes past it fail with EFBIG as on a full file system) ends as a readable bag:
+/// the MCAP is cut back to its last closed chunk and ended with a footer, and metadata.yaml
+/// counts exactly the messages in it; no temporary file is left. (On main the MCAP had no
+/// footer: the reader failed on the torn chunk.)
+#[test]
+fn a_bag_on_a_full_disk_stays_readable() {
+    use std::os::unix::process::CommandExt;
+    let dir = temp_dir("fulldisk");
+    let bag = dir.join("bag");
+    let mut cmd = Command::new(support::otm_sim_bin());
+    cmd.args(["headless", "--scene"])
+        .arg(support::root().join("config/scenes/disc_2d.yaml"))
+        .args([
+            "--until",
+            "20",
+            "--snapshot-every",
+            "0.01",
+            "--quiet",
+            "--bag",
+        ])
+        .arg(&bag);
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let lim = libc::rlimit {
+                rlim_cur: 4_000_000,
+                rlim_max: 4_000_000,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = support::run_bounded(&mut cmd, Duration::from_secs(300));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("File too large"), "{stderr}");
+    let names: Vec<String> = std::fs::read_dir(&bag)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.contains(&"metadata.yaml".to_string()), "{names:?}");
+    assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+    let mcap = bag.join("bag_0.mcap");
+    let script = "import sys, re\nfrom mcap.reader import make_reader\n\
+        n = sum(1 for _ in make_reader(open(sys.argv[1], 'rb')).iter_messages())\n\
+        meta = open(sys.argv[2]).read()\n\
+        print(n, re.search(r'message_count: (\\d+)', meta).group(1))\n";
+    let r = support::run_bounded(
+        Command::new(support::python())
+            .args(["-c", script])
+            .arg(&mcap)
+            .arg(bag.join("metadata.yaml")),
+        Duration::from_secs(120),
+    );
+    let stdout = String::from_utf8_lossy(&r.stdout).into_owned();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        r.status.success(),
+        "the bag does not read: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let v: Vec<&str> = stdout.split_whitespace().collect();
+    assert_eq!(v.len(), 2, "{stdout}");
+    assert_eq!(v[0], v[1], "messages in the MCAP vs metadata.yaml");
+}

@@ -306,11 +306,13 @@ pub fn remote_message(e: &SceneError) -> String {
                 strip_quoted(first)
             )
         }
+        // Validation messages quote strings of the file too (`unknown preset 'x'`): dropped
+        // as well; the key and the limit stay.
         other => {
             let s = other.to_string();
             match s.split_once(": ") {
-                Some((p, rest)) => format!("{}: {rest}", shorten(p)),
-                None => s,
+                Some((p, rest)) => format!("{}: {}", shorten(p), strip_quoted(rest)),
+                None => strip_quoted(&s),
             }
         }
     }
@@ -441,6 +443,23 @@ mod tests {
         std::fs::write(&f, format!("name: x\n{secret}: 1\n")).unwrap();
         let m = remote_message(&crate::config::scene::Scene::load(&f).unwrap_err());
         assert!(!m.contains("s3cr3t"), "{m}");
+        // A valid scene with a string value that validation rejects.
+        let scene = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/disc_2d.yaml"),
+        )
+        .unwrap();
+        let scene = scene.replace("accuracy: balanced", &format!("accuracy: \"{secret}\""));
+        std::fs::write(&f, scene).unwrap();
+        let e = crate::config::scene::Scene::load(&f).unwrap_err();
+        let m = remote_message(&e);
+        assert!(
+            e.to_string().contains("s3cr3t") && !m.contains("s3cr3t"),
+            "{m}"
+        );
+        assert!(
+            m.contains("accuracy") && m.contains("expected draft"),
+            "{m}"
+        );
         std::fs::remove_dir_all(&d).unwrap();
         assert_eq!(
             strip_quoted("unknown field `x`, expected \"a\""),

@@ -1010,6 +1010,99 @@ pub(crate) mod tests {
         );
     }
 
+    /// Issue 14 item 3: a StepSimulation of 100 ticks of 20 ms takes the commands sent while it
+    /// runs: a kappa set shows in the ticks before the step answers (it waited for all 100
+    /// before), a second step is refused while the first runs, a pause stops it with how far it
+    /// got, and 2^64 - 1 steps are refused at once.
+    #[test]
+    fn a_long_step_takes_commands_between_its_ticks_and_can_be_stopped() {
+        struct SlowCircle(Circle, Duration);
+        impl Simulation for SlowCircle {
+            fn advance(&mut self, d: f64) -> Result<u32, String> {
+                std::thread::sleep(self.1);
+                self.0.advance(d)
+            }
+            fn summary(&self) -> Summary {
+                self.0.summary()
+            }
+            fn snapshot(&self) -> Snapshot {
+                self.0.snapshot()
+            }
+            fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+                self.0.apply(p)
+            }
+            fn reset(&mut self) {
+                self.0.reset()
+            }
+        }
+        let sim = SlowCircle(
+            Circle {
+                t: 0.0,
+                kappa: 0.0,
+                omega: 0.0,
+                steps: 0,
+            },
+            Duration::from_millis(20),
+        );
+        let mut t = spawn_loop(sim, 50.0, 1.0);
+        let (tx, rx) = mpsc::channel();
+        t.commands
+            .send(Command::SetState(simulation_state::PAUSED, tx.clone()))
+            .unwrap();
+        assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap().result, 1);
+        let (step_tx, step_rx) = mpsc::channel();
+        t.commands
+            .send(Command::Step(u64::MAX, step_tx.clone()))
+            .unwrap();
+        let r = step_rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        assert_eq!(
+            r.result,
+            result_code::OPERATION_FAILED,
+            "{}",
+            r.error_message
+        );
+        t.commands
+            .send(Command::Step(100, step_tx.clone()))
+            .unwrap();
+        let mut p = physics();
+        p.kappa = 0.25;
+        t.commands.send(Command::Physics(p)).unwrap();
+        t.commands.send(Command::Step(1, tx.clone())).unwrap();
+        let busy = rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        assert!(busy.error_message.contains("already running"), "{busy:?}");
+        // A tick with the new kappa while the 100 ticks are still running.
+        let o = recv_until(&t, |o| o.summary.kappa == 0.25);
+        assert_eq!(o.state, simulation_state::PAUSED);
+        assert!(
+            step_rx.try_recv().is_err(),
+            "the step answered before its 100 ticks"
+        );
+        t.commands
+            .send(Command::SetState(simulation_state::PAUSED, tx.clone()))
+            .unwrap();
+        assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap().result, 1);
+        let stopped = step_rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        assert_eq!(stopped.result, result_code::OPERATION_FAILED);
+        assert!(
+            stopped.error_message.contains("of 100 steps"),
+            "{}",
+            stopped.error_message
+        );
+        // STOPPED -> PAUSED is an incorrect transition (simulation_interfaces' example).
+        t.commands
+            .send(Command::SetState(simulation_state::STOPPED, tx.clone()))
+            .unwrap();
+        assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap().result, 1);
+        t.commands
+            .send(Command::SetState(simulation_state::PAUSED, tx))
+            .unwrap();
+        assert_eq!(
+            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
+            result_code::INCORRECT_TRANSITION
+        );
+        t.shutdown();
+    }
+
     /// Collects tick outputs for `span` of wall time, with their arrival instants.
     fn collect(t: &SimThread, span: Duration) -> Vec<(Instant, TickOutput)> {
         let end = Instant::now() + span;

@@ -31,7 +31,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
 use serde_json::Value;
 
 // The tests' plumbing: the repository root, the venv Python, bounded child processes.
@@ -88,7 +88,7 @@ struct WallGrid {
 }
 
 impl Simulation for WallGrid {
-    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+    fn advance(&mut self, duration: f64) -> Result<u32, SimError> {
         self.t += duration;
         Ok(1)
     }
@@ -115,7 +115,7 @@ impl Simulation for WallGrid {
             nodes: vec![],
         }
     }
-    fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+    fn apply(&mut self, _: &Physics) -> Result<(), SimError> {
         Ok(())
     }
     fn reset(&mut self) {}

@@ -1,5 +1,5 @@
 //! What the headless runner records: the node's topics, built from the solver's state the same way
-//! (the cloud by the node's own [`crate::ros::node::points_cloud`]), so studies and CI read results through the
+//! (the cloud by the node's own [`crate::ros::messages::points_cloud`]), so studies and CI read results through the
 //! format users replay.
 
 use crate::msgs::{
@@ -118,7 +118,7 @@ impl HeadlessBag {
         let status = SolverStatus {
             substeps: 1,
             step_wall_time: wall_seconds,
-            ..crate::ros::node::solver_status(r, "world", &self.accuracy)
+            ..crate::ros::messages::solver_status(r, "world", &self.accuracy)
         };
         self.recorder.record(&self.status, &status, stamps);
         let diag = DiagnosticArray {
@@ -129,7 +129,7 @@ impl HeadlessBag {
             status: vec![solver_diagnostic(r, "otm_sim")],
         };
         self.recorder.record(&self.diagnostics, &diag, stamps);
-        let cloud = crate::ros::node::points_cloud(&solver.snapshot(), "world");
+        let cloud = crate::ros::messages::points_cloud(&solver.snapshot(), "world");
         self.recorder.record(&self.points, &cloud, stamps);
     }
 

@@ -26,7 +26,7 @@ pub struct Cli {
 pub enum Command {
     /// Run a scene with no network at all (studies, benches, CI), through the same solver and
     /// recorder as the node.
-    Headless(HeadlessArgs),
+    Headless(super::headless::HeadlessArgs),
     /// Run the paper's scenes and plot their time histories into docs/ (see docs/scenes.md).
     Histories(super::histories::HistoriesArgs),
     /// Measure the speed/accuracy map and the baselines (docs/accuracy.md).
@@ -59,39 +59,6 @@ pub struct StudyArgs {
     pub replot: bool,
 }
 
-/// Arguments of `otm_sim headless`.
-#[derive(clap::Args, Debug, Clone)]
-pub struct HeadlessArgs {
-    /// Scene file (YAML, see config/scenes/).
-    #[arg(long)]
-    pub scene: PathBuf,
-    /// End time \[s\] (default: the scene's `end_time`).
-    #[arg(long)]
-    pub until: Option<f64>,
-    /// Write the step reports as a CSV time series to this file.
-    #[arg(long)]
-    pub diagnostics_csv: Option<PathBuf>,
-    /// Write the final MP state (x, y, z, density, volume, mass) as CSV to this file.
-    #[arg(long)]
-    pub final_csv: Option<PathBuf>,
-    /// Print a step report line every N steps (0: only the last).
-    #[arg(long, default_value_t = 0)]
-    pub report_every: u64,
-    /// Record a rosbag2 MCAP bag into this directory (as `ros2 bag record -o DIR`).
-    #[arg(long)]
-    pub bag: Option<PathBuf>,
-    /// Simulated time between two recorded snapshots \[s\] (default: end time / 100).
-    #[arg(long)]
-    pub snapshot_every: Option<f64>,
-    /// Hide the progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Parameter overrides after `--ros-args` (`-p name:=value`, `--params-file F`), as for the
-    /// node (filled from the command line, not by clap).
-    #[arg(skip)]
-    pub overrides: Vec<crate::config::params_file::ParamOverride>,
-}
-
 /// Entry point.
 pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -103,7 +70,9 @@ pub fn main() -> Result<()> {
     let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));
     match cli.command {
         Command::Headless(mut a) => {
-            a.overrides = crate::config::scene::overrides_for("otm_sim", &ros)?;
+            // The node's own resolution (files, then `-p`, node prefixes): `-p` means the same.
+            let fqn = ros.node_fqn(crate::ros::app::NODE_NAME);
+            a.overrides = ros.resolve_overrides(&fqn, crate::ros::app::NODE_NAME)?;
             super::headless::run(&a)
         }
         Command::Histories(a) => super::histories::main(&a),

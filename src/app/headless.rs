@@ -6,9 +6,64 @@ use std::io::Write;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::cli::HeadlessArgs;
+use std::path::PathBuf;
+
+use crate::config::model::{ParamStore, Physics, Resolved, SimError, resolve};
 use crate::config::scene::Scene;
 use crate::solver::{AnySolver, StepReport};
+
+/// Arguments of `otm_sim headless`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct HeadlessArgs {
+    /// Scene file (YAML, see config/scenes/).
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// End time \[s\] (default: the scene's `end_time`).
+    #[arg(long)]
+    pub until: Option<f64>,
+    /// Write the step reports as a CSV time series to this file.
+    #[arg(long)]
+    pub diagnostics_csv: Option<PathBuf>,
+    /// Write the final MP state (x, y, z, density, volume, mass) as CSV to this file.
+    #[arg(long)]
+    pub final_csv: Option<PathBuf>,
+    /// Print a step report line every N steps (0: only the last).
+    #[arg(long, default_value_t = 0)]
+    pub report_every: u64,
+    /// Record a rosbag2 MCAP bag into this directory (as `ros2 bag record -o DIR`).
+    #[arg(long)]
+    pub bag: Option<PathBuf>,
+    /// Simulated time between two recorded snapshots \[s\] (default: end time / 100).
+    #[arg(long)]
+    pub snapshot_every: Option<f64>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Parameter overrides after `--ros-args` (`-p name:=value`, `--params-file F`), as for the
+    /// node (filled from the command line, not by clap).
+    #[arg(skip)]
+    pub overrides: Vec<crate::config::params_file::ParamOverride>,
+}
+
+/// The scene and the physics a headless run starts with: the scene file, then `-p` /
+/// `--params-file` through the parameter model exactly as the node resolves them
+/// ([`crate::config::model::resolve`]); node-only parameters are checked and have no effect.
+/// Undeclared names are refused (a headless run has no later chance to say so).
+pub fn prepare(args: &HeadlessArgs) -> Result<(Scene, ParamStore), SimError> {
+    let scene = Scene::load(&args.scene)?;
+    if args.overrides.iter().any(|o| o.name == "scene") {
+        return Err(SimError::Parameter(
+            "parameter 'scene': the headless runner takes the scene file from --scene".into(),
+        ));
+    }
+    let Resolved { params, unknown } = resolve(&scene, &args.overrides)?;
+    if let Some(name) = unknown.first() {
+        return Err(SimError::Parameter(format!(
+            "parameter '{name}' is not declared (see the README's parameter list)"
+        )));
+    }
+    Ok((scene, params))
+}
 
 /// Column names of the diagnostics CSV, in order (units in brackets).
 pub const DIAGNOSTICS_COLUMNS: [&str; 32] = [
@@ -135,10 +190,8 @@ pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()>
 
 /// Runs `otm_sim headless`.
 pub fn run(args: &HeadlessArgs) -> Result<()> {
-    let mut scene = Scene::load(&args.scene)?;
-    for o in &args.overrides {
-        scene.apply_override(o)?;
-    }
+    let (scene, params) = prepare(args)?;
+    let physics = Physics::from_store(&params);
     let until = match args.until.or(scene.file.end_time) {
         Some(t) if t.is_finite() && t >= 0.0 => t,
         Some(t) => bail!("--until must be finite and >= 0 [s], got {t}"),
@@ -147,7 +200,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
             args.scene.display()
         ),
     };
-    let mut solver = scene.build()?;
+    let mut solver = scene.build_with(&physics)?;
     let mut csv = match &args.diagnostics_csv {
         Some(p) => {
             let mut w = csv::Writer::from_path(p)
@@ -180,7 +233,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     let bag = match &args.bag {
         Some(dir) => Some(super::bag_output::HeadlessBag::open(
             dir,
-            scene.file.accuracy.as_deref().unwrap_or("balanced"),
+            &physics.accuracy,
         )?),
         None => None,
     };

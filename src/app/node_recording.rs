@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use crate::recorder::{BagConfig, Preset, QosProfile, Recorder, RecorderState, Stamps};
 use crate::ros::diagnostics::RecorderState as NodeRecorderState;
-use crate::ros::node::Tap;
+use crate::ros::tap::Tap;
 
 /// A recorder behind the node's tap.
 pub struct RecorderTap {

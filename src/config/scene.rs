@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use crate::config::model::{Field, Physics, SimError};
 use crate::mesh;
 use crate::solver::advection::Advection;
 use crate::solver::container::Container;
@@ -460,11 +461,17 @@ impl Scene {
         Ok(s)
     }
 
-    /// Builds the solver of this scene.
-    pub fn build(&self) -> Result<AnySolver, SceneError> {
+    /// Builds the solver of this scene with its own physics.
+    pub fn build(&self) -> Result<AnySolver, SimError> {
+        self.build_with(&self.physics()?)
+    }
+
+    /// Builds the solver of this scene (container and initial state) with `physics` (the
+    /// parameters' : [`crate::config::model::resolve`]).
+    pub fn build_with(&self, physics: &Physics) -> Result<AnySolver, SimError> {
         match self.file.dimension {
-            2 => Ok(AnySolver::D2(Box::new(self.build_dim::<2>()?))),
-            _ => Ok(AnySolver::D3(Box::new(self.build_dim::<3>()?))),
+            2 => Ok(AnySolver::D2(Box::new(self.build_dim::<2>(physics)?))),
+            _ => Ok(AnySolver::D3(Box::new(self.build_dim::<3>(physics)?))),
         }
     }
 
@@ -523,10 +530,20 @@ impl Scene {
         Ok(c)
     }
 
-    /// The advection field in `D` dimensions.
-    pub fn advection<const D: usize>(&self) -> Result<Advection<D>, SceneError> {
-        let a = match &self.file.advection {
-            AdvectionSpec::None => Advection::None,
+    /// The physics of the scene: its kappa, advection field, accuracy preset and solver
+    /// settings (the preset with the `solver:` overrides). Both runners start from it
+    /// ([`crate::config::model::resolve`]).
+    pub fn physics(&self) -> Result<Physics, SceneError> {
+        let v3 = |key: &str, v: &[f64]| -> Result<[f64; 3], SceneError> {
+            self.vector(key, v)?;
+            let mut o = [0.0; 3];
+            for (o, v) in o.iter_mut().zip(v) {
+                *o = *v;
+            }
+            Ok(o)
+        };
+        let advection = match &self.file.advection {
+            AdvectionSpec::None => Field::None,
             AdvectionSpec::Rigid {
                 angular_velocity,
                 center,
@@ -538,14 +555,10 @@ impl Scene {
                         format!("needs 3 components [rad/s], got {}", angular_velocity.len()),
                     ));
                 }
-                Advection::Rigid {
-                    angular_velocity: [
-                        angular_velocity[0],
-                        angular_velocity[1],
-                        angular_velocity[2],
-                    ],
-                    center: self.vec_d::<D>("advection.center", center)?,
-                    velocity: self.vec_d::<D>("advection.velocity", velocity)?,
+                Field::Rigid {
+                    angular_velocity: v3("advection.angular_velocity", angular_velocity)?,
+                    center: v3("advection.center", center)?,
+                    velocity: v3("advection.velocity", velocity)?,
                 }
             }
             AdvectionSpec::Swirl {
@@ -553,16 +566,28 @@ impl Scene {
                 amplitude,
                 center,
                 scale,
-            } => Advection::swirl(
-                *period,
-                *amplitude,
-                self.vec_d::<D>("advection.center", center)?,
-                *scale,
-            ),
+            } => Field::Swirl {
+                period: *period,
+                amplitude: *amplitude,
+                center: v3("advection.center", center)?,
+                scale: *scale,
+            },
         };
-        a.validate()
-            .map_err(|e| self.invalid("advection", e.to_string()))?;
-        Ok(a)
+        Ok(Physics {
+            kappa: self.file.kappa,
+            advection,
+            accuracy: self
+                .file
+                .accuracy
+                .clone()
+                .unwrap_or_else(|| "balanced".into()),
+            solver: self.settings()?,
+        })
+    }
+
+    /// The scene's own advection field in `D` dimensions.
+    pub fn advection<const D: usize>(&self) -> Result<Advection<D>, SimError> {
+        self.physics()?.advection.to_solver::<D>()
     }
 
     /// The initial discretisation.
@@ -594,7 +619,7 @@ impl Scene {
         })
     }
 
-    fn build_dim<const D: usize>(&self) -> Result<Solver<D>, SceneError> {
+    fn build_dim<const D: usize>(&self, physics: &Physics) -> Result<Solver<D>, SimError> {
         let container = self.container::<D>()?;
         let mut discretisation = self.discretisation::<D>()?;
         // solver::walls: the mesher scales its boundary nodes out by up to 1.5 % of the radius
@@ -614,129 +639,16 @@ impl Scene {
         let setup = Setup {
             discretisation,
             density: self.file.initial.density,
-            kappa: self.file.kappa,
+            kappa: physics.kappa,
             container,
-            advection: self.advection::<D>()?,
-            settings: self.settings()?,
+            advection: physics.advection.to_solver::<D>()?,
+            settings: physics.solver.clone(),
         };
-        Solver::new(setup).map_err(|source| SceneError::Solver {
-            path: self.path.clone(),
-            source,
+        Solver::new(setup).map_err(|source| {
+            SimError::Scene(SceneError::Solver {
+                path: self.path.clone(),
+                source,
+            })
         })
-    }
-}
-
-/// The `-p` overrides (and `--params-file` entries) that apply to node `node_name`, in order:
-/// files first, then `-p`, as rcl applies them.
-pub fn overrides_for(
-    node_name: &str,
-    ros: &super::ros_args::RosArgs,
-) -> anyhow::Result<Vec<super::params_file::ParamOverride>> {
-    let mut out = Vec::new();
-    let fqn = format!("/{node_name}");
-    for f in &ros.params_files {
-        let file = super::params_file::ParamsFile::load(f)?;
-        out.extend(file.params_for(&fqn));
-    }
-    for (node, o) in &ros.overrides {
-        if node.as_deref().is_none_or(|n| n == node_name || n == fqn) {
-            out.push(o.clone());
-        }
-    }
-    Ok(out)
-}
-
-impl Scene {
-    /// Applies a node parameter to the scene (`kappa`, `advection.*`, `accuracy`, `solver.*`),
-    /// as `-p name:=value` does for the headless runner. Errors name the parameter and the
-    /// expected type; the scene is validated again afterwards.
-    pub fn apply_override(
-        &mut self,
-        o: &super::params_file::ParamOverride,
-    ) -> Result<(), SceneError> {
-        use super::params_file::ParamValue as V;
-        let name = o.name.as_str();
-        let bad = |want: &str| SceneError::Invalid {
-            path: self.path.clone(),
-            key: format!("-p {name}"),
-            problem: format!("expects {want}, got {} {}", o.value.type_name(), o.value),
-        };
-        let double = || match &o.value {
-            V::Double(v) => Ok(*v),
-            _ => Err(bad("a double (write 1.0, not 1)")),
-        };
-        let vec3 = || match &o.value {
-            V::DoubleArray(v) if v.len() == 3 => Ok(v.clone()),
-            _ => Err(bad("a double array of length 3")),
-        };
-        let string = || match &o.value {
-            V::String(v) => Ok(v.clone()),
-            _ => Err(bad("a string")),
-        };
-        let f = &mut self.file;
-        let rigid = |a: &mut AdvectionSpec| {
-            if !matches!(a, AdvectionSpec::Rigid { .. }) {
-                *a = AdvectionSpec::Rigid {
-                    angular_velocity: zero3(),
-                    center: zero3(),
-                    velocity: zero3(),
-                };
-            }
-        };
-        match name {
-            "kappa" => f.kappa = double()?,
-            "accuracy" => f.accuracy = Some(string()?),
-            "advection.type" => match string()?.as_str() {
-                "none" => f.advection = AdvectionSpec::None,
-                "rigid" => rigid(&mut f.advection),
-                other => {
-                    return Err(bad(&format!(
-                        "none | rigid (swirl needs its scene keys), not '{other}'"
-                    )));
-                }
-            },
-            "advection.angular_velocity" | "advection.center" | "advection.velocity" => {
-                let v = vec3()?;
-                rigid(&mut f.advection);
-                if let AdvectionSpec::Rigid {
-                    angular_velocity,
-                    center,
-                    velocity,
-                } = &mut f.advection
-                {
-                    match name {
-                        "advection.angular_velocity" => *angular_velocity = v,
-                        "advection.center" => *center = v,
-                        _ => *velocity = v,
-                    }
-                }
-            }
-            "solver.gamma" => f.solver.gamma = Some(double()?),
-            "solver.dt_factor" => f.solver.dt_factor = Some(double()?),
-            "solver.max_displacement" => f.solver.max_displacement = Some(double()?),
-            "solver.courant" => f.solver.courant = Some(double()?),
-            "solver.neighbor_tolerance" => f.solver.neighbor_tolerance = Some(double()?),
-            "solver.rebuild_tolerance" => f.solver.rebuild_tolerance = Some(double()?),
-            "solver.mass_floor" => f.solver.mass_floor = Some(double()?),
-            "solver.scheme" => f.solver.scheme = Some(string()?),
-            "solver.volume_update" => f.solver.volume_update = Some(string()?),
-            "solver.threads" => match &o.value {
-                V::Integer(v) if *v >= 0 => f.solver.threads = Some(*v as usize),
-                _ => return Err(bad("an integer >= 0")),
-            },
-            // Node-only parameters have no effect on a headless run.
-            "rate_hz" | "real_time_factor" | "frame_id" | "use_sim_time" => {}
-            n if n.starts_with("publish.")
-                || n.starts_with("recording.")
-                || n.starts_with("diagnostic_updater.") => {}
-            _ => {
-                return Err(SceneError::Invalid {
-                    path: self.path.clone(),
-                    key: format!("-p {name}"),
-                    problem: "unknown parameter".into(),
-                });
-            }
-        }
-        self.validate()
     }
 }

@@ -15,12 +15,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context as _, anyhow, bail};
 
-use super::node::{self, NodeSetup, SceneLoader, Tap, apply_scene_defaults, domain_id_from_env};
-use super::params::{ParamStore, otm_sim_specs};
+use super::node::{self, NodeSetup, SceneLoader, Tap, domain_id_from_env};
 use super::sim::Simulation;
 use super::solver_sim::SolverSim;
+use crate::config::model::{
+    ParamStore, Physics, Resolved, SceneContext, SimError, declarations, resolve,
+};
 use crate::config::params_file::{ParamOverride, ParamValue, ParamsFile};
 use crate::config::ros_args::RosArgs;
+use crate::config::scene::Scene;
 
 /// The node's default base name.
 pub const NODE_NAME: &str = "otm_sim";
@@ -52,23 +55,29 @@ pub struct Prepared {
     pub unknown: Vec<String>,
 }
 
-/// Resolves the ROS arguments into a node setup: names, parameters, scene and solver.
-pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepared> {
-    let name = ros.node_name.clone().unwrap_or_else(|| NODE_NAME.into());
-    let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
+/// The node's scene and start-up parameters from the ROS arguments (no solver yet): the
+/// default parameter file, `--params-file`s and `-p`s, resolved by the parameter model as for
+/// the headless runner ([`crate::config::model::resolve`]).
+pub fn resolve_params(ros: &RosArgs) -> Result<(Scene, Resolved), SimError> {
     let fqn = ros.node_fqn(NODE_NAME);
-
     let mut overrides: Vec<ParamOverride> = Vec::new();
     if let Some(path) = find(DEFAULT_PARAMS) {
-        let file = ParamsFile::load(&path).map_err(|e| anyhow!("{e}"))?;
+        let file = ParamsFile::load(&path).map_err(|e| SimError::Parameter(e.to_string()))?;
         overrides.extend(file.params_for(&fqn));
     }
     overrides.extend(
         ros.resolve_overrides(&fqn, NODE_NAME)
-            .map_err(|e| anyhow!("{e}"))?,
+            .map_err(|e| SimError::Parameter(e.to_string()))?,
     );
-
-    let scene_path = match overrides.iter().rev().find(|o| o.name == "scene") {
+    let scene_override = overrides.iter().rev().find(|o| o.name == "scene");
+    if let Some(o) = scene_override {
+        // The declaration's check first (type, bound), with the text any other parameter gets.
+        let store = ParamStore::new(declarations());
+        if let Some(Err(e)) = store.spec("scene").map(|s| s.check(&o.value)) {
+            return Err(SimError::Parameter(e));
+        }
+    }
+    let scene_path = match scene_override {
         Some(ParamOverride {
             value: ParamValue::String(s),
             ..
@@ -77,43 +86,55 @@ pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepa
             value: ParamValue::String(_),
             ..
         })
-        | None => DEFAULT_SCENES
-            .iter()
-            .find_map(|s| find(s))
-            .ok_or_else(|| anyhow!("no default scene found ({})", DEFAULT_SCENES.join(", ")))?,
-        Some(o) => bail!(
-            "parameter 'scene' is a string (a scene file path), got {} {}",
-            o.value.type_name(),
-            o.value
-        ),
+        | None => DEFAULT_SCENES.iter().find_map(|s| find(s)).ok_or_else(|| {
+            SimError::Unavailable(format!(
+                "no default scene found ({})",
+                DEFAULT_SCENES.join(", ")
+            ))
+        })?,
+        Some(o) => {
+            return Err(SimError::Parameter(format!(
+                "parameter 'scene' is a string, got {}",
+                o.value.type_name()
+            )));
+        }
     };
-    let (sim, defaults) = SolverSim::from_scene(&scene_path)
-        .map_err(|e| anyhow!("{e}"))
-        .with_context(|| format!("loading scene {}", scene_path.display()))?;
-
-    let mut params = ParamStore::new(otm_sim_specs());
-    apply_scene_defaults(&mut params, &defaults)
-        .map_err(|e| anyhow!("scene {}: {e}", scene_path.display()))?;
-    let unknown = params
-        .apply_overrides(&overrides)
-        .map_err(|e| anyhow!("{e}"))?;
-    // An explicit `solver.*` value wins over the preset whatever the order they were given in
-    // (an `accuracy` override resets every `solver.*` value), as in the headless runner.
-    for o in overrides.iter().filter(|o| o.name.starts_with("solver.")) {
-        params
-            .set_initial(&o.name, o.value.clone())
-            .map_err(|e| anyhow!("{e}"))?;
-    }
-    params
+    let scene = Scene::load(&scene_path)?;
+    let mut resolved = resolve(&scene, &overrides)?;
+    resolved
+        .params
         .set_initial(
             "scene",
             ParamValue::String(scene_path.display().to_string()),
         )
-        .map_err(|e| anyhow!("{e}"))?;
+        .map_err(SimError::Parameter)?;
+    Ok((scene, resolved))
+}
+
+/// Resolves the ROS arguments into a node setup: names, parameters, scene and solver.
+pub fn prepare(ros: &RosArgs, tap: Option<Box<dyn Tap>>) -> anyhow::Result<Prepared> {
+    let name = ros.node_name.clone().unwrap_or_else(|| NODE_NAME.into());
+    let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
+    let (
+        scene,
+        Resolved {
+            mut params,
+            unknown,
+        },
+    ) = resolve_params(ros)?;
+    let physics = Physics::from_store(&params);
+    let solver = scene
+        .build_with(&physics)
+        .with_context(|| format!("building scene {}", scene.path.display()))?;
+    params.set_context(SceneContext {
+        dimension: solver.dimension(),
+        node_count: Some(solver.report().node_count),
+    });
+    let sim = SolverSim::new(solver, physics);
 
     let loader: SceneLoader = Box::new(|path: &str| {
-        let (sim, defaults) = SolverSim::from_scene(Path::new(path))?;
-        Ok((Box::new(sim) as Box<dyn Simulation>, defaults))
+        let (sim, physics) = SolverSim::from_scene(Path::new(path))?;
+        Ok((Box::new(sim) as Box<dyn Simulation>, physics))
     });
     Ok(Prepared {
         setup: NodeSetup {
@@ -209,7 +230,7 @@ mod tests {
         ])
         .unwrap();
         let p = prepare(&ros, None).unwrap();
-        let s = crate::ros::params::solver_settings(&p.setup.params);
+        let s = crate::config::model::solver_settings(&p.setup.params);
         let precise = crate::solver::Settings::preset("precise").unwrap();
         assert_eq!(
             s.gamma, 1.5,
@@ -217,34 +238,7 @@ mod tests {
         );
         assert_eq!(s.scheme, precise.scheme, "the rest is the preset's");
         assert_eq!(s.threads, 2);
-        assert_eq!(super::node::physics_params(&p.setup.params).solver, s);
-    }
-
-    /// One parameter file serves the node and the headless runner: every `solver.*` parameter
-    /// of the node is a `-p` name the headless runner takes (at its default value).
-    #[test]
-    fn every_solver_parameter_is_a_headless_override() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("config/scenes/expanding_sphere_coarse.yaml");
-        let mut scene = crate::config::scene::Scene::load(&path).unwrap();
-        let specs = otm_sim_specs();
-        let solver: Vec<_> = specs
-            .iter()
-            .filter(|s| s.name.starts_with("solver.") || s.name == "accuracy")
-            .collect();
-        assert_eq!(solver.len(), 11);
-        for spec in solver {
-            scene
-                .apply_override(&ParamOverride {
-                    name: spec.name.clone(),
-                    value: spec.default.clone(),
-                })
-                .unwrap_or_else(|e| panic!("{}: {e}", spec.name));
-        }
-        assert_eq!(
-            scene.settings().unwrap(),
-            crate::solver::Settings::default()
-        );
+        assert_eq!(Physics::from_store(&p.setup.params).solver, s);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use std::sync::mpsc::{self, Receiver, TryRecvError};
 use rustdds::DomainParticipant;
 
 use super::service::{Incoming, RequestToken, Server, ServerStats, ServiceError};
-use super::sim::{Command, PhysicsParams, Simulation};
+use super::sim::{Command, Physics, Simulation};
 use crate::msgs::sim_srv::*;
 
 /// A reply that waits for the simulation thread.
@@ -23,7 +23,7 @@ struct Waiting {
 }
 
 /// Builds a new simulation and its physics parameters from a scene path (LoadScene).
-pub type LoadFn<'a> = dyn FnMut(&str) -> Result<(Box<dyn Simulation>, PhysicsParams), String> + 'a;
+pub type LoadFn<'a> = dyn FnMut(&str) -> Result<(Box<dyn Simulation>, Physics), String> + 'a;
 
 /// The control servers.
 pub struct ControlServices {

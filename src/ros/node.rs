@@ -30,46 +30,22 @@ use rustdds::TopicDescription as _;
 use super::control::ControlServices;
 use super::delivery::{CloudWriter, Recent};
 use super::diagnostics::{self, DiagnosticsInput, PublisherStats, RecorderState};
+use super::messages::{decimation_stride, node_status, nodes_cloud, points_cloud_subset};
 use super::param_services::{ParamServices, to_wire};
 use super::params::{Change, ParamStore};
 use super::sim::{
-    AdvectionParams, Command, LoopParams, PhysicsParams, SimThread, Simulation, Snapshot,
-    TickOutput,
+    Command, LoopParams, Physics, SimError, SimThread, Simulation, Snapshot, TickOutput,
 };
+pub use super::tap::Tap;
+use crate::config::model::SceneContext;
 use crate::msgs::sim_srv::simulation_state;
 use crate::msgs::{
-    Clock, DiagnosticArray, Header, Parameter, ParameterEvent, PointCloud2, RosMessage,
-    SolverStatus, Time,
+    Clock, DiagnosticArray, Parameter, ParameterEvent, PointCloud2, RosMessage, SolverStatus, Time,
 };
 
-/// Something that sees every message the node publishes (the recorder). `topic` is the full ROS
-/// name after remapping (`/otm_sim/material_points`, `/diagnostics`, `/clock`, `/otm_sim/status`,
-/// `/parameter_events`, `/rosout`), `ros_type` `pkg/msg/Type`, `cdr` the serialized message with
-/// its 4-byte encapsulation header, `time_ns` the publish time \[ns since the Unix epoch\]. Called
-/// on the node thread: it must not block for long (hand the bytes to a writer thread).
-pub trait Tap: Send {
-    /// One published message.
-    fn message(&mut self, topic: &str, ros_type: &str, cdr: &[u8], time_ns: i64);
-    /// The recorder's state for `/diagnostics`.
-    fn state(&self) -> RecorderState;
-}
-
-/// Builds a new simulation from a scene path (LoadScene); the physics parameters are the scene's.
+/// Builds a new simulation from a scene path (LoadScene); also returns the scene's physics.
 pub type SceneLoader =
-    Box<dyn FnMut(&str) -> Result<(Box<dyn Simulation>, SceneDefaults), String> + Send>;
-
-/// The parameter values a scene sets (kappa and the advection field).
-#[derive(Clone, Debug, PartialEq)]
-pub struct SceneDefaults {
-    /// Diffusivity \[m^2/s\].
-    pub kappa: f64,
-    /// The advection field.
-    pub advection: AdvectionParams,
-    /// The accuracy preset.
-    pub accuracy: String,
-    /// The solver settings (the preset with the scene's overrides): the `solver.*` values.
-    pub solver: crate::solver::Settings,
-}
+    Box<dyn FnMut(&str) -> Result<(Box<dyn Simulation>, Physics), SimError> + Send>;
 
 /// Everything the node needs to start.
 pub struct NodeSetup {
@@ -111,24 +87,6 @@ pub fn domain_id_from_env() -> anyhow::Result<u16> {
     }
 }
 
-/// The physics parameters in the store.
-pub fn physics_params(p: &ParamStore) -> PhysicsParams {
-    PhysicsParams {
-        kappa: p.double("kappa"),
-        advection: AdvectionParams {
-            kind: p.string("advection.type").to_owned(),
-            angular_velocity: p.vector3("advection.angular_velocity"),
-            center: p.vector3("advection.center"),
-            velocity: p.vector3("advection.velocity"),
-            period: p.double("advection.period"),
-            amplitude: p.double("advection.amplitude"),
-            scale: p.double("advection.scale"),
-        },
-        accuracy: p.string("accuracy").to_owned(),
-        solver: super::params::solver_settings(p),
-    }
-}
-
 /// The loop parameters in the store.
 pub fn loop_params(p: &ParamStore) -> LoopParams {
     LoopParams {
@@ -136,31 +94,6 @@ pub fn loop_params(p: &ParamStore) -> LoopParams {
         real_time_factor: p.double("real_time_factor"),
         publish_every: p.integer("publish.every_n_ticks").max(1) as u64,
     }
-}
-
-/// Sets the scene's values as start-up values of `kappa`, `advection.*` and `accuracy`.
-pub fn apply_scene_defaults(p: &mut ParamStore, d: &SceneDefaults) -> Result<(), String> {
-    use crate::config::params_file::ParamValue as V;
-    p.set_initial("kappa", V::Double(d.kappa))?;
-    p.set_initial("advection.type", V::String(d.advection.kind.clone()))?;
-    p.set_initial(
-        "advection.angular_velocity",
-        V::DoubleArray(d.advection.angular_velocity.to_vec()),
-    )?;
-    p.set_initial(
-        "advection.center",
-        V::DoubleArray(d.advection.center.to_vec()),
-    )?;
-    p.set_initial(
-        "advection.velocity",
-        V::DoubleArray(d.advection.velocity.to_vec()),
-    )?;
-    p.set_initial("advection.period", V::Double(d.advection.period))?;
-    p.set_initial("advection.amplitude", V::Double(d.advection.amplitude))?;
-    p.set_initial("advection.scale", V::Double(d.advection.scale))?;
-    p.set_initial("accuracy", V::String(d.accuracy.clone()))?;
-    super::params::set_solver_initial(p, &d.solver)?;
-    Ok(())
 }
 
 fn qos(reliable: bool, depth: usize) -> QosProfile {
@@ -297,7 +230,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let mut control = ControlServices::new(&participant, &dds_pub, &mut node, &fqn)
         .context("control services")?;
 
-    let mut physics = physics_params(&setup.params);
+    let mut physics = Physics::from_store(&setup.params);
     let mut looping = loop_params(&setup.params);
     let mut sim = SimThread::spawn(
         std::mem::replace(&mut setup.sim, Box::new(Idle)),
@@ -339,7 +272,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         }
         if !changes.is_empty() {
             publish_event(&pubs, &mut tap, &fqn, &changes);
-            let p = physics_params(&params);
+            let p = Physics::from_store(&params);
             if p != physics {
                 physics = p.clone();
                 let _ = sim.commands.send(Command::Physics(p));
@@ -356,20 +289,27 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         let commands = sim.commands.clone();
         let mut send = |c: Command| commands.send(c).is_ok();
         let mut scene_changes: Vec<Change> = Vec::new();
-        let mut load = |path: &str| -> Result<(Box<dyn Simulation>, PhysicsParams), String> {
+        let mut load = |path: &str| -> Result<(Box<dyn Simulation>, Physics), String> {
             let loader = loader
                 .as_mut()
                 .ok_or_else(|| "this node cannot load scenes".to_string())?;
-            let (new_sim, defaults) = loader(path)?;
+            let (new_sim, scene_physics) = loader(path).map_err(|e| e.to_string())?;
+            // The new scene's values, checked as a set is (against the new scene).
+            let s = new_sim.summary();
             let mut trial = params.clone();
-            apply_scene_defaults(&mut trial, &defaults)?;
+            trial.set_context(SceneContext {
+                dimension: s.dimension,
+                node_count: Some(s.node_count),
+            });
+            scene_physics.write_initial(&mut trial)?;
             trial.set_initial(
                 "scene",
                 crate::config::params_file::ParamValue::String(path.to_owned()),
             )?;
+            trial.check_model()?;
             scene_changes.extend(trial.changes_since(&params));
             params = trial;
-            physics = physics_params(&params);
+            physics = Physics::from_store(&params);
             Ok((new_sim, physics.clone()))
         };
         let current = sim.state.load(Ordering::SeqCst);
@@ -387,6 +327,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             Ok(out) => {
                 let quitting = out.state == simulation_state::QUITTING;
                 publish_tick(&mut pubs, &mut tap, &fqn, &params, &out, &mut timings);
+                for w in &out.warnings {
+                    rosout.log(&mut tap, WARN, w);
+                }
                 if let Some(e) = &out.error {
                     rosout.log(
                         &mut tap,
@@ -472,145 +415,6 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
     if let Err(e) = pubs.parameter_events.publish(event) {
         eprintln!("/parameter_events not published: {e:?}");
     }
-}
-
-/// The node's `~/status`: the tick's step report with the tick's timing.
-pub fn node_status(out: &TickOutput, frame_id: &str, accuracy: &str) -> SolverStatus {
-    SolverStatus {
-        substeps: out.substeps,
-        step_wall_time: out.step_wall,
-        real_time_factor: out.achieved_rtf,
-        tick_rate: out.achieved_rate_hz,
-        short_ticks: out.short_ticks,
-        late_ticks: out.late_ticks,
-        paused: out.state != simulation_state::PLAYING,
-        ..solver_status(&out.summary, frame_id, accuracy)
-    }
-}
-
-/// The `otm_msgs/SolverStatus` of a step report (the headless bag's; the node's through
-/// [`node_status`]): the timing fields are 0 / false, as for a run without ticks.
-pub fn solver_status(
-    r: &crate::solver::StepReport,
-    frame_id: &str,
-    accuracy: &str,
-) -> SolverStatus {
-    SolverStatus {
-        header: Header {
-            stamp: Time::from_seconds(r.time),
-            frame_id: frame_id.to_owned(),
-        },
-        sim_time: r.time,
-        step: r.step,
-        dt: r.dt,
-        dt_limit_diffusive: r.dt_limit_diffusive,
-        dt_limit_advective: r.dt_limit_advective,
-        dt_limit_displacement: r.dt_limit_displacement,
-        dt_limit_wall: r.dt_limit_wall,
-        dt_limited_by: r.dt_limited_by.as_str().to_owned(),
-        kappa: r.kappa,
-        node_count: r.node_count as u64,
-        point_count: r.point_count as u64,
-        total_mass: r.total_mass,
-        mass_drift: r.mass_drift,
-        mean_density: r.mean_density,
-        occupied_volume: r.occupied_volume,
-        max_node_radius: r.max_node_radius,
-        second_moment: r.second_moment,
-        min_det_f: r.min_det_f,
-        newton_iterations_max: r.newton_iterations_max,
-        newton_fallbacks: r.newton_fallbacks,
-        neighbourhood_growths: r.neighborhood_growths,
-        failed_solves: u32::try_from(r.failed_solves).unwrap_or(u32::MAX),
-        rebuilds: r.rebuilds,
-        rejected_steps: r.rejected_steps,
-        under_resolved: r.under_resolved,
-        spill_ratio: r.spill_ratio,
-        spill_measured: r.spill_measured,
-        nodes_projected: r.nodes_projected,
-        points_projected: r.points_projected,
-        accuracy: accuracy.to_owned(),
-        ..SolverStatus::default()
-    }
-}
-
-/// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
-pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
-    points_cloud_subset(snapshot, frame_id, 1)
-}
-
-/// The decimation stride for `publish.max_points`: every `k`-th material point, `k = ceil(n /
-/// max_points)`, so that at most `max_points` of the `n` are published; 1 (all) when
-/// `max_points` is 0 (no limit) or `n <= max_points`.
-pub fn decimation_stride(n: usize, max_points: usize) -> usize {
-    if max_points == 0 || n <= max_points {
-        1
-    } else {
-        n.div_ceil(max_points)
-    }
-}
-
-/// The material points a cloud with decimation stride `stride` carries: indices `0, k, 2k, ...`
-/// below `n` (`ceil(n / k)` of them). Deterministic (the same `n` and `k` give the same rows
-/// every tick, so a viewer's points do not flicker) and spread evenly over the solver's MP order,
-/// which follows the scene's lattice: the subset covers the body uniformly, each point with its
-/// own values (nothing averaged).
-pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
-    (0..n).step_by(stride.max(1))
-}
-
-/// The PointCloud2 of every `stride`-th material point of a snapshot (see [`subset_indices`];
-/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values.
-pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -> PointCloud2 {
-    let n = snapshot.points.len();
-    // All MPs: the snapshot's own columns, no copy.
-    fn pick(v: &[f64], n: usize, stride: usize) -> std::borrow::Cow<'_, [f64]> {
-        if stride <= 1 {
-            std::borrow::Cow::Borrowed(v)
-        } else {
-            subset_indices(n, stride)
-                .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
-                .collect()
-        }
-    }
-    let col = |k: usize| {
-        subset_indices(n, stride)
-            .map(|i| snapshot.points[i][k])
-            .collect::<Vec<f64>>()
-    };
-    let (x, y, z) = (col(0), col(1), col(2));
-    PointCloud2::from_columns(
-        Header {
-            stamp: Time::from_seconds(snapshot.time),
-            frame_id: frame_id.to_owned(),
-        },
-        &[
-            ("x", &x),
-            ("y", &y),
-            ("z", &z),
-            ("density", &pick(&snapshot.densities, n, stride)),
-            ("volume", &pick(&snapshot.volumes, n, stride)),
-            ("mass", &pick(&snapshot.masses, n, stride)),
-        ],
-    )
-    .unwrap_or_else(|e| {
-        // Columns come from one solver state: equal lengths; only an absurd size fails.
-        eprintln!("point cloud not built: {e}");
-        PointCloud2::default()
-    })
-}
-
-fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
-    let col = |k: usize| snapshot.nodes.iter().map(|p| p[k]).collect::<Vec<f64>>();
-    let (x, y, z) = (col(0), col(1), col(2));
-    PointCloud2::from_columns(
-        Header {
-            stamp: Time::from_seconds(snapshot.time),
-            frame_id: frame_id.to_owned(),
-        },
-        &[("x", &x), ("y", &y), ("z", &z)],
-    )
-    .unwrap_or_default()
 }
 
 /// Per-tick timings of the cloud path and the last cloud's size.
@@ -704,8 +508,8 @@ fn publish_tick(
 struct Idle;
 
 impl Simulation for Idle {
-    fn advance(&mut self, _: f64) -> Result<u32, String> {
-        Err("no simulation".into())
+    fn advance(&mut self, _: f64) -> Result<u32, SimError> {
+        Err(SimError::Unavailable("no simulation".into()))
     }
     fn summary(&self) -> super::sim::Summary {
         super::sim::Summary::default()
@@ -713,211 +517,8 @@ impl Simulation for Idle {
     fn snapshot(&self) -> Snapshot {
         Snapshot::default()
     }
-    fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+    fn apply(&mut self, _: &Physics) -> Result<(), SimError> {
         Ok(())
     }
     fn reset(&mut self) {}
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// `n` MPs on a line, MP i at x = i with density 2i, volume 3i, mass 4i (exact in FLOAT32).
-    fn line(n: usize) -> Snapshot {
-        let f = |k: f64| (0..n).map(|i| k * i as f64).collect::<Vec<f64>>();
-        Snapshot {
-            time: 1.5,
-            points: (0..n).map(|i| [i as f64, 0.0, 0.0]).collect(),
-            densities: f(2.0),
-            volumes: f(3.0),
-            masses: f(4.0),
-            nodes: vec![],
-        }
-    }
-
-    fn rows(c: &PointCloud2) -> Vec<[f32; 6]> {
-        c.data
-            .chunks_exact(24)
-            .map(|r| {
-                std::array::from_fn(|k| f32::from_le_bytes(r[4 * k..4 * k + 4].try_into().unwrap()))
-            })
-            .collect()
-    }
-
-    /// Every number of ~/status comes from its source field (the report's and the tick's) (distinct values: a field copied
-    /// from the wrong one shows).
-    #[test]
-    fn solver_status_carries_the_step_report_and_the_tick() {
-        let r = crate::solver::StepReport {
-            time: 1.0,
-            step: 2,
-            dt: 3.0,
-            dt_limit_diffusive: 4.0,
-            dt_limit_advective: 5.0,
-            dt_limit_displacement: 6.0,
-            dt_limit_wall: 7.0,
-            dt_limited_by: crate::solver::DtLimit::Wall,
-            kappa: 8.0,
-            node_count: 9,
-            point_count: 10,
-            total_mass: 11.0,
-            mass_drift: 12.0,
-            mean_density: 13.0,
-            occupied_volume: 14.0,
-            max_node_radius: 15.0,
-            second_moment: 16.0,
-            min_det_f: 17.0,
-            newton_iterations_max: 18,
-            newton_fallbacks: 19,
-            neighborhood_growths: 20,
-            failed_solves: 33,
-            rebuilds: 21,
-            rejected_steps: 22,
-            nodes_projected: 23,
-            points_projected: 24,
-            spill_ratio: 25.0,
-            spill_measured: 26.0,
-            under_resolved: true,
-            ..Default::default()
-        };
-        let out = TickOutput {
-            summary: r.clone(),
-            substeps: 27,
-            step_wall: 28.0,
-            achieved_rtf: 29.0,
-            achieved_rate_hz: 30.0,
-            short_ticks: 31,
-            late_ticks: 32,
-            state: simulation_state::PAUSED,
-            ..TickOutput::default()
-        };
-        let s = node_status(&out, "map", "precise");
-        assert_eq!(s.header.stamp, Time::from_seconds(1.0));
-        assert_eq!(s.header.frame_id, "map");
-        let floats = [
-            s.sim_time,
-            s.dt,
-            s.dt_limit_diffusive,
-            s.dt_limit_advective,
-            s.dt_limit_displacement,
-            s.dt_limit_wall,
-            s.kappa,
-            s.total_mass,
-            s.mass_drift,
-            s.mean_density,
-            s.occupied_volume,
-            s.max_node_radius,
-            s.second_moment,
-            s.min_det_f,
-            s.spill_ratio,
-            s.spill_measured,
-            s.step_wall_time,
-            s.real_time_factor,
-            s.tick_rate,
-        ];
-        assert_eq!(
-            floats,
-            [
-                1.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 25.0,
-                26.0, 28.0, 29.0, 30.0
-            ]
-        );
-        let ints = [
-            s.step,
-            s.node_count,
-            s.point_count,
-            u64::from(s.newton_iterations_max),
-            s.newton_fallbacks,
-            s.neighbourhood_growths,
-            u64::from(s.failed_solves),
-            s.rebuilds,
-            s.rejected_steps,
-            s.nodes_projected,
-            s.points_projected,
-            u64::from(s.substeps),
-            s.short_ticks,
-            s.late_ticks,
-        ];
-        assert_eq!(ints, [2, 9, 10, 18, 19, 20, 33, 21, 22, 23, 24, 27, 31, 32]);
-        assert_eq!(s.dt_limited_by, "wall");
-        assert!(s.under_resolved && s.paused);
-        assert_eq!(s.accuracy, "precise");
-        let h = SolverStatus {
-            substeps: 1,
-            step_wall_time: 0.5,
-            ..solver_status(&r, "map", "precise")
-        };
-        assert_eq!((h.substeps, h.step_wall_time, h.tick_rate), (1, 0.5, 0.0));
-        // Without a tick the report's numbers are the same.
-        assert_eq!((h.sim_time, h.dt_limited_by.as_str()), (1.0, "wall"));
-    }
-
-    #[test]
-    fn the_subset_has_at_most_max_points_and_all_below_it() {
-        for (n, max, want) in [
-            (10, 0, 10),
-            (10, 10, 10),
-            (10, 20, 10),
-            (10, 3, 3),
-            (11, 3, 3),
-            (12, 5, 4),
-            (100_001, 1000, 991),
-            (1_000_000, 100_000, 100_000),
-            (999_999, 100_000, 100_000),
-            (5, 1, 1),
-        ] {
-            let k = decimation_stride(n, max);
-            let got = subset_indices(n, k).count();
-            assert_eq!(got, want, "n {n}, max {max}, stride {k}");
-            assert!(max == 0 || got <= max);
-            // The largest stride that still fits: one less would exceed max_points.
-            if k > 1 {
-                assert!(
-                    n.div_ceil(k - 1) > max,
-                    "n {n}, max {max}: stride {k} too coarse"
-                );
-            }
-        }
-        assert_eq!(decimation_stride(0, 5), 1);
-        assert_eq!(subset_indices(0, 3).count(), 0);
-    }
-
-    #[test]
-    fn the_subset_is_deterministic_and_evenly_spread() {
-        let (n, max) = (100_003, 1000);
-        let k = decimation_stride(n, max);
-        let a: Vec<usize> = subset_indices(n, k).collect();
-        assert_eq!(a, subset_indices(n, k).collect::<Vec<_>>());
-        // Equal gaps of k over the whole range: the first MP, and the last within k of the end.
-        assert_eq!(a[0], 0);
-        assert!(a.windows(2).all(|w| w[1] - w[0] == k));
-        assert!(n - 1 - a[a.len() - 1] < k);
-        // Every tenth of the index range holds a tenth of the subset (to one point).
-        for d in 0..10 {
-            let (lo, hi) = (d * n / 10, (d + 1) * n / 10);
-            let c = a.iter().filter(|&&i| i >= lo && i < hi).count();
-            assert!(c.abs_diff(a.len() / 10) <= 1, "decile {d}: {c}");
-        }
-    }
-
-    #[test]
-    fn subset_rows_are_the_mps_own_values() {
-        let snap = line(1000);
-        let full = points_cloud(&snap, "world");
-        assert_eq!(full.width, 1000);
-        let k = decimation_stride(1000, 64);
-        assert_eq!(k, 16);
-        let sub = points_cloud_subset(&snap, "world", k);
-        assert_eq!(sub.width, 63);
-        assert_eq!(sub.height, 1);
-        assert_eq!(sub.fields.len(), 6);
-        assert_eq!(sub.header.stamp, full.header.stamp);
-        let (f, s) = (rows(&full), rows(&sub));
-        for (j, r) in s.iter().enumerate() {
-            assert_eq!(*r, f[j * k], "row {j}");
-            let i = (j * k) as f32;
-            assert_eq!(*r, [i, 0.0, 0.0, 2.0 * i, 3.0 * i, 4.0 * i]);
-        }
-    }
 }

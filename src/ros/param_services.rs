@@ -79,7 +79,7 @@ pub fn descriptor(store: &ParamStore, name: &str) -> ParameterDescriptor {
         name: spec.name.clone(),
         type_: spec.ty as u8,
         description: spec.description.clone(),
-        additional_constraints: spec.additional_constraints.clone(),
+        additional_constraints: spec.constraints(),
         read_only: spec.read_only,
         dynamic_typing: false,
         floating_point_range,

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use super::diagnostics::RecorderState;
-use super::node::Tap;
+use super::tap::Tap;
 use crate::config::ros_args::{Remap, remap_name};
 
 /// The node's base name before `__node` remapping (`NODE:` rules may name it).

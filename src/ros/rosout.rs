@@ -7,7 +7,7 @@ use ros2_client::builtin_interfaces::Time as RosTime;
 use ros2_client::ros2::LogLevel;
 use ros2_client::{NodeLoggingHandle, RosoutRaw};
 
-use super::node::Tap;
+use super::tap::Tap;
 use crate::msgs::{Log, RosMessage, Time, log_level};
 
 /// The ROS name of the log topic.

@@ -33,37 +33,11 @@ use std::time::{Duration, Instant};
 
 use crate::msgs::sim_srv::{SimResult, result_code, simulation_state};
 
-/// The advection field as the parameters give it (3-D; 2-D scenes use x, y and the z rotation).
-#[derive(Clone, Debug, PartialEq)]
-pub struct AdvectionParams {
-    /// `none`, `rigid` or `swirl`.
-    pub kind: String,
-    /// Angular velocity \[rad/s\].
-    pub angular_velocity: [f64; 3],
-    /// Rotation centre \[m\].
-    pub center: [f64; 3],
-    /// Translation velocity \[m/s\].
-    pub velocity: [f64; 3],
-    /// Swirl: reversal period \[s\].
-    pub period: f64,
-    /// Swirl: rate \[1/s\].
-    pub amplitude: f64,
-    /// Swirl: cube side \[m\].
-    pub scale: f64,
-}
-
-/// The parameters that change the physics (applied by [`Simulation::apply`]).
-#[derive(Clone, Debug, PartialEq)]
-pub struct PhysicsParams {
-    /// Diffusivity \[m^2/s\].
-    pub kappa: f64,
-    /// The advection field.
-    pub advection: AdvectionParams,
-    /// Accuracy preset name.
-    pub accuracy: String,
-    /// The solver settings (the preset's, with the `solver.*` parameters applied).
-    pub solver: crate::solver::Settings,
-}
+/// The parameters that change the physics (applied by [`Simulation::apply`]): the parameter
+/// model's typed physics.
+pub use crate::config::model::Physics;
+/// Why the simulation refused a change or a step.
+pub use crate::config::model::SimError;
 
 /// The parameters of the tick loop.
 #[derive(Clone, Debug, PartialEq)]
@@ -120,12 +94,12 @@ pub fn step_within<E>(
 /// What the node drives: the solver (see `solver_sim.rs`) or a test double.
 pub trait Simulation: Send {
     /// Advances simulated time by exactly `duration` \[s\]; returns the substeps taken.
-    fn advance(&mut self, duration: f64) -> Result<u32, String>;
+    fn advance(&mut self, duration: f64) -> Result<u32, SimError>;
     /// Advances simulated time toward `duration` \[s\] in whole steps, taking no step that would
     /// end after `deadline` (but at least one); returns the substeps taken and the simulated
     /// seconds advanced (`<= duration`). The default has no steps to cut: it advances exactly
     /// `duration` with [`Simulation::advance`].
-    fn advance_within(&mut self, duration: f64, deadline: Instant) -> Result<(u32, f64), String> {
+    fn advance_within(&mut self, duration: f64, deadline: Instant) -> Result<(u32, f64), SimError> {
         let _ = deadline;
         self.advance(duration).map(|n| (n, duration))
     }
@@ -134,7 +108,7 @@ pub trait Simulation: Send {
     /// A copy of the state.
     fn snapshot(&self) -> Snapshot;
     /// Applies changed physics parameters (at the next step); `Err` leaves the old ones.
-    fn apply(&mut self, params: &PhysicsParams) -> Result<(), String>;
+    fn apply(&mut self, params: &Physics) -> Result<(), SimError>;
     /// Back to the initial state at t = 0 (current parameters kept).
     fn reset(&mut self);
     /// Takes the flag that [`SimThread::shutdown`] sets to abandon a step in progress (the
@@ -148,7 +122,7 @@ pub trait Simulation: Send {
 /// A request to the simulation thread.
 pub enum Command {
     /// New physics parameters.
-    Physics(PhysicsParams),
+    Physics(Physics),
     /// New loop parameters.
     Loop(LoopParams),
     /// `simulation_interfaces/SetSimulationState`.
@@ -158,7 +132,7 @@ pub enum Command {
     /// `simulation_interfaces/StepSimulation` (only while paused).
     Step(u64, Sender<SimResult>),
     /// Replace the simulation and its physics parameters (LoadScene).
-    Replace(Box<dyn Simulation>, PhysicsParams, Sender<SimResult>),
+    Replace(Box<dyn Simulation>, Physics, Sender<SimResult>),
     /// End the thread.
     Shutdown,
 }
@@ -194,6 +168,10 @@ pub struct TickOutput {
     pub state: u8,
     /// The last solver error, if the last tick failed.
     pub error: Option<String>,
+    /// Warnings since the last output, for /rosout and /diagnostics (a change the simulation
+    /// refused; the node validates a set against the same checks before it answers, so this
+    /// is a safety net, not the normal path).
+    pub warnings: Vec<String>,
     /// The state, every `publish_every` ticks.
     pub snapshot: Option<Snapshot>,
 }
@@ -216,7 +194,7 @@ impl SimThread {
     /// 0 runs it bare, for a simulation with its own pool (the solver has one: `Settings::threads`).
     pub fn spawn(
         sim: Box<dyn Simulation>,
-        physics: PhysicsParams,
+        physics: Physics,
         looping: LoopParams,
         threads: usize,
     ) -> std::io::Result<Self> {
@@ -242,7 +220,9 @@ impl SimThread {
                 match pool {
                     Ok(pool) => pool.install(|| looper.run(crx)),
                     Err(e) => {
-                        eprintln!("otm-sim: no rayon pool ({e}); running on the global pool");
+                        looper
+                            .warnings
+                            .push(format!("no rayon pool ({e}); running on the global pool"));
                         looper.run(crx)
                     }
                 }
@@ -301,7 +281,7 @@ impl Tick {
 
 struct LoopState {
     sim: Box<dyn Simulation>,
-    physics: PhysicsParams,
+    physics: Physics,
     looping: LoopParams,
     out: SyncSender<TickOutput>,
     state: u8,
@@ -313,20 +293,23 @@ struct LoopState {
     dropped: u64,
     /// (end of a tick, simulated seconds it advanced) over the last second.
     window: Vec<(Instant, f64)>,
+    /// Warnings for the next output.
+    warnings: Vec<String>,
 }
 
 impl LoopState {
     fn new(
         mut sim: Box<dyn Simulation>,
-        physics: PhysicsParams,
+        physics: Physics,
         looping: LoopParams,
         out: SyncSender<TickOutput>,
         shared_state: Arc<AtomicU8>,
         interrupt: Arc<AtomicBool>,
     ) -> Self {
         sim.set_interrupt(interrupt.clone());
+        let mut warnings = Vec::new();
         if let Err(e) = sim.apply(&physics) {
-            eprintln!("otm-sim: initial parameters rejected by the solver: {e}");
+            warnings.push(format!("initial parameters rejected by the solver: {e}"));
         }
         Self {
             sim,
@@ -341,6 +324,7 @@ impl LoopState {
             short_ticks: 0,
             dropped: 0,
             window: Vec::new(),
+            warnings,
         }
     }
 
@@ -420,7 +404,9 @@ impl LoopState {
         match cmd {
             Command::Physics(p) => match self.sim.apply(&p) {
                 Ok(()) => self.physics = p,
-                Err(e) => eprintln!("otm-sim: parameters rejected by the solver: {e}"),
+                Err(e) => self
+                    .warnings
+                    .push(format!("parameters rejected by the solver: {e}")),
             },
             Command::Loop(l) => self.looping = l,
             Command::SetState(target, reply) => {
@@ -494,7 +480,7 @@ impl LoopState {
                         self.emit(Tick::idle(), None, true);
                         SimResult::ok()
                     }
-                    Err(e) => SimResult::err(result_code::OPERATION_FAILED, e),
+                    Err(e) => SimResult::err(result_code::OPERATION_FAILED, e.to_string()),
                 };
                 let _ = reply.send(r);
             }
@@ -518,6 +504,7 @@ impl LoopState {
         } else {
             self.sim.advance(requested).map(|n| (n, requested))
         };
+        let result = result.map_err(|e| e.to_string());
         let wall = start.elapsed().as_secs_f64();
         self.tick += 1;
         let now = Instant::now();
@@ -588,474 +575,21 @@ impl LoopState {
             dropped_outputs: self.dropped,
             state: self.state,
             error,
+            warnings: std::mem::take(&mut self.warnings),
             snapshot: with_snapshot.then(|| self.sim.snapshot()),
         };
         match self.out.try_send(out) {
             Ok(()) => {}
-            Err(TrySendError::Full(_)) => self.dropped += 1,
+            Err(TrySendError::Full(out)) => {
+                self.dropped += 1;
+                // Warnings are not dropped with the output: they go with the next one.
+                self.warnings = out.warnings;
+            }
             Err(TrySendError::Disconnected(_)) => {}
         }
     }
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
-    use super::*;
-
-    /// A test double: points on a circle rotating rigidly at `angular_velocity[2]`, spreading
-    /// as sqrt(1 + 2 kappa t).
-    pub struct Circle {
-        pub t: f64,
-        pub kappa: f64,
-        pub omega: f64,
-        pub steps: u64,
-    }
-
-    impl Simulation for Circle {
-        fn advance(&mut self, duration: f64) -> Result<u32, String> {
-            self.t += duration;
-            self.steps += 1;
-            Ok(1)
-        }
-        fn summary(&self) -> Summary {
-            Summary {
-                time: self.t,
-                step: self.steps,
-                kappa: self.kappa,
-                point_count: 8,
-                dimension: 2,
-                ..Summary::default()
-            }
-        }
-        fn snapshot(&self) -> Snapshot {
-            let r = (1.0 + 2.0 * self.kappa * self.t).sqrt();
-            let points: Vec<[f64; 3]> = (0..8)
-                .map(|i| {
-                    let a = i as f64 * std::f64::consts::FRAC_PI_4 + self.omega * self.t;
-                    [r * a.cos(), r * a.sin(), 0.0]
-                })
-                .collect();
-            Snapshot {
-                time: self.t,
-                densities: vec![1.0; 8],
-                volumes: vec![1.0; 8],
-                masses: vec![1.0; 8],
-                nodes: points.clone(),
-                points,
-            }
-        }
-        fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
-            self.kappa = p.kappa;
-            self.omega = p.advection.angular_velocity[2];
-            Ok(())
-        }
-        fn reset(&mut self) {
-            self.t = 0.0;
-            self.steps = 0;
-        }
-    }
-
-    pub fn physics() -> PhysicsParams {
-        PhysicsParams {
-            kappa: 0.0,
-            advection: AdvectionParams {
-                kind: "none".into(),
-                angular_velocity: [0.0; 3],
-                center: [0.0; 3],
-                velocity: [0.0; 3],
-                period: 1.0,
-                amplitude: 1.0,
-                scale: 1.0,
-            },
-            accuracy: "balanced".into(),
-            solver: crate::solver::Settings::default(),
-        }
-    }
-
-    /// The loop on `sim` at `rate_hz` and `real_time_factor`, a snapshot every tick, in a pool
-    /// of one thread.
-    fn spawn_loop(
-        sim: impl Simulation + 'static,
-        rate_hz: f64,
-        real_time_factor: f64,
-    ) -> SimThread {
-        let looping = LoopParams {
-            rate_hz,
-            real_time_factor,
-            publish_every: 1,
-        };
-        SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap()
-    }
-
-    fn recv_until(t: &SimThread, pred: impl Fn(&TickOutput) -> bool) -> TickOutput {
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while Instant::now() < deadline {
-            if let Ok(o) = t.outputs.recv_timeout(Duration::from_millis(200))
-                && pred(&o)
-            {
-                return o;
-            }
-        }
-        panic!("no matching tick output within 10 s");
-    }
-
-    #[test]
-    fn ticks_advance_rtf_over_rate_and_commands_apply() {
-        let sim = Circle {
-            t: 0.0,
-            kappa: 0.0,
-            omega: 0.0,
-            steps: 0,
-        };
-        let mut t = spawn_loop(sim, 100.0, 0.5);
-        let o = recv_until(&t, |o| o.tick >= 3 && o.snapshot.is_some());
-        // Each tick adds exactly 0.5 / 100 s of simulated time.
-        assert!((o.summary.time - o.tick as f64 * 0.005).abs() < 1e-12);
-
-        let (tx, rx) = mpsc::channel();
-        t.commands
-            .send(Command::SetState(simulation_state::PAUSED, tx.clone()))
-            .unwrap();
-        assert_eq!(
-            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
-            result_code::OK
-        );
-        let paused = recv_until(&t, |o| o.state == simulation_state::PAUSED);
-        t.commands.send(Command::Step(3, tx.clone())).unwrap();
-        assert_eq!(
-            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
-            result_code::OK
-        );
-        let stepped = recv_until(&t, |o| o.tick >= paused.tick + 3);
-        assert_eq!(stepped.state, simulation_state::PAUSED);
-
-        let mut p = physics();
-        p.kappa = 0.25;
-        t.commands.send(Command::Physics(p)).unwrap();
-        t.commands.send(Command::Reset(tx.clone())).unwrap();
-        rx.recv_timeout(Duration::from_secs(5)).unwrap();
-        let o = recv_until(&t, |o| o.summary.kappa == 0.25 && o.summary.time == 0.0);
-        assert_eq!(o.summary.step, 0);
-
-        t.commands.send(Command::Step(1, tx.clone())).unwrap();
-        rx.recv_timeout(Duration::from_secs(5)).unwrap();
-        t.commands
-            .send(Command::SetState(simulation_state::PLAYING, tx.clone()))
-            .unwrap();
-        rx.recv_timeout(Duration::from_secs(5)).unwrap();
-        t.commands
-            .send(Command::SetState(simulation_state::PLAYING, tx))
-            .unwrap();
-        assert_eq!(
-            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
-            result_code::ALREADY_IN_TARGET_STATE
-        );
-        t.shutdown();
-    }
-
-    /// A test double whose steps cost wall time: each step sleeps `cost` (a model of the solver's
-    /// CPU work, not synchronisation) and advances `dt` \[s\], through [`step_within`] as the
-    /// solver does.
-    struct Costly {
-        t: f64,
-        dt: f64,
-        cost: Duration,
-        steps: u64,
-    }
-
-    impl Costly {
-        /// At t = 0, steps of `dt` \[s\] costing `cost` of wall time each.
-        fn new(dt: f64, cost: Duration) -> Self {
-            Self {
-                t: 0.0,
-                dt,
-                cost,
-                steps: 0,
-            }
-        }
-
-        fn step(&mut self, target: f64) -> f64 {
-            std::thread::sleep(self.cost);
-            self.steps += 1;
-            self.t = (self.t + self.dt).min(target);
-            self.t
-        }
-    }
-
-    impl Simulation for Costly {
-        fn advance(&mut self, duration: f64) -> Result<u32, String> {
-            let target = self.t + duration;
-            let mut n = 0;
-            while self.t < target {
-                self.step(target);
-                n += 1;
-            }
-            Ok(n)
-        }
-        fn advance_within(
-            &mut self,
-            duration: f64,
-            deadline: Instant,
-        ) -> Result<(u32, f64), String> {
-            let t = self.t;
-            step_within(t, duration, deadline, |target| {
-                Ok::<_, String>(self.step(target))
-            })
-        }
-        fn summary(&self) -> Summary {
-            Summary {
-                time: self.t,
-                step: self.steps,
-                dimension: 2,
-                ..Summary::default()
-            }
-        }
-        fn snapshot(&self) -> Snapshot {
-            Snapshot {
-                time: self.t,
-                ..Snapshot::default()
-            }
-        }
-        fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
-            Ok(())
-        }
-        fn reset(&mut self) {
-            self.t = 0.0;
-            self.steps = 0;
-        }
-    }
-
-    /// Issue 4 (the node at 1e5 MPs): when every step is longer than the period, every tick is
-    /// late and the next one is due at once; commands must still be taken between ticks (they
-    /// were not: parameters, pause and shutdown waited forever). Steps of 60 ms at 30 Hz.
-    #[test]
-    fn commands_are_taken_when_every_tick_is_late() {
-        let rate = 30.0;
-        let sim = Costly::new(1.0 / rate, Duration::from_millis(60));
-        let mut t = spawn_loop(sim, rate, 1.0);
-        // Two late ticks first.
-        let late = recv_until(&t, |o| o.late_ticks >= 2);
-        assert_eq!(late.state, simulation_state::PLAYING);
-        let (tx, rx) = mpsc::channel();
-        t.commands
-            .send(Command::SetState(simulation_state::PAUSED, tx))
-            .unwrap();
-        let reply = rx
-            .recv_timeout(Duration::from_secs(5))
-            .expect("the pause is taken between two late ticks");
-        assert_eq!(reply.result, result_code::OK);
-        assert_eq!(t.state.load(Ordering::SeqCst), simulation_state::PAUSED);
-        t.shutdown();
-    }
-
-    /// A test double whose one step never ends on its own (within a 60 s bound): it works until
-    /// the interrupt flag is set (a model of any step longer than a user will wait for a
-    /// shutdown). It says on `started` when the step has begun.
-    struct Endless {
-        flag: Option<Arc<AtomicBool>>,
-        started: mpsc::Sender<()>,
-        t: f64,
-    }
-
-    impl Simulation for Endless {
-        fn advance(&mut self, duration: f64) -> Result<u32, String> {
-            let _ = self.started.send(());
-            let start = Instant::now();
-            while start.elapsed() < Duration::from_secs(60) {
-                if self.flag.as_ref().is_some_and(|f| f.load(Ordering::SeqCst)) {
-                    return Err("interrupted".into());
-                }
-                std::hint::spin_loop();
-            }
-            self.t += duration;
-            Ok(1)
-        }
-        fn summary(&self) -> Summary {
-            Summary {
-                time: self.t,
-                ..Summary::default()
-            }
-        }
-        fn snapshot(&self) -> Snapshot {
-            Snapshot::default()
-        }
-        fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
-            Ok(())
-        }
-        fn reset(&mut self) {
-            self.t = 0.0;
-        }
-        fn set_interrupt(&mut self, flag: Arc<AtomicBool>) {
-            self.flag = Some(flag);
-        }
-    }
-
-    /// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the
-    /// interrupt flag; the step is abandoned uncommitted and the thread ends at once, publishing
-    /// no error for it (without the flag: 60 s).
-    #[test]
-    fn shutdown_abandons_a_step_in_progress() {
-        let (started, step_began) = mpsc::channel();
-        let sim = Endless {
-            flag: None,
-            started,
-            t: 0.0,
-        };
-        let mut t = spawn_loop(sim, 30.0, 1.0);
-        step_began.recv_timeout(Duration::from_secs(10)).unwrap();
-        let start = Instant::now();
-        t.shutdown();
-        let shutdown = start.elapsed();
-        assert!(
-            shutdown < Duration::from_secs(2),
-            "shutdown took {shutdown:?}"
-        );
-        let outputs: Vec<TickOutput> = t.outputs.try_iter().collect();
-        assert!(
-            outputs
-                .iter()
-                .all(|o| o.error.is_none() && o.summary.time == 0.0),
-            "{:?}",
-            outputs.iter().map(|o| &o.error).collect::<Vec<_>>()
-        );
-    }
-
-    /// Collects tick outputs for `span` of wall time, with their arrival instants.
-    fn collect(t: &SimThread, span: Duration) -> Vec<(Instant, TickOutput)> {
-        let end = Instant::now() + span;
-        let mut v = Vec::new();
-        while Instant::now() < end {
-            if let Ok(o) = t.outputs.recv_timeout(Duration::from_millis(100)) {
-                v.push((Instant::now(), o));
-            }
-        }
-        v
-    }
-
-    /// Issue 4: a solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
-    /// 33 ms period) keeps the tick rate; each tick advances less simulated time than it asks
-    /// for, and the achieved real-time factor reported matches simulated time over wall time.
-    #[test]
-    fn tick_rate_holds_when_the_solver_is_behind() {
-        let rate = 30.0;
-        let requested = 1.0 / rate;
-        let sim = Costly::new(requested / 20.0, Duration::from_millis(5));
-        let mut t = spawn_loop(sim, rate, 1.0);
-        // Skip the first ticks (the 1 s window of the reported rates fills up).
-        collect(&t, Duration::from_millis(1100));
-        let ticks = collect(&t, Duration::from_millis(1500));
-        let start = Instant::now();
-        t.shutdown();
-        let shutdown = start.elapsed();
-
-        assert!(ticks.len() > 20, "{} ticks in 1.5 s", ticks.len());
-        let (t0, first) = &ticks[0];
-        let (t1, last) = &ticks[ticks.len() - 1];
-        let wall = t1.duration_since(*t0).as_secs_f64();
-        // Tolerance 15 %: the ticks are measured where they arrive, on a 2-core machine shared
-        // with builds; scheduling jitter moves single ticks by milliseconds. The old behaviour
-        // (every step of every tick) ran at 10 Hz, far outside.
-        let measured_rate = (last.tick - first.tick) as f64 / wall;
-        assert!(
-            (measured_rate - rate).abs() < 0.15 * rate,
-            "tick rate {measured_rate:.2} Hz, asked {rate} Hz"
-        );
-        assert!(
-            (last.achieved_rate_hz - rate).abs() < 0.15 * rate,
-            "reported tick rate {:.2} Hz",
-            last.achieved_rate_hz
-        );
-        for (_, o) in &ticks {
-            assert_eq!(o.requested_seconds, requested);
-            assert!(
-                o.advanced_seconds < requested && o.advanced_seconds > 0.0,
-                "tick {} advanced {} s of {requested} s",
-                o.tick,
-                o.advanced_seconds
-            );
-            assert!(
-                o.substeps >= 1 && o.substeps < 20,
-                "{} substeps",
-                o.substeps
-            );
-            assert!(o.budget_seconds > 0.0 && o.budget_seconds < 1.0 / rate);
-        }
-        // Achieved rtf: simulated seconds over wall seconds, as measured here and as reported
-        // (same 15 % for the same jitter); the solver does ~5 of 20 steps, so well below 1.
-        let measured_rtf = (last.summary.time - first.summary.time) / wall;
-        eprintln!(
-            "{} ticks: {measured_rate:.2} Hz (reported {:.2}), rtf {measured_rtf:.3} (reported {:.3}), {} substeps/tick",
-            last.tick - first.tick,
-            last.achieved_rate_hz,
-            last.achieved_rtf,
-            last.substeps
-        );
-        assert!(measured_rtf < 0.5, "achieved rtf {measured_rtf}");
-        assert!(
-            (last.achieved_rtf - measured_rtf).abs() < 0.15 * measured_rtf,
-            "reported rtf {} vs measured {measured_rtf}",
-            last.achieved_rtf
-        );
-        assert!(last.short_ticks >= last.tick - first.tick);
-        // Only a step longer than the period makes a tick late: none here, bar scheduling
-        // jitter on the loaded machine (allowed: 10 % of the ticks; the old behaviour made all
-        // of them late).
-        let late = last.late_ticks - first.late_ticks;
-        let n = last.tick - first.tick;
-        assert!(late * 10 <= n, "{late} late ticks of {n}");
-        // Shutdown is taken after the current tick: within its budget and a step or two
-        // (bound generous for scheduling on a loaded machine).
-        assert!(
-            shutdown < Duration::from_millis(300),
-            "shutdown took {shutdown:?}"
-        );
-    }
-
-    /// A solver that keeps up advances exactly `real_time_factor / rate_hz` per tick: the
-    /// simulated time is the bitwise sum of the tick durations; `StepSimulation` ticks have no
-    /// budget and are exact even when their steps are slow.
-    #[test]
-    fn ticks_that_keep_up_are_exact_and_step_simulation_has_no_budget() {
-        let rate = 100.0;
-        let requested = 0.5 / rate;
-        let sim = Costly::new(requested / 4.0, Duration::ZERO);
-        let mut t = spawn_loop(sim, rate, 0.5);
-        let o = recv_until(&t, |o| o.tick >= 20);
-        let sum = (0..o.tick).fold(0.0, |t: f64, _| t + requested);
-        assert_eq!(o.summary.time, sum);
-        assert_eq!(o.advanced_seconds, requested);
-        assert_eq!(o.short_ticks, 0);
-        t.shutdown();
-
-        // Steps of 5 ms, 20 per tick: StepSimulation still advances whole ticks.
-        let sim = Costly::new(1.0 / 30.0 / 20.0, Duration::from_millis(5));
-        let mut t = spawn_loop(sim, 30.0, 1.0);
-        let (tx, rx) = mpsc::channel();
-        t.commands
-            .send(Command::SetState(simulation_state::PAUSED, tx.clone()))
-            .unwrap();
-        assert_eq!(
-            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
-            result_code::OK
-        );
-        let paused = recv_until(&t, |o| o.state == simulation_state::PAUSED);
-        t.commands.send(Command::Step(2, tx)).unwrap();
-        assert_eq!(
-            rx.recv_timeout(Duration::from_secs(5)).unwrap().result,
-            result_code::OK
-        );
-        let stepped = recv_until(&t, |o| o.tick >= paused.tick + 2);
-        assert_eq!(stepped.advanced_seconds, 1.0 / 30.0);
-        assert_eq!(stepped.budget_seconds, 0.0);
-        // 20 steps of dt = period / 20, or 21 when round-off leaves a sliver for a last step.
-        assert!(
-            (20..=21).contains(&stepped.substeps),
-            "{}",
-            stepped.substeps
-        );
-        let expected = paused.summary.time + 1.0 / 30.0 + 1.0 / 30.0;
-        // Round-off of two additions: each tick lands exactly on its target.
-        assert!((stepped.summary.time - expected).abs() < 1e-15);
-        t.shutdown();
-    }
-}
+#[path = "sim_tests.rs"]
+pub(crate) mod tests;

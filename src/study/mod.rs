@@ -1,6 +1,6 @@
 //! `otm_sim study`: the measured speed/accuracy map of the solver's knobs, with baselines.
 //!
-//! Problem: the expanding sphere (FINDINGS): kappa = 1 m^2/s, a ball of radius R = 1 m and
+//! Problem: the expanding sphere (docs/numerics.md): kappa = 1 m^2/s, a ball of radius R = 1 m and
 //! density 1 kg/m^3 in a spherical container of radius 7 m, measured at kappa t = 0.05 and 0.2
 //! against the closed form ([`crate::solver::exact::DiffusingBall`]) with the measures of
 //! [`crate::solver::metrics::ball_errors`].
@@ -278,7 +278,7 @@ pub fn rotation_error(
 /// A node-smoothed MP density: nodal densities `rho_a = sum_p N_a(x_p) m_p / sum_p N_a(x_p)
 /// v_p` interpolated back, `rho_p = sum_a N_a(x_p) rho_a`, with the shape functions of the last
 /// step. A post-processing diagnostic of how much of the density error is per-MP noise of the
-/// one-point volume update (FINDINGS trap 11); mass is not involved, nothing is fed back.
+/// one-point volume update (docs/numerics.md#volumes); mass is not involved, nothing is fed back.
 pub fn smoothed_densities<const D: usize>(s: &Solver<D>) -> Vec<f64> {
     let n = s.nodes().len();
     let (mut mn, mut vn) = (vec![0.0; n], vec![0.0; n]);
@@ -787,7 +787,7 @@ pub struct StabilityRow {
 
 /// The stability sweep on the medium mesh: `steps` steps of the largest size the settings allow
 /// (no end time, so that large c takes several large steps: the failure mode is a fold in the
-/// second step, FINDINGS "Stability").
+/// second step, docs/numerics.md#stability).
 pub fn stability_rows(quick: bool, threads: usize, steps: usize) -> Result<Vec<StabilityRow>> {
     let mesh = if quick { COARSE } else { MEDIUM };
     let disc0 = build(&mesh)?;

@@ -1,6 +1,6 @@
 //! Accuracy against the exact solution of a diffusing uniform ball (issue 2): MP densities
 //! against the closed form at each MP's position, MP positions against the exact Lagrangian
-//! (mass-quantile) trajectories. Measures as in FINDINGS.md (src/solver/metrics.rs).
+//! (mass-quantile) trajectories. Measures as in src/solver/metrics.rs.
 //!
 //! Thresholds are the values measured with `cargo run --release --example accuracy_table`
 //! (docs/accuracy.md) plus 10 %: they catch a regression of the scheme, not round-off. The
@@ -97,7 +97,7 @@ fn paper_meshes_mass_floor() {
     );
 }
 
-/// On uniform-spacing meshes the error falls with the spacing (FINDINGS trap 8: meshes with the
+/// On uniform-spacing meshes the error falls with the spacing (docs/numerics.md#meshes: meshes with the
 /// paper's dense surface do not converge at the front).
 #[test]
 fn error_falls_with_spacing_on_uniform_meshes() {

@@ -96,7 +96,7 @@ fn gamma_matrix() {
     }
 }
 
-/// Time-step factor far below, at and far above the stable limit (FINDINGS: folds from c ~ 2.5-4
+/// Time-step factor far below, at and far above the stable limit (docs/numerics.md#stability: folds from c ~ 2.5-4
 /// on the node spacing): above, the displacement limit and step rejection keep it stable.
 #[test]
 fn time_step_factor_below_at_and_above_the_stable_limit() {

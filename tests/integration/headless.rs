@@ -153,7 +153,8 @@ fn bad_override_is_refused_with_its_name() {
     );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("kappa") && err.contains(">= 0"), "{err}");
+    // The declared range, as the node says it.
+    assert!(err.contains("kappa") && err.contains("[0, 1000]"), "{err}");
 }
 
 #[test]

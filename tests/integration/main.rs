@@ -4,6 +4,7 @@ mod accuracy;
 mod extremes;
 mod headless;
 mod node_bag;
+mod params;
 mod recorder;
 mod replay;
 mod ros;

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
 use serde_json::Value;
 
 use crate::support::{self, require_isolated_netns};
@@ -48,7 +48,7 @@ impl Circle {
 }
 
 impl Simulation for Circle {
-    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+    fn advance(&mut self, duration: f64) -> Result<u32, SimError> {
         self.t += duration;
         self.angle += self.omega * duration;
         self.spread += 2.0 * self.kappa * duration;
@@ -88,9 +88,14 @@ impl Simulation for Circle {
             points,
         }
     }
-    fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+    fn apply(&mut self, p: &Physics) -> Result<(), SimError> {
         self.kappa = p.kappa;
-        self.omega = p.advection.angular_velocity[2];
+        self.omega = match p.advection {
+            otm_sim::config::model::Field::Rigid {
+                angular_velocity, ..
+            } => angular_velocity[2],
+            _ => 0.0,
+        };
         Ok(())
     }
     fn reset(&mut self) {
@@ -468,6 +473,7 @@ fn changing_kappa_and_angular_velocity_while_running_shows_in_the_cloud() {
             "set_atomically",
             [
                 ["kappa", 0.5],
+                ["advection.type", "rigid"],
                 ["advection.angular_velocity", [0.0, 0.0, 2.0]]
             ]
         ]]),

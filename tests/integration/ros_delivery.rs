@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
 use serde_json::Value;
 
 use crate::support::{self, Guarded, require_isolated_netns};
@@ -31,7 +31,7 @@ struct Grid {
 }
 
 impl Simulation for Grid {
-    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+    fn advance(&mut self, duration: f64) -> Result<u32, SimError> {
         self.t += duration;
         self.steps += 1;
         Ok(1)
@@ -60,7 +60,7 @@ impl Simulation for Grid {
             points,
         }
     }
-    fn apply(&mut self, _: &PhysicsParams) -> Result<(), String> {
+    fn apply(&mut self, _: &Physics) -> Result<(), SimError> {
         Ok(())
     }
     fn reset(&mut self) {

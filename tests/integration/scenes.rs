@@ -176,7 +176,7 @@ fn rotation_commutes_with_diffusion() {
         a.report().step
     );
     // Round-off: the rotated problem sums the same terms in a rotated frame (neighbour order
-    // from a rotated tree); FINDINGS measured 4e-15 in x and 3e-14 in rho over 400 steps.
+    // from a rotated tree); the reference implementation (docs/numerics.md) measured 4e-15 in x and 3e-14 in rho over 400 steps.
     assert!(dx < 1e-12, "{dx:e}");
     assert!(drho < 1e-10, "{drho:e}");
 }
@@ -380,7 +380,7 @@ fn headless_csv_has_the_wall_columns_with_values() {
     let dir = std::env::temp_dir().join(format!("otm_scenes_csv_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let csv_path = dir.join("diagnostics.csv");
-    let args = otm_sim::app::cli::HeadlessArgs {
+    let args = otm_sim::app::headless::HeadlessArgs {
         scene: format!(
             "{}/config/scenes/hollow_cylinder.yaml",
             env!("CARGO_MANIFEST_DIR")

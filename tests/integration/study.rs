@@ -52,7 +52,7 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
             col("rotation_error")
         );
         assert!(col("min_det_f") > 0.0 && col("steps") >= 1.0);
-        // The coarse mesh's density error at t = 0.05 / 0.2 is ~0.1 (FINDINGS: 0.103 / 0.066);
+        // The coarse mesh's density error at t = 0.05 / 0.2 is ~0.1 (the reference implementation, docs/numerics.md: 0.103 / 0.066);
         // 0.3 only catches a broken measurement, not a regression of accuracy.
         assert!(col("density_rms") > 0.0 && col("density_rms") < 0.3);
     }

@@ -1,0 +1,151 @@
+//! The messages the node and the headless bag publish, built from a step report, a tick and a
+//! snapshot: `otm_msgs/SolverStatus` and the `sensor_msgs/PointCloud2` clouds. No DDS here: the
+//! headless runner builds its bag's messages with these and never imports the node.
+
+use super::sim::{Snapshot, TickOutput};
+use crate::msgs::sim_srv::simulation_state;
+use crate::msgs::{Header, PointCloud2, SolverStatus, Time};
+
+/// The node's `~/status`: the tick's step report with the tick's timing.
+pub fn node_status(out: &TickOutput, frame_id: &str, accuracy: &str) -> SolverStatus {
+    SolverStatus {
+        substeps: out.substeps,
+        step_wall_time: out.step_wall,
+        real_time_factor: out.achieved_rtf,
+        tick_rate: out.achieved_rate_hz,
+        short_ticks: out.short_ticks,
+        late_ticks: out.late_ticks,
+        paused: out.state != simulation_state::PLAYING,
+        ..solver_status(&out.summary, frame_id, accuracy)
+    }
+}
+
+/// The `otm_msgs/SolverStatus` of a step report (the headless bag's; the node's through
+/// [`node_status`]): the timing fields are 0 / false, as for a run without ticks.
+pub fn solver_status(
+    r: &crate::solver::StepReport,
+    frame_id: &str,
+    accuracy: &str,
+) -> SolverStatus {
+    SolverStatus {
+        header: Header {
+            stamp: Time::from_seconds(r.time),
+            frame_id: frame_id.to_owned(),
+        },
+        sim_time: r.time,
+        step: r.step,
+        dt: r.dt,
+        dt_limit_diffusive: r.dt_limit_diffusive,
+        dt_limit_advective: r.dt_limit_advective,
+        dt_limit_displacement: r.dt_limit_displacement,
+        dt_limit_wall: r.dt_limit_wall,
+        dt_limited_by: r.dt_limited_by.as_str().to_owned(),
+        kappa: r.kappa,
+        node_count: r.node_count as u64,
+        point_count: r.point_count as u64,
+        total_mass: r.total_mass,
+        mass_drift: r.mass_drift,
+        mean_density: r.mean_density,
+        occupied_volume: r.occupied_volume,
+        max_node_radius: r.max_node_radius,
+        second_moment: r.second_moment,
+        min_det_f: r.min_det_f,
+        newton_iterations_max: r.newton_iterations_max,
+        newton_fallbacks: r.newton_fallbacks,
+        neighbourhood_growths: r.neighborhood_growths,
+        failed_solves: u32::try_from(r.failed_solves).unwrap_or(u32::MAX),
+        rebuilds: r.rebuilds,
+        rejected_steps: r.rejected_steps,
+        under_resolved: r.under_resolved,
+        spill_ratio: r.spill_ratio,
+        spill_measured: r.spill_measured,
+        nodes_projected: r.nodes_projected,
+        points_projected: r.points_projected,
+        accuracy: accuracy.to_owned(),
+        ..SolverStatus::default()
+    }
+}
+
+/// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
+pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+    points_cloud_subset(snapshot, frame_id, 1)
+}
+
+/// The decimation stride for `publish.max_points`: every `k`-th material point, `k = ceil(n /
+/// max_points)`, so that at most `max_points` of the `n` are published; 1 (all) when
+/// `max_points` is 0 (no limit) or `n <= max_points`.
+pub fn decimation_stride(n: usize, max_points: usize) -> usize {
+    if max_points == 0 || n <= max_points {
+        1
+    } else {
+        n.div_ceil(max_points)
+    }
+}
+
+/// The material points a cloud with decimation stride `stride` carries: indices `0, k, 2k, ...`
+/// below `n` (`ceil(n / k)` of them). Deterministic (the same `n` and `k` give the same rows
+/// every tick, so a viewer's points do not flicker) and spread evenly over the solver's MP order,
+/// which follows the scene's lattice: the subset covers the body uniformly, each point with its
+/// own values (nothing averaged).
+pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
+    (0..n).step_by(stride.max(1))
+}
+
+/// The PointCloud2 of every `stride`-th material point of a snapshot (see [`subset_indices`];
+/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values.
+pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -> PointCloud2 {
+    let n = snapshot.points.len();
+    // All MPs: the snapshot's own columns, no copy.
+    fn pick(v: &[f64], n: usize, stride: usize) -> std::borrow::Cow<'_, [f64]> {
+        if stride <= 1 {
+            std::borrow::Cow::Borrowed(v)
+        } else {
+            subset_indices(n, stride)
+                .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
+                .collect()
+        }
+    }
+    let col = |k: usize| {
+        subset_indices(n, stride)
+            .map(|i| snapshot.points[i][k])
+            .collect::<Vec<f64>>()
+    };
+    let (x, y, z) = (col(0), col(1), col(2));
+    PointCloud2::from_columns(
+        Header {
+            stamp: Time::from_seconds(snapshot.time),
+            frame_id: frame_id.to_owned(),
+        },
+        &[
+            ("x", &x),
+            ("y", &y),
+            ("z", &z),
+            ("density", &pick(&snapshot.densities, n, stride)),
+            ("volume", &pick(&snapshot.volumes, n, stride)),
+            ("mass", &pick(&snapshot.masses, n, stride)),
+        ],
+    )
+    .unwrap_or_else(|e| {
+        // Columns come from one solver state: equal lengths; only an absurd size fails.
+        eprintln!("point cloud not built: {e}");
+        PointCloud2::default()
+    })
+}
+
+/// The PointCloud2 of a snapshot's nodes: x y z, FLOAT32.
+pub fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+    let col = |k: usize| snapshot.nodes.iter().map(|p| p[k]).collect::<Vec<f64>>();
+    let (x, y, z) = (col(0), col(1), col(2));
+    PointCloud2::from_columns(
+        Header {
+            stamp: Time::from_seconds(snapshot.time),
+            frame_id: frame_id.to_owned(),
+        },
+        &[("x", &x), ("y", &y), ("z", &z)],
+    )
+    .unwrap_or_default()
+}
+
+#[cfg(test)]
+#[path = "messages_tests.rs"]
+mod tests;

@@ -1773,3 +1773,130 @@ fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     // finished a tick of 50 s of simulated time first (minutes).
     assert!(took < Duration::from_secs(2), "shutdown took {took:?}");
 }
+
+/// The angle \[rad\] of the centroid of a cloud's x, y columns about the origin.
+fn centroid_angle(cloud: &Value) -> f64 {
+    let col = |k: &str| -> Vec<f64> {
+        cloud["columns"][k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let (x, y) = (col("x"), col("y"));
+    let n = x.len() as f64;
+    (y.iter().sum::<f64>() / n).atan2(x.iter().sum::<f64>() / n)
+}
+
+/// Issue 13: a set is answered with the solver's verdict. On a 2-D scene a z velocity and a
+/// rotation about x are refused (`successful: false` with the solver's reason; main answered
+/// both successful and only printed the solver's refusal to stderr) and change nothing; sets
+/// that are answered successful are in force at the next step, one per family, read back from
+/// the node's output: kappa from `~/status`, the advection field from the cloud's rotation
+/// rate, `frame_id` and `publish.max_points` from the cloud.
+#[test]
+fn a_set_is_answered_with_the_solvers_verdict_and_then_in_force() {
+    require_isolated_netns();
+    let domain = 97;
+    let _node = RunningNode::prepared(
+        &ros_args(&[
+            "-p",
+            &scene_arg("disc_2d.yaml"),
+            "-p",
+            "rate_hz:=20.0",
+            "-p",
+            "real_time_factor:=0.001",
+            "-p",
+            "recording.enabled:=false",
+        ]),
+        domain,
+        false,
+    );
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([
+            [
+                "set",
+                [
+                    ["advection.velocity", [0.0, 0.0, 1.0]],
+                    ["advection.angular_velocity", [1.0, 0.0, 4.0]]
+                ]
+            ],
+            [
+                "set_atomically",
+                [["kappa", 0.02], ["advection.center", [0.0, 0.0, 0.5]]]
+            ],
+            [
+                "get",
+                [
+                    "advection.velocity",
+                    "advection.angular_velocity",
+                    "advection.center",
+                    "kappa"
+                ]
+            ],
+        ]),
+    );
+    for (i, needle) in [
+        "advection.velocity': a 2-D scene takes 2 components",
+        "about z",
+    ]
+    .iter()
+    .enumerate()
+    {
+        assert_eq!(r[0][i]["successful"], false, "{r:?}");
+        let reason = r[0][i]["reason"].as_str().unwrap();
+        assert!(reason.contains(needle), "{reason}");
+    }
+    assert_eq!(r[1]["successful"], false, "{r:?}");
+    assert_eq!(
+        r[2],
+        serde_json::json!([[0.0, 0.0, 0.0], [0.0, 0.0, 4.0], [0.0, 0.0, 0.0], 0.0075]),
+        "nothing changed"
+    );
+
+    // Taken sets, one per family.
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([[
+            "set",
+            [
+                ["kappa", 0.02],
+                ["advection.angular_velocity", [0.0, 0.0, 40.0]],
+                ["frame_id", "lab"],
+                ["publish.max_points", 50]
+            ]
+        ]]),
+    );
+    for i in 0..4 {
+        assert_eq!(r[0][i]["successful"], true, "{r:?}");
+    }
+    // The status after the set: a message sent before it may still be in flight, the last of
+    // three is after it.
+    let s = status(domain, "/otm_sim/status", 3);
+    assert_eq!(f(&s[2]["kappa"]), 0.02, "{s:?}");
+    let clouds = peer(
+        domain,
+        &["cloud", "--count", "4", "--timeout", "30"],
+        Duration::from_secs(45),
+    );
+    let (a, b) = (&clouds[2], &clouds[3]);
+    for c in [a, b] {
+        assert_eq!(c["frame_id"], "lab");
+        let w = c["width"].as_u64().unwrap();
+        assert!(w > 0 && w <= 50, "width {w}");
+    }
+    // A rigid rotation about the origin turns the centroid at omega exactly (the solver's
+    // rigid map is closed-form); diffusion moves it by ~1e-5 of the turn in a tick at this
+    // kappa, and the stamps are at 1 ns: 2 % covers both with room. The scene's omega is 4.
+    let dt = f(&b["stamp"]) - f(&a["stamp"]);
+    assert!(dt > 0.0, "stamps {} {}", a["stamp"], b["stamp"]);
+    let omega = (centroid_angle(b) - centroid_angle(a)) / dt;
+    assert!(
+        (omega - 40.0).abs() < 0.02 * 40.0,
+        "centroid turns at {omega} rad/s"
+    );
+}

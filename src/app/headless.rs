@@ -219,7 +219,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
             ProgressStyle::with_template(
                 "{bar:40} {percent:>3}% t={msg} [{elapsed_precise} < {eta}]",
             )
-            .expect("valid template"),
+            .context("the progress bar's template")?,
         );
         b
     };

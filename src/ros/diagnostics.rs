@@ -72,10 +72,37 @@ pub struct DiagnosticsInput<'a> {
     pub publisher: &'a PublisherStats,
     /// Parameter-service counters.
     pub services: ServerStats,
+    /// The WARNs the node logged on /rosout (rejected sets, dropped requests, changes the
+    /// simulation refused).
+    pub warnings: &'a Warnings,
     /// Recorder state.
     pub recorder: &'a RecorderState,
     /// Stamp (simulation time).
     pub stamp: Time,
+}
+
+/// The node's WARN log in numbers, for /diagnostics.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Warnings {
+    /// WARNs logged since start.
+    pub count: u64,
+    /// The last one (at most [`Warnings::MAX_LEN`] bytes).
+    pub last: String,
+}
+
+impl Warnings {
+    /// The longest `last` kept \[bytes\].
+    pub const MAX_LEN: usize = 512;
+
+    /// Counts a WARN and keeps its text (cut at a character boundary below `MAX_LEN`).
+    pub fn push(&mut self, message: &str) {
+        self.count += 1;
+        let mut end = message.len().min(Self::MAX_LEN);
+        while !message.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.last = message[..end].to_owned();
+    }
 }
 
 fn kv(key: &str, value: impl ToString) -> KeyValue {
@@ -356,6 +383,8 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                 "replies sent before the client's reader matched",
                 sv.unmatched_replies,
             ),
+            kv("warnings", input.warnings.count),
+            kv("last warning", &input.warnings.last),
         ],
     ));
 
@@ -424,6 +453,7 @@ mod tests {
             real_time_factor: 1.0,
             publisher: &PublisherStats::default(),
             services: ServerStats::default(),
+            warnings: &Warnings::default(),
             recorder,
             stamp: Time::default(),
         })
@@ -576,5 +606,41 @@ mod tests {
         let ok = build_with(false);
         assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
         assert!(!ok.message.contains("under-resolved"));
+    }
+
+    /// The node's WARNs are counted on /diagnostics with the last one, cut to a bound at a
+    /// character boundary.
+    #[test]
+    fn warnings_are_counted_with_the_last_one() {
+        let mut w = Warnings::default();
+        w.push("set_parameters: 'kappa' rejected");
+        w.push(&"\u{e9}".repeat(Warnings::MAX_LEN));
+        assert_eq!(w.count, 2);
+        assert!(w.last.len() <= Warnings::MAX_LEN && w.last.starts_with('\u{e9}'));
+        let msg = build(&DiagnosticsInput {
+            node_name: "otm_sim",
+            node_fqn: "/otm_sim",
+            tick: None,
+            rate_hz: 30.0,
+            real_time_factor: 1.0,
+            publisher: &PublisherStats::default(),
+            services: ServerStats::default(),
+            warnings: &w,
+            recorder: &RecorderState::Disabled,
+            stamp: Time::default(),
+        });
+        let p = msg
+            .status
+            .iter()
+            .find(|s| s.name == "otm_sim: parameters")
+            .expect("parameters status");
+        let value = |k: &str| {
+            p.values
+                .iter()
+                .find(|v| v.key == k)
+                .map(|v| v.value.clone())
+        };
+        assert_eq!(value("warnings").as_deref(), Some("2"));
+        assert_eq!(value("last warning"), Some(w.last.clone()));
     }
 }

@@ -258,6 +258,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     );
 
     let mut last: Option<TickOutput> = None;
+    let mut warned = diagnostics::Warnings::default();
     let mut stats = PublisherStats::default();
     let mut timings = CloudTimings::default();
     let mut next_diag = Instant::now();
@@ -269,9 +270,13 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         let (changes, warnings) = param_services.poll(&mut params);
         for m in warnings {
             rosout.log(&mut tap, WARN, &m);
+            warned.push(&m);
         }
         if !changes.is_empty() {
-            publish_event(&pubs, &mut tap, &fqn, &changes);
+            if let Err(m) = publish_event(&pubs, &mut tap, &fqn, &changes) {
+                rosout.log(&mut tap, WARN, &m);
+                warned.push(&m);
+            }
             let p = Physics::from_store(&params);
             if p != physics {
                 physics = p.clone();
@@ -316,10 +321,14 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         let warnings = control.poll(current, &mut send, &mut load);
         for m in warnings {
             rosout.log(&mut tap, WARN, &m);
+            warned.push(&m);
         }
         if !scene_changes.is_empty() {
             // LoadScene set the new scene's values.
-            publish_event(&pubs, &mut tap, &fqn, &scene_changes);
+            if let Err(m) = publish_event(&pubs, &mut tap, &fqn, &scene_changes) {
+                rosout.log(&mut tap, WARN, &m);
+                warned.push(&m);
+            }
         }
 
         // 2. Tick outputs (bounded wait: also paces this loop).
@@ -329,6 +338,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                 publish_tick(&mut pubs, &mut tap, &fqn, &params, &out, &mut timings);
                 for w in &out.warnings {
                     rosout.log(&mut tap, WARN, w);
+                    warned.push(w);
                 }
                 if let Some(e) = &out.error {
                     rosout.log(
@@ -375,12 +385,15 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                 real_time_factor: looping.real_time_factor,
                 publisher: &stats,
                 services,
+                warnings: &warned,
                 recorder: &recorder,
                 stamp: Time::from_seconds(last.as_ref().map_or(0.0, |t| t.summary.time)),
             });
             record(&mut tap, "/diagnostics", &msg);
             if let Err(e) = pubs.diagnostics.publish(msg) {
-                eprintln!("/diagnostics not published: {e:?}");
+                let m = format!("/diagnostics not published: {e:?}");
+                rosout.log(&mut tap, WARN, &m);
+                warned.push(&m);
             }
         }
     }
@@ -397,7 +410,13 @@ fn record<M: RosMessage>(tap: &mut Option<Box<dyn Tap>>, topic: &str, msg: &M) {
     }
 }
 
-fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes: &[Change]) {
+/// Publishes (and records) a `/parameter_events` message; `Err` is the warning to log.
+fn publish_event(
+    pubs: &Pubs,
+    tap: &mut Option<Box<dyn Tap>>,
+    fqn: &str,
+    changes: &[Change],
+) -> Result<(), String> {
     let event = ParameterEvent {
         stamp: Time::from_nanos(wall_ns()),
         node: fqn.to_owned(),
@@ -412,9 +431,9 @@ fn publish_event(pubs: &Pubs, tap: &mut Option<Box<dyn Tap>>, fqn: &str, changes
         deleted_parameters: vec![],
     };
     record(tap, "/parameter_events", &event);
-    if let Err(e) = pubs.parameter_events.publish(event) {
-        eprintln!("/parameter_events not published: {e:?}");
-    }
+    pubs.parameter_events
+        .publish(event)
+        .map_err(|e| format!("/parameter_events not published: {e:?}"))
 }
 
 /// Per-tick timings of the cloud path and the last cloud's size.

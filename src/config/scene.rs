@@ -95,9 +95,9 @@ pub struct SceneFile {
     pub initial: InitialSpec,
     /// Diffusivity [m^2/s].
     pub kappa: f64,
-    /// Advection field.
+    /// Advection field (the parameter model's: `advection.*`).
     #[serde(default)]
-    pub advection: AdvectionSpec,
+    pub advection: Field,
     /// Accuracy preset.
     #[serde(default)]
     pub accuracy: Option<String>,
@@ -202,47 +202,6 @@ pub enum MeshSpec {
         /// Lattice-to-boundary gap in interior spacings (dimensionless).
         margin: f64,
     },
-}
-
-/// Advection field of a scene.
-#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum AdvectionSpec {
-    /// No field.
-    #[default]
-    None,
-    /// Rigid motion u = omega x (x - c) + v.
-    Rigid {
-        /// Angular velocity [rad/s] (3 components; 2-D uses z).
-        #[serde(default = "zero3")]
-        angular_velocity: Vec<f64>,
-        /// Centre of rotation \[m\].
-        #[serde(default = "zero3")]
-        center: Vec<f64>,
-        /// Translation velocity [m/s].
-        #[serde(default = "zero3")]
-        velocity: Vec<f64>,
-    },
-    /// LeVeque's time-reversing swirl.
-    Swirl {
-        /// Period T \[s\]: the flow reverses at T/2 and returns everything at T.
-        period: f64,
-        /// Peak speed scale [m/s].
-        #[serde(default = "one")]
-        amplitude: f64,
-        /// Centre of the swirl box \[m\].
-        #[serde(default = "zero3")]
-        center: Vec<f64>,
-        /// Side of the swirl cube \[m\] (the cube is `center +- scale / 2`).
-        scale: f64,
-    },
-}
-
-fn zero3() -> Vec<f64> {
-    vec![0.0; 3]
-}
-fn one() -> f64 {
-    1.0
 }
 
 /// Optional overrides of solver settings (names as the node's `solver.*` parameters).
@@ -534,45 +493,7 @@ impl Scene {
     /// settings (the preset with the `solver:` overrides). Both runners start from it
     /// ([`crate::config::model::resolve`]).
     pub fn physics(&self) -> Result<Physics, SceneError> {
-        let v3 = |key: &str, v: &[f64]| -> Result<[f64; 3], SceneError> {
-            self.vector(key, v)?;
-            let mut o = [0.0; 3];
-            for (o, v) in o.iter_mut().zip(v) {
-                *o = *v;
-            }
-            Ok(o)
-        };
-        let advection = match &self.file.advection {
-            AdvectionSpec::None => Field::None,
-            AdvectionSpec::Rigid {
-                angular_velocity,
-                center,
-                velocity,
-            } => {
-                if angular_velocity.len() != 3 {
-                    return Err(self.invalid(
-                        "advection.angular_velocity",
-                        format!("needs 3 components [rad/s], got {}", angular_velocity.len()),
-                    ));
-                }
-                Field::Rigid {
-                    angular_velocity: v3("advection.angular_velocity", angular_velocity)?,
-                    center: v3("advection.center", center)?,
-                    velocity: v3("advection.velocity", velocity)?,
-                }
-            }
-            AdvectionSpec::Swirl {
-                period,
-                amplitude,
-                center,
-                scale,
-            } => Field::Swirl {
-                period: *period,
-                amplitude: *amplitude,
-                center: v3("advection.center", center)?,
-                scale: *scale,
-            },
-        };
+        let advection = self.file.advection.clone();
         Ok(Physics {
             kappa: self.file.kappa,
             advection,

@@ -4,7 +4,8 @@
 //! and the mass bitwise conserved, having reached its end time exactly. Cases that cannot run
 //! must be refused before the first step.
 
-use otm_sim::config::scene::{AdvectionSpec, MeshSpec, Scene};
+use otm_sim::config::model::Field;
+use otm_sim::config::scene::{MeshSpec, Scene};
 use otm_sim::solver::{Discretisation, Setup, Solver, Vector, walls};
 
 use super::scenes::{all_inside, scene, solver3};
@@ -14,10 +15,10 @@ fn coarse(kappa: f64, omega: f64, gamma: f64, dt_factor: f64) -> Scene {
     let mut sc = scene("hollow_cylinder");
     sc.file.initial.mesh = MeshSpec::Uniform { spacing: 0.05 };
     sc.file.kappa = kappa;
-    sc.file.advection = AdvectionSpec::Rigid {
-        angular_velocity: vec![0.0, 0.0, omega],
-        center: vec![0.0; 3],
-        velocity: vec![0.0; 3],
+    sc.file.advection = Field::Rigid {
+        angular_velocity: [0.0, 0.0, omega],
+        center: [0.0; 3],
+        velocity: [0.0; 3],
     };
     sc.file.solver.gamma = Some(gamma);
     sc.file.solver.dt_factor = Some(dt_factor);

@@ -150,7 +150,7 @@ fn swirl_returns_every_point_at_the_period() {
 fn rotation_commutes_with_diffusion() {
     let mut a = solver3(&with_kappa("hollow_cylinder", 1e-3));
     let mut sc = with_kappa("hollow_cylinder", 1e-3);
-    sc.file.advection = otm_sim::config::scene::AdvectionSpec::None;
+    sc.file.advection = otm_sim::config::model::Field::None;
     let mut b = solver3(&sc);
     let t = 0.5;
     a.advance(t).unwrap();
@@ -356,7 +356,7 @@ fn a_wall_dt_cut_is_a_dt_limit_not_under_resolution() {
     let mut sc = with_kappa("hollow_cylinder", 1e-3);
     sc.file.solver.dt_factor = Some(100.0);
     sc.file.solver.max_displacement = Some(100.0);
-    sc.file.advection = otm_sim::config::scene::AdvectionSpec::None;
+    sc.file.advection = otm_sim::config::model::Field::None;
     let mut s = solver3(&sc);
     let r = s.step().unwrap().clone();
     assert_eq!(r.dt_limited_by, DtLimit::Wall, "{r:?}");

@@ -4,6 +4,8 @@
 //! solver here and nowhere else ([`Field::to_solver`]), with the checks the solver applies to a
 //! new value ([`Physics::check`]).
 
+use serde::Deserialize;
+
 use super::SimError;
 use super::store::ParamStore;
 use super::table::{set_solver_initial, solver_settings};
@@ -12,31 +14,56 @@ use crate::solver::advection::{Advection, AdvectionError};
 use crate::solver::{Settings, Vector};
 
 /// An advection field, in three components whatever the scene's dimension (2-D scenes use x, y
-/// and the rotation about z).
-#[derive(Clone, Debug, PartialEq)]
+/// and the rotation about z). A scene file's `advection:` is this (`type:` selects; a vector of
+/// two components means z = 0).
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Field {
     /// No field.
+    #[default]
     None,
     /// Rigid motion u = w x (x - c) + v.
     Rigid {
-        /// w \[rad/s\].
+        /// w \[rad/s\] (3 components; 2-D uses z).
+        #[serde(default, deserialize_with = "vec3")]
         angular_velocity: [f64; 3],
         /// c \[m\].
+        #[serde(default, deserialize_with = "vec3")]
         center: [f64; 3],
         /// v \[m/s\].
+        #[serde(default, deserialize_with = "vec3")]
         velocity: [f64; 3],
     },
     /// LeVeque's time-reversing swirl in the cube of side `scale` at `center`.
     Swirl {
-        /// Reversal period T \[s\].
+        /// Reversal period T \[s\]: the flow reverses at T/2 and returns everything at T.
         period: f64,
-        /// Rate \[1/s\].
+        /// Rate \[1/s\]; the peak speed is amplitude * scale.
+        #[serde(default = "one")]
         amplitude: f64,
         /// Centre of the cube \[m\].
+        #[serde(default, deserialize_with = "vec3")]
         center: [f64; 3],
-        /// Side of the cube \[m\].
+        /// Side of the cube \[m\] (the cube is `center +- scale / 2`).
         scale: f64,
     },
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// A vector of 2 or 3 components as 3 (z = 0 for 2).
+fn vec3<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    match v.as_slice() {
+        [x, y] => Ok([*x, *y, 0.0]),
+        [x, y, z] => Ok([*x, *y, *z]),
+        _ => Err(serde::de::Error::custom(format!(
+            "needs 2 or 3 components, got {}",
+            v.len()
+        ))),
+    }
 }
 
 impl Field {

@@ -2,11 +2,10 @@
 //! goes and writing the diagnostics time series and the final MP state as CSV.
 
 use std::io::Write;
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-
-use std::path::PathBuf;
 
 use crate::config::model::{ParamStore, Physics, Resolved, SimError, resolve};
 use crate::config::scene::Scene;

@@ -19,7 +19,7 @@ use std::sync::mpsc::{self, Receiver, TryRecvError};
 use rustdds::DomainParticipant;
 
 use super::service::{Incoming, RequestToken, Server, ServerStats, ServiceError};
-use super::sim::{Command, PhysicsParams, Simulation};
+use super::sim::{Command, Physics, Simulation};
 use crate::msgs::sim_srv::*;
 
 /// A reply that waits for the simulation thread.
@@ -31,7 +31,7 @@ struct Waiting {
 }
 
 /// A finished scene load: the new simulation and its physics parameters, or why it failed.
-pub type LoadOutcome = Result<(Box<dyn Simulation>, PhysicsParams), String>;
+pub type LoadOutcome = Result<(Box<dyn Simulation>, Physics), String>;
 
 /// The node's side of LoadScene: loads run in the background, one at a time.
 pub trait SceneLoads {

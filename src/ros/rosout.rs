@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use ros2_client::Publisher;
 
-use super::node::Tap;
+use super::tap::Tap;
 use crate::msgs::{Log, RosMessage, Time};
 
 /// The ROS name of the log topic.

@@ -12,7 +12,7 @@ use std::time::Duration;
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{PhysicsParams, Simulation, Snapshot, Summary};
+use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
 use serde_json::{Value, json};
 
 use crate::support::{self, require_isolated_netns};
@@ -27,7 +27,7 @@ struct Slow {
 }
 
 impl Simulation for Slow {
-    fn advance(&mut self, duration: f64) -> Result<u32, String> {
+    fn advance(&mut self, duration: f64) -> Result<u32, SimError> {
         std::thread::sleep(self.cost);
         self.t += duration;
         self.steps += 1;
@@ -54,7 +54,7 @@ impl Simulation for Slow {
             masses: vec![1.0; 4],
         }
     }
-    fn apply(&mut self, p: &PhysicsParams) -> Result<(), String> {
+    fn apply(&mut self, p: &Physics) -> Result<(), SimError> {
         self.kappa = p.kappa;
         Ok(())
     }

@@ -5,6 +5,7 @@ mod extremes;
 mod headless;
 mod hostile;
 mod node_bag;
+mod params;
 mod recorder;
 mod replay;
 mod ros;

@@ -530,7 +530,8 @@ fn bench_scene(c: &mut Criterion) {
 }
 
 fn main() {
-    let mut c = Criterion::default().configure_from_args();
+    // No plots: they need system fonts that a fresh machine does not have.
+    let mut c = Criterion::default().without_plots().configure_from_args();
     if wanted("scene") {
         bench_scene(&mut c);
     }

@@ -4,16 +4,19 @@
 # SIGINT (`timeout` ends the node by its PID) and the tick statistics of issue 11's target 1
 # from the recorded ~/status (tools/tick_stats.py).
 #
-#   tools/node_clock.sh BIN SCENE SECONDS OUTDIR     (from the repository root)
+#   tools/node_clock.sh BIN SCENE SECONDS OUTDIR [-p NAME:=VALUE ...]   (from the repository root)
 #   e.g. tools/node_clock.sh target/release/otm_sim config/scenes/bucket.yaml 60 /tmp/clock
 set -euo pipefail
 BIN=$1 SCENE=$2 SECS=$3 OUT=$4
+shift 4
 rm -rf "$OUT"; mkdir -p "$OUT"
 unshare -rn bash -c '
 set -uo pipefail
 ip link set lo up; ip link set lo multicast on; ip route add 224.0.0.0/4 dev lo
-ROS_DOMAIN_ID=95 timeout -s INT -k 60 "$3" "$1" --ros-args -p "scene:=$2" \
-  -p recording.enabled:=true -p "recording.directory:=$4/bag" >/dev/null 2>"$4/node.log"
-echo "rc=$?" >"$4/node.exit"
-' clock "$BIN" "$SCENE" "$SECS" "$OUT"
+BIN=$1 SCENE=$2 SECS=$3 OUT=$4
+shift 4
+ROS_DOMAIN_ID=95 timeout -s INT -k 60 "$SECS" "$BIN" --ros-args -p "scene:=$SCENE" \
+  -p recording.enabled:=true -p "recording.directory:=$OUT/bag" "$@" >/dev/null 2>"$OUT/node.log"
+echo "rc=$?" >"$OUT/node.exit"
+' clock "$BIN" "$SCENE" "$SECS" "$OUT" "$@"
 "${OTM_PYTHON:-target/pyenv/bin/python}" tools/tick_stats.py "$OUT/bag"

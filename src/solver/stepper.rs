@@ -36,6 +36,10 @@ use super::{DtLimit, Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
 /// (FINDINGS trap 7), which no MP sees, and whose spacing says nothing about the material.
 const CARRYING_FRACTION: f64 = 1e-3;
 
+/// Fraction of `rebuild_tolerance` past which an MP's list is rebuilt together with one that
+/// passed the tolerance (`rebuild_distorted`).
+const REBUILD_ALONG: f64 = 0.5;
+
 /// Attempts per step before giving up (each halves dt: 2^-40 of the first try).
 const MAX_ATTEMPTS: u32 = 40;
 
@@ -343,16 +347,19 @@ fn shape_stage<const D: usize>(
 /// the time it was built.
 fn rebuild_distorted<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
     let tolerance = s.settings.rebuild_tolerance;
-    let stale: Vec<usize> = s
-        .stretch
-        .par_iter()
-        .enumerate()
-        .filter(|(_, f)| distortion(f) > tolerance)
-        .map(|(p, _)| p)
-        .collect();
-    if stale.is_empty() {
+    let distortions: Vec<f64> = s.stretch.par_iter().map(distortion).collect();
+    if !distortions.iter().any(|&d| d > tolerance) {
         return;
     }
+    // Once some list is rebuilt, those past half the tolerance go along: they would pass it in
+    // a step or two, and one rebuild of many lists costs less than many rebuilds of a few (each
+    // rebuild also rewrites the whole adjacency and its transpose).
+    let stale: Vec<usize> = distortions
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| **d > REBUILD_ALONG * tolerance)
+        .map(|(p, _)| p)
+        .collect();
     if stale.len() * 2 > s.points.len() {
         return rebuild(s, tree);
     }

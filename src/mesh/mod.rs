@@ -13,9 +13,9 @@
 //! - Boundary: Fibonacci points on the sphere (nearly hexagonal, `n_s` points) or equally spaced
 //!   points on the circle, exactly at radius `R` before the volume scaling below.
 //! - [`BallMesh::Uniform`] uses the same spacing on the surface and inside (the converging family
-//!   of FINDINGS u1-u3). [`BallMesh::Paper`] reproduces the node and MP counts of the paper's
+//!   of the prototype's u1-u3, docs/numerics.md#meshes). [`BallMesh::Paper`] reproduces the node and MP counts of the paper's
 //!   Table I (coarse 235 / 593, medium 442 / 1,259, fine 1,510 / 4,997), which needs a surface
-//!   denser than the interior (FINDINGS trap 8); the parameters are in [`PaperSize::parameters`].
+//!   denser than the interior (docs/numerics.md#meshes); the parameters are in [`PaperSize::parameters`].
 //!   In 2-D, Table I does not apply: `Paper(size)` gives a disc with the same node count as the
 //!   3-D size and the same surface-to-interior spacing ratio.
 //!
@@ -685,7 +685,7 @@ fn grid_span<const D: usize>(grid: &Grid<D>) -> i64 {
 }
 
 /// Merge nodes closer than `tolerance` \[m\] (coincident nodes give eq. 46 a zero spacing and
-/// dt = 0, FINDINGS "coincident nodes"). Greedy in index order: each node maps to the first
+/// dt = 0, docs/numerics.md#meshes). Greedy in index order: each node maps to the first
 /// earlier kept node within `tolerance`, or is kept. Returns the kept nodes (in their original
 /// order) and, for every input node, the index of the kept node it maps to.
 pub fn dedup_nodes<const D: usize>(

@@ -383,7 +383,7 @@ impl<const D: usize> DiffusingBall<D> {
         }
     }
 
-    /// Error of a particle density against this solution, as FINDINGS measures it: the
+    /// Error of a particle density against this solution, as the numpy prototype measured it (docs/numerics.md): the
     /// mass-weighted RMS and the max over MPs of `|m_p / v_p - rho(|x_p - c|, t)|`, both
     /// divided by the peak `rho(0, t)`. `points` \[m\], `masses` \[kg\], `volumes` \[m^D\] are
     /// per MP (equal lengths; extra entries of the longer ones are ignored).
@@ -410,7 +410,7 @@ impl<const D: usize> DiffusingBall<D> {
 
     /// Error of particle positions against the exact Lagrangian trajectories: the
     /// mass-weighted RMS and the max over MPs of `|x_p - X(x0_p, t)|`, divided by the diffusion
-    /// length `sqrt(2 D kappa t)` (FINDINGS' `sqrt(6 kappa t)` in 3-D). `initial` are the MPs'
+    /// length `sqrt(2 D kappa t)` (the prototype's `sqrt(6 kappa t)` in 3-D). `initial` are the MPs'
     /// positions at `t = 0` \[m\], `points` at `t` \[m\], `masses` \[kg\].
     pub fn position_errors(
         &self,

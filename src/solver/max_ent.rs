@@ -22,7 +22,7 @@
 //! `mu = lambda h`, so that `beta |x - x_a|^2 = gamma |d_a|^2` and the Newton problem is O(1)
 //! whatever the size of the scene (scale invariance is tested).
 //!
-//! Newton's method on `log Z` with a backtracking line search (FINDINGS trap 5: undamped Newton
+//! Newton's method on `log Z` with a backtracking line search (docs/numerics.md#shape-functions: undamped Newton
 //! diverges for ordinary points of the initial mesh), warm-started from the previous step's `mu`.
 //! The decrease test carries a round-off slack `1e-13 (1 + |log Z|)`: without it the search stalls
 //! points at the round-off floor or keeps them iterating to the cap.
@@ -72,7 +72,7 @@ pub struct Scratch<const D: usize> {
 /// Residual below which a point whose line search can make no more progress is accepted as
 /// converged: the round-off floor of `sum_a N_a d_a` for O(100) terms of size O(1) is ~1e-14;
 /// 1e-9 is far above it and far below anything that matters for the step (the incremental update
-/// never uses `sum N_a x_a = x` itself; FINDINGS trap 6).
+/// never uses `sum N_a x_a = x` itself; docs/numerics.md#the-update).
 const ROUND_OFF_FLOOR: f64 = 1e-9;
 
 /// Evaluates the LME shape functions of the nodes `nbrs` at `x`.

@@ -1,5 +1,5 @@
 //! Accuracy of a run against the exact diffusing ball ([`super::exact::DiffusingBall`]): the
-//! measures of FINDINGS.md, so that numbers compare with the prototype's.
+//! measures of the numpy prototype (docs/numerics.md), so that numbers compare with the prototype's.
 //!
 //! * density: `|m_p / v_p - rho(x_p, t)|` at each MP's own position, mass-weighted RMS and max,
 //!   divided by the peak `rho(0, t)`;
@@ -8,8 +8,8 @@
 //! * volume: `sum v_p` over the same sum for exact Jacobians (`v_p = m_p / rho(x_p*, t)` on the
 //!   exact trajectory `x_p*`);
 //! * second moment: relative error of the growth `I2(t) - I2(0)` against `2 D kappa M t`
-//!   (for information only: exact for consistent mass, not for the lumped scheme; FINDINGS
-//!   trap 2).
+//!   (for information only: exact for consistent mass, not for the lumped scheme;
+//!   docs/numerics.md#the-update).
 
 use rayon::prelude::*;
 

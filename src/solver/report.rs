@@ -86,7 +86,7 @@ pub struct StepReport {
     pub mass_drift: f64,
     /// Average density `M / sum v_p` [kg/m^D].
     pub mean_density: f64,
-    /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: FINDINGS trap 11).
+    /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: docs/numerics.md#volumes).
     pub occupied_volume: f64,
     /// Largest node distance from the container centre \[m\].
     pub max_node_radius: f64,

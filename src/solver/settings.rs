@@ -8,7 +8,7 @@ pub enum Scheme {
     /// Lumped mass with a floor: `v_a = f_a / max(M_a, floor * median_b M_b)`.
     ///
     /// Nodes at the front lose their MP support (`M_a -> 0`) while their flux does not vanish as
-    /// fast, so the plain scheme throws them ahead of the material (FINDINGS trap 7) and the
+    /// fast, so the plain scheme throws them ahead of the material (docs/numerics.md#the-front) and the
     /// front MPs over-expand. The floor bounds the velocity of poorly supported nodes by that of
     /// a node with `floor` times the typical support; it changes nothing where `M_a` is above the
     /// floor, i.e. in the bulk, and keeps the flux identities (`sum f_a = 0`) untouched since it
@@ -34,7 +34,7 @@ pub enum VolumeUpdate {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
     /// Locality of the max-ent shape functions, `beta = gamma / h^2` (dimensionless, > 0).
-    /// Default 1.8 (best accuracy of 0.5..10 in the prototype; FINDINGS "Locality gamma").
+    /// Default 1.8 (best accuracy of 0.5..10 in the prototype's sweep; docs/accuracy.md).
     pub gamma: f64,
     /// Which nearest node defines the local spacing `h_p` of an MP (>= 1). Default `D + 1`
     /// (4th nearest in 3-D): the smallest number of nodes that can enclose a point.
@@ -46,7 +46,7 @@ pub struct Settings {
     /// Default 0.25.
     pub dt_factor: f64,
     /// Largest nodal displacement per step as a fraction of the node's nearest-node distance
-    /// (dimensionless, > 0). Default 0.5 (FINDINGS trap 10: the failure mode is a fold after one
+    /// (dimensionless, > 0). Default 0.5 (docs/numerics.md#stability: the failure mode is a fold after one
     /// large first step).
     pub max_displacement: f64,
     /// Advective Courant number: `dt <= courant * h_min / max |u|` when diffusion and a non-rigid

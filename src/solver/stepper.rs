@@ -7,20 +7,25 @@
 //!  4  v_a = f_a / M_a (eq. 44, lumped; or with a floor on M_a, see Scheme)
 //!  5  dt = min(c h_min^2 / kappa (eq. 46), displacement limit, Courant limit, time left)
 //!  6  x_a <- P(x_a + dt v_a), P the projection onto the container (Neumann condition, Sec. 3)
-//!  7  incremental MP update with dx_a = (new - old) x_a  (FINDINGS trap 6: the literal eq. 31
-//!     leaks the Newton residual into every step):
+//!  7  incremental MP update with dx_a = (new - old) x_a (docs/numerics.md#the-update: the
+//!     literal eq. 31 leaks the Newton residual into every step):
 //!        x_p += sum_a N_a(x_p) dx_a
 //!        F_p  = I + sum_a dx_a (x) grad N_a(x_p),   v_p *= det F_p          (Algorithm 1, 5-6)
 //!  8  any det F_p <= 0 or non-finite value: reject, halve dt, redo from 1
 //! ```
 //!
+//! For a rigid field (and without one) stages 2-5 do not depend on dt: max-ent values are
+//! invariant under a rigid motion and gradients turn with it, so they are computed once, before
+//! stage 1, at the state the step starts from ([`Diffusion`]), and a shorter or rejected dt
+//! redoes only stages 1 and 6-8. A non-rigid field runs them at the advected state of each dt.
+//!
 //! Everything is computed into fresh arrays and committed only when the step is accepted, so a
 //! rejected or failed step leaves the state as it was.
 //!
 //! Parallel loops write each output from exactly one task (MPs in stage 2 and 7, nodes in 3-6);
-//! the scatter sums of stage 3 are gathers over the transposed adjacency in ascending slot order.
-//! Reductions are sequential or order-independent (min/max). Results are bitwise independent of
-//! the thread count.
+//! the sums of stage 3 run over each node's slots in ascending slot order (written into node
+//! order by the MPs' tasks first). Reductions are sequential or order-independent (min/max).
+//! Results are bitwise independent of the thread count.
 
 use std::sync::atomic::Ordering;
 use std::time::Instant;
@@ -33,7 +38,7 @@ use super::{DtLimit, Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
-/// (FINDINGS trap 7), which no MP sees, and whose spacing says nothing about the material.
+/// (docs/numerics.md#the-front), which no MP sees, and whose spacing says nothing about the material.
 const CARRYING_FRACTION: f64 = 1e-3;
 
 /// Fraction of `rebuild_tolerance` past which an MP's list is rebuilt together with one that
@@ -216,7 +221,7 @@ fn check_finite<const D: usize>(nodes: &[Vector<D>], points: &[Vector<D>]) -> Re
 }
 
 /// Nearest distinct-node distance of every node \[m\] (infinite for an isolated node).
-/// Coincident nodes (closer than 1e-12 of the spacing) are skipped: FINDINGS "coincident nodes":
+/// Coincident nodes (closer than 1e-12 of the spacing) are skipped (docs/numerics.md#meshes, coincident nodes):
 /// eq. 46 on twins gives dt = 0.
 fn node_spacing<const D: usize>(tree: &NodeTree<D>, nodes: &[Vector<D>]) -> Vec<f64> {
     nodes
@@ -913,7 +918,7 @@ fn velocities<const D: usize>(
         .collect()
 }
 
-/// Shape functions for the MPs whose Newton solve failed (FINDINGS "MP outside the nodal hull"):
+/// Shape functions for the MPs whose Newton solve failed (docs/numerics.md#shape-functions: a cutoff does not put an MP inside its nodes' hull):
 /// (1) grow the neighbourhood (radius x2, x4) at the same locality and retry; this fixed every
 /// case met in runs before nodes clustered;
 /// (2) widen the support: spacing `h' = 2^g h_p` (g = 1..4), so locality `beta / 4^g`, with the
@@ -1167,7 +1172,7 @@ fn interruption<const D: usize>(s: &Solver<D>) -> Result<(), SolverError> {
 /// ```
 ///
 /// Why: `det F_p` at one point per MP is a one-point quadrature of the Jacobian over the MP's
-/// cell (FINDINGS trap 11), so the MP densities carry a point-to-point noise that never decays
+/// cell (docs/numerics.md#volumes), so the MP densities carry a point-to-point noise that never decays
 /// (std/mean 0.2-0.3 in the uniform limit). Averaging through the nodes removes that noise and
 /// keeps the total exactly: `sum_p v_p sum_a N_a J_a = sum_a J_a sum_p v_p N_a = sum_p v_p det F_p`
 /// by the partition of unity, so the occupied volume of a step is that of the paper's update.

@@ -466,17 +466,9 @@ fn build_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, Solve
         .map_err(|e| SolverError::ThreadPool(e.to_string()))
 }
 
-/// Determinant of a 1x1, 2x2 or 3x3 matrix (explicit formulas; nalgebra's generic determinant
-/// needs dimension bounds that a `const D` does not carry).
+/// Determinant of a 1x1, 2x2 or 3x3 matrix: [`advection::determinant`] (one copy of the explicit
+/// formulas; nalgebra's generic determinant needs dimension bounds that a `const D` does not
+/// carry). The solver is 2-D or 3-D, so the NaN it gives for other `D` never reaches here.
 pub fn det<const D: usize>(m: &Matrix<D>) -> f64 {
-    match D {
-        1 => m[(0, 0)],
-        2 => m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)],
-        3 => {
-            m[(0, 0)] * (m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)])
-                - m[(0, 1)] * (m[(1, 0)] * m[(2, 2)] - m[(1, 2)] * m[(2, 0)])
-                + m[(0, 2)] * (m[(1, 0)] * m[(2, 1)] - m[(1, 1)] * m[(2, 0)])
-        }
-        _ => unreachable!("the solver is 2-D or 3-D"),
-    }
+    advection::determinant(m)
 }

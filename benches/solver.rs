@@ -69,6 +69,7 @@ fn morton_sorted(d: Discretisation<3>) -> Discretisation<3> {
         nodes,
         points: mps.iter().map(|m| m.0).collect(),
         volumes: mps.iter().map(|m| m.1).collect(),
+        boundary: Vec::new(),
     }
 }
 

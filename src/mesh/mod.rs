@@ -407,6 +407,7 @@ fn build<const D: usize>(
         points.push(bary / (D + 1) as f64);
         volumes.push(volume);
     }
+    let boundary = boundary_facets::<D>(&nodes, &simplices);
     // Remove the last round-off from the sum (relative ~1e-16 per MP).
     let sum: f64 = volumes.iter().sum();
     let fix = ball_volume::<D>(radius) / sum;
@@ -417,7 +418,45 @@ fn build<const D: usize>(
         nodes,
         points,
         volumes,
+        boundary,
     })
+}
+
+/// The facets of `simplices` (stride `D + 1`) that belong to one simplex only, flat with stride
+/// `D`, each ordered so that its simplex with the reference point lies on the positive side:
+/// segments counter-clockwise about the region in 2-D, triangles with outward normals in 3-D.
+/// Their enclosed volume ([`crate::solver::enclosed_volume`]) is the mesh's.
+fn boundary_facets<const D: usize>(nodes: &[Vector<D>], simplices: &[usize]) -> Vec<usize> {
+    use std::collections::HashMap;
+    let mut count: HashMap<Vec<usize>, (u32, Vec<usize>, usize)> = HashMap::new();
+    for s in simplices.chunks(D + 1) {
+        for skip in 0..=D {
+            let facet: Vec<usize> = (0..=D).filter(|&i| i != skip).map(|i| s[i]).collect();
+            let mut key = facet.clone();
+            key.sort_unstable();
+            let e = count.entry(key).or_insert((0, facet, s[skip]));
+            e.0 += 1;
+        }
+    }
+    let mut faces: Vec<(Vec<usize>, Vec<usize>)> = count
+        .into_iter()
+        .filter(|(_, (n, _, _))| *n == 1)
+        .map(|(key, (_, mut facet, opposite))| {
+            // The facet with its opposite (inner) vertex: positive volume in 2-D means the
+            // inside is on the left (counter-clockwise); in 3-D a negative one means the
+            // normal (b - a) x (c - a) points away from the inside.
+            let mut s = facet.clone();
+            s.push(opposite);
+            let v = simplex_volume::<D>(nodes, &s);
+            if (D == 2 && v < 0.0) || (D == 3 && v > 0.0) {
+                facet.swap(0, 1);
+            }
+            (key, facet)
+        })
+        .collect();
+    // HashMap order is random: sort for a deterministic discretisation.
+    faces.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+    faces.into_iter().flat_map(|(_, f)| f).collect()
 }
 
 /// Exact volume of the `D`-ball of radius `radius` [m^D].

@@ -312,6 +312,7 @@ fn quality_reports_known_numbers() {
         ],
         points: vec![Vector::<2>::new(0.1, 0.0), Vector::<2>::new(0.9, 0.0)],
         volumes: vec![1.0, 3.0],
+        boundary: Vec::new(),
     };
     let q = quality(&d, Vector::<2>::zeros(), 1.0);
     assert_eq!((q.nodes, q.points), (3, 2));
@@ -468,4 +469,49 @@ fn graded_mesh_hits_the_channel_counts() {
         e.to_string(),
         format!("surface_points 100000000 is too many (at most {MAX_NODES})")
     );
+}
+
+/// The boundary facets enclose exactly the mesh's volume (= the MP volumes' sum, the exact
+/// ball volume), for both dimensions and the paper and uniform meshes; every boundary node of
+/// a ball mesh is on the sphere, and each facet is used once.
+#[test]
+fn boundary_facets_enclose_the_mesh_volume() {
+    fn check<const D: usize>(kind: BallMesh) {
+        let c = Vector::<D>::from_element(0.3);
+        let d = ball::<D>(c, 2.0, &kind, 7).expect("mesh");
+        assert!(!d.boundary.is_empty() && d.boundary.len().is_multiple_of(D));
+        let enclosed = crate::solver::enclosed_volume(&d.nodes, &d.boundary).expect("boundary");
+        let sum: f64 = d.volumes.iter().sum();
+        assert!(
+            (enclosed - sum).abs() <= 1e-12 * sum,
+            "D = {D}: enclosed {enclosed} vs sum v_p {sum}"
+        );
+        // The boundary runs through the surface nodes only, all at one radius (R scaled by the
+        // polytope's volume correction, within 1 % of R).
+        let r0 = (d.nodes[d.boundary[0]] - c).norm();
+        assert!((r0 - 2.0).abs() < 0.02, "surface radius {r0}");
+        for &a in &d.boundary {
+            let r = (d.nodes[a] - c).norm();
+            assert!(
+                (r - r0).abs() < 1e-12 * r0,
+                "boundary node {a} at r = {r}, not {r0}"
+            );
+        }
+        // Each (D-1)-face of the boundary surface is shared by exactly two facets: closed.
+        let mut ridges = std::collections::HashMap::new();
+        for f in d.boundary.chunks(D) {
+            for skip in 0..D {
+                let mut r: Vec<usize> = (0..D).filter(|&i| i != skip).map(|i| f[i]).collect();
+                r.sort_unstable();
+                *ridges.entry(r).or_insert(0) += 1;
+            }
+        }
+        assert!(
+            ridges.values().all(|&n| n == 2),
+            "D = {D}: boundary not closed"
+        );
+    }
+    check::<2>(BallMesh::Paper(PaperSize::Coarse));
+    check::<3>(BallMesh::Paper(PaperSize::Coarse));
+    check::<3>(BallMesh::Uniform { spacing: 0.4 });
 }

@@ -16,7 +16,7 @@
 //! (Liouville: det exp(W dt) = exp(tr W dt) = 1), so that rigid advection leaves volumes bitwise
 //! unchanged, and the integrated det F for the swirl (1 to within the integrator's tolerance).
 
-use super::{Matrix, Vector};
+use super::types::{self, Matrix, Vector};
 use std::f64::consts::PI;
 use std::ops::{Add, Mul, Sub};
 
@@ -728,7 +728,7 @@ impl<const D: usize> Advection<D> {
                 Some(d) => xs.par_iter_mut().zip(d.par_iter_mut()).for_each(|(x, d)| {
                     let (y, f) = self.flow_map(x, t0, t1);
                     *x = y;
-                    *d = determinant(&f);
+                    *d = types::det(&f);
                 }),
                 None => xs
                     .par_iter_mut()
@@ -753,21 +753,6 @@ impl<const D: usize> RigidStep<D> {
                 shift: Vector::zeros(),
             },
         }
-    }
-}
-
-/// det m for D = 1, 2, 3 by the explicit formulas (nalgebra's generic `determinant` needs
-/// trait bounds a `const D` cannot state); NaN for other D, which `validate` rejects.
-pub fn determinant<const D: usize>(m: &Matrix<D>) -> f64 {
-    match D {
-        1 => m[(0, 0)],
-        2 => m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)],
-        3 => {
-            m[(0, 0)] * (m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)])
-                - m[(0, 1)] * (m[(1, 0)] * m[(2, 2)] - m[(1, 2)] * m[(2, 0)])
-                + m[(0, 2)] * (m[(1, 0)] * m[(2, 1)] - m[(1, 1)] * m[(2, 0)])
-        }
-        _ => f64::NAN,
     }
 }
 
@@ -854,7 +839,7 @@ mod tests {
             // The Jacobian is a rotation: det 1 and orthogonal to round-off (1e-14: a few ulps of
             // the nine products in the determinant).
             let (_, f) = field.flow_map(&start[0], 0.0, 0.37);
-            assert!((determinant(&f) - 1.0).abs() < 1e-14);
+            assert!((types::det(&f) - 1.0).abs() < 1e-14);
             assert!((f.transpose() * f - Matrix::<3>::identity()).norm() < 1e-14);
         }
     }
@@ -870,7 +855,7 @@ mod tests {
         // A quarter turn about (0.5, -0.5) takes (1.5, -0.5) to (0.5, 0.5).
         let (x, f) = field.flow_map(&x0, 1.0, 1.0 + PI / 8.0);
         assert!((x - Vector::<2>::new(0.5, 0.5)).norm() < 1e-15);
-        assert!((determinant(&f) - 1.0).abs() < 1e-15);
+        assert!((types::det(&f) - 1.0).abs() < 1e-15);
         let mut xs = vec![x0; 3];
         let dt = 2.0 * PI / 4.0 / 1000.0;
         for k in 0..10_000 {
@@ -1035,7 +1020,7 @@ mod tests {
                 let ((y, f), st) = field.flow_map_with_stats(&x, t0, t1);
                 evals += u64::from(st.evaluations);
                 x = y;
-                det *= determinant(&f);
+                det *= types::det(&f);
                 worst_det = worst_det.max((det - 1.0).abs());
             }
             worst = worst.max((x - x0).norm() / scale);
@@ -1138,7 +1123,7 @@ mod tests {
                     (fd - f.column(j)).norm()
                 );
             }
-            assert!((determinant(&f) - 1.0).abs() < 1e-11);
+            assert!((types::det(&f) - 1.0).abs() < 1e-11);
         }
     }
 

@@ -67,6 +67,10 @@ impl AnySolver {
     pub fn report(&self) -> &StepReport {
         both!(self, s => s.report())
     }
+    /// The container's volume [m^D].
+    pub fn container_volume(&self) -> f64 {
+        both!(self, s => s.container().volume())
+    }
     /// See [`Solver::kappa`].
     pub fn kappa(&self) -> f64 {
         both!(self, s => s.kappa())

@@ -29,7 +29,7 @@
 //! is smallest at dtheta = 0), and there the cross section is a rectangle, whose closest point is
 //! the component-wise clamp. On the axis every azimuth is equally close; we take +x.
 
-use super::Vector;
+use super::types::Vector;
 
 /// A container that is not well defined; the message names the field and the limit.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]

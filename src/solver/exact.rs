@@ -77,7 +77,7 @@
 //! returns `r0` exactly; `r0 >= R` (all the mass inside) has no finite image for `t > 0` and
 //! returns infinity.
 
-use crate::solver::Vector;
+use super::types::Vector;
 use std::f64::consts::PI;
 
 /// Invalid parameters of an exact solution.

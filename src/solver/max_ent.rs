@@ -27,7 +27,7 @@
 //! The decrease test carries a round-off slack `1e-13 (1 + |log Z|)`: without it the search stalls
 //! points at the round-off floor or keeps them iterating to the cap.
 
-use super::{Matrix, Vector};
+use super::types::{Matrix, Vector};
 
 /// Settings of the Newton solve.
 #[derive(Clone, Copy, Debug, PartialEq)]

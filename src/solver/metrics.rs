@@ -13,8 +13,8 @@
 
 use rayon::prelude::*;
 
-use super::Vector;
 use super::exact::DiffusingBall;
+use super::types::Vector;
 
 /// Errors of a state against the diffusing ball.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -26,21 +26,16 @@ pub mod neighbors;
 mod report;
 mod settings;
 mod stepper;
+mod types;
 pub mod walls;
-
-use nalgebra::{SMatrix, SVector};
 
 pub use any::{AnySolver, Snapshot};
 pub use report::{DtLimit, StageTimes, StepReport, TickReport};
 pub use settings::{PRESETS, Scheme, Settings, VolumeUpdate};
+pub use types::{Matrix, SolverError, Vector, det};
 
 use advection::Advection;
 use container::Container;
-
-/// A point or vector in `D` dimensions \[m\].
-pub type Vector<const D: usize> = SVector<f64, D>;
-/// A `D x D` matrix (deformation gradients, Jacobians).
-pub type Matrix<const D: usize> = SMatrix<f64, D, D>;
 
 /// The initial discretisation of a scene: nodes and material points (MPs).
 ///
@@ -54,6 +49,11 @@ pub struct Discretisation<const D: usize> {
     pub points: Vec<Vector<D>>,
     /// Material-point volumes [m^D] (all > 0).
     pub volumes: Vec<f64>,
+    /// The boundary of the initial mesh: facets (segments in 2-D, triangles in 3-D) through the
+    /// nodes, flat with stride `D`, oriented outward. Nodes move with the material, so these
+    /// facets through the moved nodes enclose the region the material occupies
+    /// ([`Solver::enclosed_volume`]). Empty when the discretisation has no mesh.
+    pub boundary: Vec<usize>,
 }
 
 /// Everything a solver is built from.
@@ -71,59 +71,6 @@ pub struct Setup<const D: usize> {
     pub advection: Advection<D>,
     /// Accuracy settings.
     pub settings: Settings,
-}
-
-/// Errors of the solver. Each carries the numbers needed to understand it.
-#[derive(Debug, thiserror::Error)]
-pub enum SolverError {
-    /// A setting out of range.
-    #[error("invalid setting {name} = {value}: {limit}")]
-    InvalidSetting {
-        /// Setting name.
-        name: &'static str,
-        /// Offending value.
-        value: f64,
-        /// The limit it violates.
-        limit: &'static str,
-    },
-    /// The discretisation cannot be used.
-    #[error("invalid discretisation: {0}")]
-    InvalidDiscretisation(String),
-    /// The container is invalid.
-    #[error(transparent)]
-    Container(#[from] container::ContainerError),
-    /// The advection field is invalid.
-    #[error(transparent)]
-    Advection(#[from] advection::AdvectionError),
-    /// A step could not be made valid by reducing dt.
-    #[error(
-        "step {step} at t = {time:e} s failed after {attempts} attempts down to dt = {dt:e} s: {reason}"
-    )]
-    StepFailed {
-        /// Step index.
-        step: u64,
-        /// Simulation time \[s\].
-        time: f64,
-        /// Attempts made.
-        attempts: u32,
-        /// Last dt tried \[s\].
-        dt: f64,
-        /// What went wrong on the last attempt.
-        reason: String,
-    },
-    /// The step was abandoned because [`Solver::interrupt_handle`] was set.
-    #[error(
-        "step {step} at t = {time:e} s interrupted; the state is that of the last completed step"
-    )]
-    Interrupted {
-        /// Step index.
-        step: u64,
-        /// Simulation time \[s\].
-        time: f64,
-    },
-    /// The rayon pool could not be built.
-    #[error("could not start the solver's thread pool: {0}")]
-    ThreadPool(String),
 }
 
 /// The OTM solver for one scene.
@@ -272,6 +219,12 @@ impl<const D: usize> Solver<D> {
             .map(|(m, v)| m / v)
             .collect()
     }
+    /// The volume enclosed by the boundary of the initial mesh through the current nodes
+    /// [m^D] ([`Discretisation::boundary`]): the volume the material occupies. `None` without a
+    /// boundary.
+    pub fn enclosed_volume(&self) -> Option<f64> {
+        enclosed_volume(&self.nodes, &self.initial.boundary)
+    }
     /// Diffusivity [m^2/s].
     pub fn kappa(&self) -> f64 {
         self.kappa
@@ -413,6 +366,8 @@ impl<const D: usize> Solver<D> {
         r.total_mass = self.masses.iter().sum();
         r.mass_drift = (r.total_mass - self.initial_mass) / self.initial_mass;
         r.occupied_volume = self.volumes.iter().sum();
+        r.enclosed_volume =
+            enclosed_volume(&self.nodes, &self.initial.boundary).unwrap_or(f64::NAN);
         r.mean_density = r.total_mass / r.occupied_volume;
         r.max_node_radius = self
             .nodes
@@ -466,9 +421,21 @@ fn build_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>, Solve
         .map_err(|e| SolverError::ThreadPool(e.to_string()))
 }
 
-/// Determinant of a 1x1, 2x2 or 3x3 matrix: [`advection::determinant`] (one copy of the explicit
-/// formulas; nalgebra's generic determinant needs dimension bounds that a `const D` does not
-/// carry). The solver is 2-D or 3-D, so the NaN it gives for other `D` never reaches here.
-pub fn det<const D: usize>(m: &Matrix<D>) -> f64 {
-    advection::determinant(m)
+/// The volume enclosed by the oriented `boundary` facets (stride `D`) through `nodes` [m^D]: the
+/// sum of the signed simplices spanned by each facet and a reference point (the divergence
+/// theorem; any reference point gives the same sum for a closed surface, the first node keeps
+/// the round-off small). `None` for an empty boundary.
+pub fn enclosed_volume<const D: usize>(nodes: &[Vector<D>], boundary: &[usize]) -> Option<f64> {
+    if boundary.is_empty() {
+        return None;
+    }
+    let o = nodes[boundary[0]];
+    let v: f64 = boundary
+        .chunks(D)
+        .map(|f| {
+            let m = Matrix::<D>::from_fn(|i, j| nodes[f[j]][i] - o[i]);
+            det(&m)
+        })
+        .sum();
+    Some(v / if D == 3 { 6.0 } else { 2.0 })
 }

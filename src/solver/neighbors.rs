@@ -42,7 +42,7 @@ use std::num::NonZeroUsize;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
-use super::Vector;
+use super::types::Vector;
 
 /// Two nodes count as one for the spacing `h_p` when they are closer to each other than this
 /// fraction of the farther one's distance from the MP (dimensionless; module doc). Seen from the

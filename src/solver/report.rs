@@ -88,6 +88,9 @@ pub struct StepReport {
     pub mean_density: f64,
     /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: docs/numerics.md#volumes).
     pub occupied_volume: f64,
+    /// Volume enclosed by the initial mesh's boundary through the current nodes [m^D]: the
+    /// region the material occupies (NaN without a mesh boundary). `occupied_volume` tracks it.
+    pub enclosed_volume: f64,
     /// Largest node distance from the container centre \[m\].
     pub max_node_radius: f64,
     /// Largest MP distance from the container centre \[m\].

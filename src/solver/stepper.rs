@@ -34,7 +34,8 @@ use rayon::prelude::*;
 
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
-use super::{DtLimit, Matrix, Scheme, Solver, SolverError, Vector, VolumeUpdate};
+use super::types::{Matrix, SolverError, Vector, det};
+use super::{DtLimit, Scheme, Solver, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
@@ -206,7 +207,7 @@ fn advect<const D: usize>(
 ) -> (Vec<Vector<D>>, Option<Vec<(f64, Matrix<D>)>>) {
     let mapped: Vec<(Vector<D>, Matrix<D>)> =
         xs.par_iter().map(|x| field.flow_map(x, t0, t1)).collect();
-    let jac = jacobians.then(|| mapped.iter().map(|(_, j)| (super::det(j), *j)).collect());
+    let jac = jacobians.then(|| mapped.iter().map(|(_, j)| (det(j), *j)).collect());
     (mapped.into_iter().map(|(x, _)| x).collect(), jac)
 }
 
@@ -543,7 +544,7 @@ fn diffusion<const D: usize>(
 /// `M^-T` of a 2x2 or 3x3 matrix (cofactors over the determinant): how a covector such as the
 /// max-ent multiplier transforms under the linear map `M`.
 fn inverse_transpose<const D: usize>(m: &Matrix<D>) -> Matrix<D> {
-    let det = super::det(m);
+    let det = det(m);
     let mut c = Matrix::<D>::zeros();
     match D {
         2 => {
@@ -566,45 +567,19 @@ fn inverse_transpose<const D: usize>(m: &Matrix<D>) -> Matrix<D> {
     c / det
 }
 
+/// One diffusive step (kappa > 0), stage by stage as in the module doc: neighbour lists and the
+/// time-step limits, then attempts (advect, shape functions and fluxes, move the nodes, update
+/// the MPs, accept or halve dt), then the commit of an accepted attempt and its report.
 fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
     let mut times = super::StageTimes::default();
     let t0 = s.time;
     let remaining = t_max - t0;
     let advecting = !s.advection.is_none();
-    let rigid = s.advection.is_rigid();
     // Rigid motions (and no motion) leave the diffusive stages unchanged: `Diffusion` doc.
-    let invariant = !advecting || rigid;
+    let invariant = !advecting || s.advection.is_rigid();
 
-    // Neighbour lists: rebuild when invalid or too distorted. The tree of the current nodes also
-    // gives the node spacings of the time-step limits.
-    let started = Instant::now();
-    let tree = NodeTree::new(&s.nodes);
-    if !s.work.valid || s.work.adjacency.point_count() != s.points.len() {
-        rebuild(s, &tree);
-    } else {
-        rebuild_distorted(s, &tree);
-    }
-    let spacing = node_spacing(&tree, &s.nodes);
-    times.neighbors = started.elapsed().as_secs_f64();
-
-    // Courant limit of a non-rigid field (rigid motions commute with the diffusive step up to
-    // the wall and are exact for any dt: rotation + diffusion = diffusion alone to round-off).
-    let dt_adv = if advecting && !rigid {
-        let h_med = median(spacing.iter().copied().filter(|h| h.is_finite()));
-        let speed = s.advection.max_speed(
-            &s.container.center(),
-            s.report.max_node_radius.max(s.report.max_point_radius),
-            t0,
-        );
-        if speed > 0.0 {
-            s.settings.courant * h_med / speed
-        } else {
-            f64::INFINITY
-        }
-    } else {
-        f64::INFINITY
-    };
-
+    let spacing = neighbor_stage(s, &mut times);
+    let dt_adv = advective_limit(s, &spacing);
     let mut dt = remaining.min(dt_adv);
     if let Some(d) = s.work.dt_diffusive {
         dt = dt.min(d);
@@ -635,44 +610,31 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let h = spacing.iter().copied().fold(f64::INFINITY, f64::min);
         dt = s.settings.dt_factor * h * h / s.kappa;
     }
-    let mut attempts = 0;
-    let mut last_reason = String::new();
-    let mut rejected = false;
+    let mut tries = Attempts {
+        dt,
+        count: 0,
+        last_reason: String::new(),
+        rejected: false,
+    };
     let mut per_attempt: Option<Diffusion<D>> = None;
     loop {
         interruption(s)?;
-        attempts += 1;
-        if attempts > MAX_ATTEMPTS || dt.is_nan() || dt <= 0.0 {
+        tries.count += 1;
+        let dt = tries.dt;
+        if tries.count > MAX_ATTEMPTS || dt.is_nan() || dt <= 0.0 {
             return Err(SolverError::StepFailed {
                 step: s.report.step,
                 time: t0,
-                attempts: attempts - 1,
+                attempts: tries.count - 1,
                 dt,
-                reason: last_reason,
+                reason: tries.last_reason,
             });
         }
         // 1. Advection (a rigid map in closed form: its rotation turns the diffusive stages).
         let started = Instant::now();
-        let mut rotation: Option<Matrix<D>> = None;
-        let (adv_nodes, adv_points, adv_jac) = if !advecting {
-            (start_nodes.clone(), start_points.clone(), None)
-        } else if let Some(step) = s.advection.rigid_step(t0, t0 + dt) {
-            rotation = Some(step.rotation);
-            (
-                start_nodes.par_iter().map(|x| step.apply(x)).collect(),
-                start_points.par_iter().map(|x| step.apply(x)).collect(),
-                None,
-            )
-        } else {
-            let (n, _) = advect(&s.advection, &start_nodes, t0, t0 + dt, false);
-            let (p, j) = advect(&s.advection, &start_points, t0, t0 + dt, true);
-            (n, p, j)
-        };
-        if let Err(reason) = check_finite(&adv_nodes, &adv_points) {
-            last_reason = reason;
-            dt *= 0.5;
-            s.report.rejected_steps += 1;
-            rejected = true;
+        let adv = advect_state(s, &start_nodes, &start_points, t0, dt);
+        if let Err(reason) = check_finite(&adv.nodes, &adv.points) {
+            tries.reject(s, reason);
             continue;
         }
         times.advection += started.elapsed().as_secs_f64();
@@ -681,215 +643,399 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let d: &Diffusion<D> = match &once {
             Some(d) => d,
             None => {
-                per_attempt = Some(diffusion(s, &adv_nodes, &adv_points, &spacing, &mut times)?);
+                per_attempt = Some(diffusion(s, &adv.nodes, &adv.points, &spacing, &mut times)?);
                 let d = per_attempt.as_ref().expect("just set");
                 let allowed = d.dt_diff.min(d.dt_disp).min(dt_wall);
                 if dt > allowed * (1.0 + 1e-12) {
                     // The advected state was for the longer dt: redo it.
-                    dt = allowed;
+                    tries.dt = allowed;
                     s.report.shortened_steps += 1;
                     continue;
                 }
                 d
             }
         };
-        let shape = &d.shape;
 
-        // 6. Nodes: x_a <- P(chi(x_a) + dt Q v_a).
+        // 6-7. Nodes moved and projected, MPs updated.
         let started = Instant::now();
-        let container = &s.container;
-        let moved: Vec<(Vector<D>, bool)> = adv_nodes
-            .par_iter()
-            .zip(&d.velocity)
-            .map(|(x, v)| {
-                let v = match &rotation {
-                    Some(q) => q * v,
-                    None => *v,
-                };
-                let trial = x + v * dt;
-                let p = container.project(&trial);
-                let projected = p != trial;
-                (p, projected)
-            })
-            .collect();
-        let projected = moved.iter().filter(|m| m.1).count() as u64;
-        let new_nodes: Vec<Vector<D>> = moved.into_iter().map(|m| m.0).collect();
-        let dx: Vec<Vector<D>> = new_nodes
-            .iter()
-            .zip(&adv_nodes)
-            .map(|(n, o)| n - o)
-            .collect();
-
-        // 7. MPs: incremental update, F = I + sum_a dx_a (x) Q grad N_a.
-        let adj = &s.work.adjacency;
-        let updated: Vec<(Vector<D>, Matrix<D>, f64)> = (0..adv_points.len())
-            .into_par_iter()
-            .map(|p| {
-                let r = adj.offsets[p]..adj.offsets[p + 1];
-                let mut disp = Vector::<D>::zeros();
-                let mut g = Matrix::<D>::zeros();
-                for slot in r {
-                    let d = dx[adj.nodes[slot] as usize];
-                    disp += d * shape.n[slot];
-                    g += d * shape.grad[slot].transpose();
-                }
-                let f = match &rotation {
-                    Some(q) => Matrix::<D>::identity() + g * q.transpose(),
-                    None => Matrix::<D>::identity() + g,
-                };
-                (adv_points[p] + disp, f, super::det(&f))
-            })
-            .collect();
+        let moved = move_nodes(&s.container, &adv, &d.velocity, dt);
+        let updated = update_points(&s.work.adjacency, &d.shape, &moved.dx, &adv);
         times.update += started.elapsed().as_secs_f64();
 
         // 8. Accept or reject.
-        let bad = updated.iter().position(|(x, _, det)| {
-            det.is_nan() || *det <= 0.0 || x.iter().any(|c| !c.is_finite())
-        });
-        if let Some(p) = bad {
-            last_reason = format!(
-                "material point {p} would invert (det F = {:e}) at dt = {dt:e} s",
-                updated[p].2
-            );
-            dt *= 0.5;
-            s.report.rejected_steps += 1;
-            rejected = true;
+        if let Err(reason) = check_points(&updated, dt) {
+            tries.reject(s, reason);
+            continue;
+        }
+        let volume_factor = volume_factors(s, &d.shape, &updated);
+        if let Err(reason) = check_volumes(&s.volumes, &volume_factor, dt) {
+            tries.reject(s, reason);
             continue;
         }
 
-        // Volume factors: det F_p at the point (Algorithm 1, step 6) or its nodal average.
-        let volume_factor: Vec<f64> = match s.settings.volume_update {
-            VolumeUpdate::PointJacobian => updated.iter().map(|u| u.2).collect(),
-            VolumeUpdate::NodalAverage => {
-                nodal_average_jacobian(&s.work.adjacency, &shape.n, &s.volumes, &updated)
-            }
-        };
-
-        if let Some(p) = (0..volume_factor.len())
-            .find(|&p| !(s.volumes[p] * volume_factor[p]).is_normal() || volume_factor[p] <= 0.0)
-        {
-            last_reason = format!(
-                "material point {p} would reach volume {:e} (factor {:e}) at dt = {dt:e} s",
-                s.volumes[p] * volume_factor[p],
-                volume_factor[p]
-            );
-            dt *= 0.5;
-            s.report.rejected_steps += 1;
-            rejected = true;
-            continue;
-        }
-
-        // Commit.
-        let (dt_diff, dt_disp, h_min, h_lme, failed_solves) =
-            (d.dt_diff, d.dt_disp, d.h_min, d.h_lme, d.failed_solves);
         let d = match (once, per_attempt) {
             (Some(d), _) | (None, Some(d)) => d,
             (None, None) => unreachable!("a diffusion stage ran"),
         };
-        let Diffusion {
-            shape,
-            nodal_mass,
-            flux,
-            ..
-        } = d;
-        let mut min_det = f64::INFINITY;
-        let mut mu = shape.mu;
-        for (p, (x, f, det)) in updated.into_iter().enumerate() {
-            s.points[p] = x;
-            let mut v = s.volumes[p] * volume_factor[p];
-            // The stretch since the MP's last rebuild composes the gradients of the whole step
-            // maps (advection included), so its F^T F is that of the material and blind to any
-            // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
-            // one. A non-rigid field also changes the volume (rigid: det 1).
-            // `whole` is the map from where the shape functions were solved to the new state
-            // (a non-rigid field's were solved at the advected state, a rigid one's before it).
-            let (stretch, whole) = match (&adv_jac, &rotation) {
-                (Some(j), _) => {
-                    v *= j[p].0;
-                    (f * j[p].1 * s.stretch[p], f)
-                }
-                (None, Some(q)) => (f * q * s.stretch[p], f * q),
-                (None, None) => (f * s.stretch[p], f),
-            };
-            // Warm start of the next Newton solve: the multiplier is a covector of the
-            // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
-            // map of MP and nodes, a rotation in particular; the next solve rescales it by the
-            // ratio of the new to the old support spacing, as mu = lambda h).
-            let m = inverse_transpose(&whole);
-            if m.iter().all(|c| c.is_finite()) {
-                mu[p] = m * mu[p];
-            }
-            s.volumes[p] = v;
-            s.stretch[p] = stretch;
-            min_det = min_det.min(det);
-        }
-        s.nodes = new_nodes;
-        s.mu = mu;
-        s.time = if dt >= remaining { t_max } else { t0 + dt };
-
-        let iters: u64 = shape.outcomes.iter().map(|o| o.iterations as u64).sum();
-        let r = &mut s.report;
-        r.step += 1;
-        r.dt = dt;
-        r.dt_limit_diffusive = dt_diff;
-        r.dt_limit_displacement = dt_disp;
-        r.dt_limit_advective = dt_adv;
-        r.h_min = h_min;
-        r.h_support_min = h_lme;
-        r.min_det_f = min_det;
-        r.nodes_projected += projected;
-        r.newton_iterations_max = shape
-            .outcomes
-            .iter()
-            .map(|o| o.iterations)
-            .max()
-            .unwrap_or(0);
-        r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
-        r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
-        r.neighbors_max = s.work.adjacency.max_size();
-        r.failed_solves = failed_solves;
-        // walls.rs: eq. 47 (predicted spill depth). Eq. 48 is a dt limit like the others.
-        r.spill_ratio = super::walls::spill_ratio(
-            &s.container,
-            &adv_points,
-            &adv_nodes,
-            &s.work.adjacency.offsets,
-            &s.work.adjacency.nodes,
-            &shape.n,
-            &shape.h,
-        );
-        r.under_resolved = super::walls::under_resolved(r.spill_ratio);
-        r.dt_limit_wall = dt_wall;
-        r.dt_limited_by = if rejected {
-            DtLimit::Rejection
-        } else {
-            [
-                (DtLimit::Interval, remaining),
-                (DtLimit::Diffusive, dt_diff),
-                (DtLimit::Displacement, dt_disp),
-                (DtLimit::Advective, dt_adv),
-                (DtLimit::Wall, dt_wall),
-            ]
-            .into_iter()
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map_or(DtLimit::None, |l| l.0)
+        let limits = StepLimits {
+            dt,
+            t_max,
+            remaining,
+            dt_adv,
+            dt_wall,
+            rejected: tries.rejected,
         };
-        r.stage_seconds = times;
-        let h = shape.h;
-        s.work.spare_n = std::mem::replace(&mut s.work.shape_n, shape.n);
-        s.work.spare_grad = std::mem::replace(&mut s.work.shape_grad, shape.grad);
-        s.work.nodal_mass = nodal_mass;
-        s.work.flux = match &rotation {
-            Some(q) => flux.iter().map(|f| q * f).collect(),
-            None => flux,
-        };
-        s.work.dt_diffusive = Some(dt_diff);
-        s.work.dt_displacement = Some(dt_disp);
-        // walls.rs: MPs that a concave wall let through go back onto it.
-        super::walls::after_step(s, Some(&h));
-        s.work.h = Some(h);
+        commit(s, d, adv, moved, updated, &volume_factor, limits, times);
         return Ok(());
     }
+}
+
+/// The attempts of one step: the dt of the next, why the last was rejected.
+struct Attempts {
+    dt: f64,
+    count: u32,
+    last_reason: String,
+    rejected: bool,
+}
+
+impl Attempts {
+    /// Rejects the attempt for `reason` and halves dt (Algorithm 1's step back).
+    fn reject<const D: usize>(&mut self, s: &mut Solver<D>, reason: String) {
+        self.last_reason = reason;
+        self.dt *= 0.5;
+        s.report.rejected_steps += 1;
+        self.rejected = true;
+    }
+}
+
+/// The time-step limits of an accepted step, for its report.
+struct StepLimits {
+    dt: f64,
+    t_max: f64,
+    remaining: f64,
+    dt_adv: f64,
+    dt_wall: f64,
+    rejected: bool,
+}
+
+/// Neighbour lists: rebuilt when invalid or too distorted. The tree of the current nodes also
+/// gives the node spacings of the time-step limits, which are returned.
+fn neighbor_stage<const D: usize>(s: &mut Solver<D>, times: &mut super::StageTimes) -> Vec<f64> {
+    let started = Instant::now();
+    let tree = NodeTree::new(&s.nodes);
+    if !s.work.valid || s.work.adjacency.point_count() != s.points.len() {
+        rebuild(s, &tree);
+    } else {
+        rebuild_distorted(s, &tree);
+    }
+    let spacing = node_spacing(&tree, &s.nodes);
+    times.neighbors = started.elapsed().as_secs_f64();
+    spacing
+}
+
+/// Courant limit of a non-rigid field (rigid motions commute with the diffusive step up to the
+/// wall and are exact for any dt: rotation + diffusion = diffusion alone to round-off).
+fn advective_limit<const D: usize>(s: &Solver<D>, spacing: &[f64]) -> f64 {
+    if s.advection.is_none() || s.advection.is_rigid() {
+        return f64::INFINITY;
+    }
+    let h_med = median(spacing.iter().copied().filter(|h| h.is_finite()));
+    let speed = s.advection.max_speed(
+        &s.container.center(),
+        s.report.max_node_radius.max(s.report.max_point_radius),
+        s.time,
+    );
+    if speed > 0.0 {
+        s.settings.courant * h_med / speed
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The state after the exact flow map over `[t0, t0 + dt]`.
+struct Advected<const D: usize> {
+    nodes: Vec<Vector<D>>,
+    points: Vec<Vector<D>>,
+    /// det and Jacobian of the map at each MP (a non-rigid field).
+    jac: Option<Vec<(f64, Matrix<D>)>>,
+    /// The rotation of a rigid map (the diffusive stages were computed before it).
+    rotation: Option<Matrix<D>>,
+}
+
+/// Stage 1: advects nodes and MPs exactly (a rigid map in closed form).
+fn advect_state<const D: usize>(
+    s: &Solver<D>,
+    nodes: &[Vector<D>],
+    points: &[Vector<D>],
+    t0: f64,
+    dt: f64,
+) -> Advected<D> {
+    if s.advection.is_none() {
+        Advected {
+            nodes: nodes.to_vec(),
+            points: points.to_vec(),
+            jac: None,
+            rotation: None,
+        }
+    } else if let Some(step) = s.advection.rigid_step(t0, t0 + dt) {
+        Advected {
+            nodes: nodes.par_iter().map(|x| step.apply(x)).collect(),
+            points: points.par_iter().map(|x| step.apply(x)).collect(),
+            jac: None,
+            rotation: Some(step.rotation),
+        }
+    } else {
+        let (n, _) = advect(&s.advection, nodes, t0, t0 + dt, false);
+        let (p, j) = advect(&s.advection, points, t0, t0 + dt, true);
+        Advected {
+            nodes: n,
+            points: p,
+            jac: j,
+            rotation: None,
+        }
+    }
+}
+
+/// The nodes after stage 6.
+struct Moved<const D: usize> {
+    nodes: Vec<Vector<D>>,
+    /// Displacement from the advected to the new position.
+    dx: Vec<Vector<D>>,
+    /// How many were put back onto the wall.
+    projected: u64,
+}
+
+/// Stage 6: `x_a <- P(chi(x_a) + dt Q v_a)`, P the projection onto the container.
+fn move_nodes<const D: usize>(
+    container: &super::container::Container<D>,
+    adv: &Advected<D>,
+    velocity: &[Vector<D>],
+    dt: f64,
+) -> Moved<D> {
+    let moved: Vec<(Vector<D>, bool)> = adv
+        .nodes
+        .par_iter()
+        .zip(velocity)
+        .map(|(x, v)| {
+            let v = match &adv.rotation {
+                Some(q) => q * v,
+                None => *v,
+            };
+            let trial = x + v * dt;
+            let p = container.project(&trial);
+            let projected = p != trial;
+            (p, projected)
+        })
+        .collect();
+    let projected = moved.iter().filter(|m| m.1).count() as u64;
+    let nodes: Vec<Vector<D>> = moved.into_iter().map(|m| m.0).collect();
+    let dx = nodes.iter().zip(&adv.nodes).map(|(n, o)| n - o).collect();
+    Moved {
+        nodes,
+        dx,
+        projected,
+    }
+}
+
+/// Stage 7: the incremental MP update `x_p += sum_a N_a dx_a` and the step map's gradient
+/// `F = I + sum_a dx_a (x) Q grad N_a`, with det F. One entry per MP.
+fn update_points<const D: usize>(
+    adj: &Adjacency,
+    shape: &ShapeStage<D>,
+    dx: &[Vector<D>],
+    adv: &Advected<D>,
+) -> Vec<(Vector<D>, Matrix<D>, f64)> {
+    (0..adv.points.len())
+        .into_par_iter()
+        .map(|p| {
+            let r = adj.offsets[p]..adj.offsets[p + 1];
+            let mut disp = Vector::<D>::zeros();
+            let mut g = Matrix::<D>::zeros();
+            for slot in r {
+                let d = dx[adj.nodes[slot] as usize];
+                disp += d * shape.n[slot];
+                g += d * shape.grad[slot].transpose();
+            }
+            let f = match &adv.rotation {
+                Some(q) => Matrix::<D>::identity() + g * q.transpose(),
+                None => Matrix::<D>::identity() + g,
+            };
+            (adv.points[p] + disp, f, det(&f))
+        })
+        .collect()
+}
+
+/// Stage 8, positions: an MP that would invert or leave the reals rejects the attempt.
+fn check_points<const D: usize>(
+    updated: &[(Vector<D>, Matrix<D>, f64)],
+    dt: f64,
+) -> Result<(), String> {
+    let bad = updated
+        .iter()
+        .position(|(x, _, det)| det.is_nan() || *det <= 0.0 || x.iter().any(|c| !c.is_finite()));
+    match bad {
+        Some(p) => Err(format!(
+            "material point {p} would invert (det F = {:e}) at dt = {dt:e} s",
+            updated[p].2
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Volume factors: det F_p at the point (Algorithm 1, step 6) or its nodal average.
+fn volume_factors<const D: usize>(
+    s: &Solver<D>,
+    shape: &ShapeStage<D>,
+    updated: &[(Vector<D>, Matrix<D>, f64)],
+) -> Vec<f64> {
+    match s.settings.volume_update {
+        VolumeUpdate::PointJacobian => updated.iter().map(|u| u.2).collect(),
+        VolumeUpdate::NodalAverage => {
+            nodal_average_jacobian(&s.work.adjacency, &shape.n, &s.volumes, updated)
+        }
+    }
+}
+
+/// Stage 8, volumes: a volume that would not be a positive normal number rejects the attempt.
+fn check_volumes(volumes: &[f64], factor: &[f64], dt: f64) -> Result<(), String> {
+    match (0..factor.len()).find(|&p| !(volumes[p] * factor[p]).is_normal() || factor[p] <= 0.0) {
+        Some(p) => Err(format!(
+            "material point {p} would reach volume {:e} (factor {:e}) at dt = {dt:e} s",
+            volumes[p] * factor[p],
+            factor[p]
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Commits an accepted attempt: the new state, the warm starts and stretches, the per-step
+/// caches, the report; then the wall handling of the MPs.
+#[allow(clippy::too_many_arguments)]
+fn commit<const D: usize>(
+    s: &mut Solver<D>,
+    d: Diffusion<D>,
+    adv: Advected<D>,
+    moved: Moved<D>,
+    updated: Vec<(Vector<D>, Matrix<D>, f64)>,
+    volume_factor: &[f64],
+    limits: StepLimits,
+    times: super::StageTimes,
+) {
+    let Diffusion {
+        shape,
+        nodal_mass,
+        flux,
+        dt_diff,
+        dt_disp,
+        h_min,
+        h_lme,
+        failed_solves,
+        ..
+    } = d;
+    let mut min_det = f64::INFINITY;
+    let mut mu = shape.mu;
+    for (p, (x, f, det)) in updated.into_iter().enumerate() {
+        s.points[p] = x;
+        let mut v = s.volumes[p] * volume_factor[p];
+        // The stretch since the MP's last rebuild composes the gradients of the whole step
+        // maps (advection included), so its F^T F is that of the material and blind to any
+        // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
+        // one. A non-rigid field also changes the volume (rigid: det 1).
+        // `whole` is the map from where the shape functions were solved to the new state
+        // (a non-rigid field's were solved at the advected state, a rigid one's before it).
+        let (stretch, whole) = match (&adv.jac, &adv.rotation) {
+            (Some(j), _) => {
+                v *= j[p].0;
+                (f * j[p].1 * s.stretch[p], f)
+            }
+            (None, Some(q)) => (f * q * s.stretch[p], f * q),
+            (None, None) => (f * s.stretch[p], f),
+        };
+        // Warm start of the next Newton solve: the multiplier is a covector of the
+        // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
+        // map of MP and nodes, a rotation in particular; the next solve rescales it by the
+        // ratio of the new to the old support spacing, as mu = lambda h).
+        let m = inverse_transpose(&whole);
+        if m.iter().all(|c| c.is_finite()) {
+            mu[p] = m * mu[p];
+        }
+        s.volumes[p] = v;
+        s.stretch[p] = stretch;
+        min_det = min_det.min(det);
+    }
+    s.nodes = moved.nodes;
+    s.mu = mu;
+    let StepLimits {
+        dt,
+        t_max,
+        remaining,
+        dt_adv,
+        dt_wall,
+        rejected,
+    } = limits;
+    s.time = if dt >= remaining { t_max } else { s.time + dt };
+
+    let iters: u64 = shape.outcomes.iter().map(|o| o.iterations as u64).sum();
+    let r = &mut s.report;
+    r.step += 1;
+    r.dt = dt;
+    r.dt_limit_diffusive = dt_diff;
+    r.dt_limit_displacement = dt_disp;
+    r.dt_limit_advective = dt_adv;
+    r.h_min = h_min;
+    r.h_support_min = h_lme;
+    r.min_det_f = min_det;
+    r.nodes_projected += moved.projected;
+    r.newton_iterations_max = shape
+        .outcomes
+        .iter()
+        .map(|o| o.iterations)
+        .max()
+        .unwrap_or(0);
+    r.newton_iterations_mean = iters as f64 / shape.outcomes.len().max(1) as f64;
+    r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
+    r.neighbors_max = s.work.adjacency.max_size();
+    r.failed_solves = failed_solves;
+    // walls.rs: eq. 47 (predicted spill depth). Eq. 48 is a dt limit like the others.
+    r.spill_ratio = super::walls::spill_ratio(
+        &s.container,
+        &adv.points,
+        &adv.nodes,
+        &s.work.adjacency.offsets,
+        &s.work.adjacency.nodes,
+        &shape.n,
+        &shape.h,
+    );
+    r.under_resolved = super::walls::under_resolved(r.spill_ratio);
+    r.dt_limit_wall = dt_wall;
+    r.dt_limited_by = if rejected {
+        DtLimit::Rejection
+    } else {
+        [
+            (DtLimit::Interval, remaining),
+            (DtLimit::Diffusive, dt_diff),
+            (DtLimit::Displacement, dt_disp),
+            (DtLimit::Advective, dt_adv),
+            (DtLimit::Wall, dt_wall),
+        ]
+        .into_iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(DtLimit::None, |l| l.0)
+    };
+    r.stage_seconds = times;
+    let h = shape.h;
+    s.work.spare_n = std::mem::replace(&mut s.work.shape_n, shape.n);
+    s.work.spare_grad = std::mem::replace(&mut s.work.shape_grad, shape.grad);
+    s.work.nodal_mass = nodal_mass;
+    s.work.flux = match &adv.rotation {
+        Some(q) => flux.iter().map(|f| q * f).collect(),
+        None => flux,
+    };
+    s.work.dt_diffusive = Some(dt_diff);
+    s.work.dt_displacement = Some(dt_disp);
+    // walls.rs: MPs that a concave wall let through go back onto it.
+    super::walls::after_step(s, Some(&h));
+    s.work.h = Some(h);
 }
 
 /// Nodal velocities from the lumped mass and the flux (eqs. 44-45).

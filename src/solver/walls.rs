@@ -82,8 +82,9 @@
 
 use rayon::prelude::*;
 
+use super::Solver;
 use super::container::Container;
-use super::{Solver, Vector};
+use super::types::Vector;
 
 /// Largest predicted spill depth, as a fraction of the MP's support spacing h_p, for which a
 /// concave wall counts as resolved (dimensionless). See the module doc.

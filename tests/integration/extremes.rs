@@ -167,6 +167,7 @@ fn coincident_nodes_an_mp_outside_the_hull_and_a_single_mp() {
         nodes,
         points: vec![c],
         volumes: vec![8.0 * h * h * h / 3.0],
+        boundary: Vec::new(),
     };
     let mut s = Solver::new(su).unwrap();
     run_and_check(&mut s, 1.0, "single MP");

@@ -231,6 +231,7 @@ fn a_single_material_point_diffuses() {
         nodes,
         points: vec![Vector::<3>::zeros()],
         volumes: vec![8.0 / 3.0],
+        boundary: Vec::new(),
     };
     let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
     s.advance(0.1).unwrap();
@@ -250,6 +251,7 @@ fn scale_invariance() {
             nodes: base.nodes.iter().map(|x| x * l).collect(),
             points: base.points.iter().map(|x| x * l).collect(),
             volumes: base.volumes.iter().map(|v| v * l * l * l).collect(),
+            boundary: Vec::new(),
         };
         let setup = Setup {
             container: Container::Ball {

@@ -51,7 +51,13 @@ fn main() {
         } else {
             VolumeUpdate::PointJacobian
         };
+        let integration = if args.iter().any(|a| a == "consistent") {
+            Integration::Consistent
+        } else {
+            Integration::Point
+        };
         let settings = Settings {
+            integration,
             scheme,
             volume_update,
             dt_factor: c,

@@ -19,6 +19,27 @@ fn main() -> anyhow::Result<()> {
     let samples: usize = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(20);
     let scene = Scene::load(path)?;
     let mut solver = scene.build()?;
+    // OTM_INTEGRATION=consistent switches the gradient integration (development aid).
+    if std::env::var("OTM_INTEGRATION").as_deref() == Ok("consistent") {
+        let mut s = solver.settings().clone();
+        s.integration = otm_sim::solver::Integration::Consistent;
+        solver.set_settings(s)?;
+    }
+    if let Ok(k) = std::env::var("OTM_KAPPA") {
+        solver.set_kappa(k.parse()?)?;
+    }
+    if let Ok(f) = std::env::var("OTM_FLOOR") {
+        let mut s = solver.settings().clone();
+        s.scheme = otm_sim::solver::Scheme::LumpedFloor { floor: f.parse()? };
+        solver.set_settings(s)?;
+    }
+    if let Ok(v) = std::env::var("OTM_NODAL_AVERAGE") {
+        let mut s = solver.settings().clone();
+        if v == "1" {
+            s.volume_update = otm_sim::solver::VolumeUpdate::NodalAverage;
+        }
+        solver.set_settings(s)?;
+    }
     let cv = solver.container_volume();
     println!("# {path}: container volume {cv:.6}");
     println!(

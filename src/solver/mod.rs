@@ -31,7 +31,7 @@ pub mod walls;
 
 pub use any::{AnySolver, Snapshot};
 pub use report::{DtLimit, StageTimes, StepReport, TickReport};
-pub use settings::{PRESETS, Scheme, Settings, VolumeUpdate};
+pub use settings::{Integration, PRESETS, Scheme, Settings, VolumeUpdate};
 pub use types::{Matrix, SolverError, Vector, det};
 
 use advection::Advection;

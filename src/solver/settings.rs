@@ -30,6 +30,21 @@ pub enum VolumeUpdate {
     NodalAverage,
 }
 
+/// How the shape-function gradients are integrated over the MPs (the flux and the step map's
+/// gradient both use them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Integration {
+    /// The paper's: `grad N_a(x_p)` as evaluated, MP sums as a one-point quadrature each.
+    Point,
+    /// Variationally consistent (VCI; Chen, Wu, Yoon & You 2001): each node's gradients get a
+    /// correction `N_a(x_p) xi_a` so that `sum_p v_p grad~N_a(x_p)` equals the boundary integral
+    /// `B_a` of the material's surface, which the MP quadrature of `grad N_a` misses. Then a
+    /// uniform density has no interior flux and the summed MP volume follows the volume the
+    /// material encloses (docs/numerics.md#volumes). Needs the mesh boundary; without one it
+    /// acts as `Point`.
+    Consistent,
+}
+
 /// Solver settings. Every field has a default that the accuracy tables in `docs/` justify.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
@@ -62,6 +77,8 @@ pub struct Settings {
     pub scheme: Scheme,
     /// MP volume update. Default [`VolumeUpdate::PointJacobian`] (the paper's).
     pub volume_update: VolumeUpdate,
+    /// Integration of the gradients. Default [`Integration::Point`] (the paper's).
+    pub integration: Integration,
     /// Newton settings of the shape functions.
     pub newton: super::max_ent::NewtonSettings,
     /// Worker threads of the solver's own pool (0: one per core). Results do not depend on it.
@@ -80,6 +97,7 @@ impl Default for Settings {
             rebuild_tolerance: 0.3,
             scheme: Scheme::Lumped,
             volume_update: VolumeUpdate::PointJacobian,
+            integration: Integration::Point,
             newton: Default::default(),
             threads: 0,
         }

@@ -35,7 +35,7 @@ use rayon::prelude::*;
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
 use super::types::{Matrix, SolverError, Vector, det};
-use super::{DtLimit, Scheme, Solver, VolumeUpdate};
+use super::{DtLimit, Integration, Scheme, Solver, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
@@ -410,6 +410,8 @@ struct Diffusion<const D: usize> {
     failed_solves: usize,
     nodal_mass: Vec<f64>,
     flux: Vec<Vector<D>>,
+    /// The consistent-integration correction of each node's gradients (`Integration`), if on.
+    xi: Option<Vec<Vector<D>>>,
     velocity: Vec<Vector<D>>,
     h_min: f64,
     h_lme: f64,
@@ -495,10 +497,25 @@ fn diffusion<const D: usize>(
         .collect();
     s.work.spare_major = major;
     let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
-    let flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
+    let mut flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
     // The length each node's motion is measured against: the smallest support spacing h_p
     // of the MPs that see it (what a fold would have to cross).
     let h_node: Vec<f64> = gathered.iter().map(|g| g.2).collect();
+    let xi = match s.settings.integration {
+        Integration::Consistent if !s.initial.boundary.is_empty() => {
+            let xi = consistent_correction(
+                adj,
+                &shape,
+                &s.volumes,
+                nodes,
+                &s.container,
+                &s.initial.boundary,
+            );
+            correct_flux(&mut flux, &nodal_mass, &xi, kappa);
+            Some(xi)
+        }
+        _ => None,
+    };
     let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
     times.fluxes += started.elapsed().as_secs_f64();
 
@@ -533,6 +550,7 @@ fn diffusion<const D: usize>(
         failed_solves,
         nodal_mass,
         flux,
+        xi,
         velocity,
         h_min,
         h_lme,
@@ -659,7 +677,13 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         // 6-7. Nodes moved and projected, MPs updated.
         let started = Instant::now();
         let moved = move_nodes(&s.container, &adv, &d.velocity, dt);
-        let updated = update_points(&s.work.adjacency, &d.shape, &moved.dx, &adv);
+        let updated = update_points(
+            &s.work.adjacency,
+            &d.shape,
+            d.xi.as_deref(),
+            &moved.dx,
+            &adv,
+        );
         times.update += started.elapsed().as_secs_f64();
 
         // 8. Accept or reject.
@@ -842,6 +866,7 @@ fn move_nodes<const D: usize>(
 fn update_points<const D: usize>(
     adj: &Adjacency,
     shape: &ShapeStage<D>,
+    xi: Option<&[Vector<D>]>,
     dx: &[Vector<D>],
     adv: &Advected<D>,
 ) -> Vec<(Vector<D>, Matrix<D>, f64)> {
@@ -852,9 +877,14 @@ fn update_points<const D: usize>(
             let mut disp = Vector::<D>::zeros();
             let mut g = Matrix::<D>::zeros();
             for slot in r {
-                let d = dx[adj.nodes[slot] as usize];
+                let a = adj.nodes[slot] as usize;
+                let d = dx[a];
                 disp += d * shape.n[slot];
-                g += d * shape.grad[slot].transpose();
+                match xi {
+                    // The consistent gradient grad N_a + N_a xi_a (`consistent_correction`).
+                    Some(xi) => g += d * (shape.grad[slot] + xi[a] * shape.n[slot]).transpose(),
+                    None => g += d * shape.grad[slot].transpose(),
+                }
             }
             let f = match &adv.rotation {
                 Some(q) => Matrix::<D>::identity() + g * q.transpose(),
@@ -1036,6 +1066,114 @@ fn commit<const D: usize>(
     // walls.rs: MPs that a concave wall let through go back onto it.
     super::walls::after_step(s, Some(&h));
     s.work.h = Some(h);
+}
+
+/// Variationally consistent integration (`Integration::Consistent`): per node a constant
+/// `xi_a = (B_a - S_a) / V_a`, with `S_a = sum_p v_p grad N_a(x_p)` and
+/// `V_a = sum_p v_p N_a(x_p)`, so that the corrected gradients
+/// `grad~N_a(x_p) = grad N_a(x_p) + N_a(x_p) xi_a` integrate to `B_a` over the MPs:
+/// `sum_p v_p grad~N_a(x_p) = B_a`, the boundary integral `int N_a n dA` that the one-point
+/// quadrature `S_a` only approximates. `B_a` is known where it matters:
+/// * interior nodes (not on the initial mesh's boundary and not on a wall): `B_a = 0`;
+/// * nodes on a wall: `B_a` is normal to the wall, so only the tangential part of `S_a` is
+///   removed (the normal part is what the wall takes, by the projection of stage 6);
+/// * nodes of the free surface (the initial boundary, off the walls): no correction, the
+///   paper's expansion into empty space.
+///
+/// Why (docs/numerics.md#volumes): with plain gradients a uniform density rho gives node `a`
+/// the flux `kappa rho S_a`, the quadrature error itself, and the volume of the MPs then grows
+/// at the rate `sum_a kappa rho |S_a|^2 / M_a >= 0` over the interior and the tangential parts
+/// at the walls: a filled container keeps inflating its MPs and never reaches a uniform
+/// density. With the correction the interior flux of a uniform density is zero, and the first
+/// order volume change of a step, `sum_p v_p tr(sum_a dx_a (x) grad~N_a) = sum_a dx_a . B_a`,
+/// comes from the free surface alone. Nodes no MP sees get no correction. Sums in a fixed order:
+/// bitwise independent of the thread count.
+fn consistent_correction<const D: usize>(
+    adj: &Adjacency,
+    shape: &ShapeStage<D>,
+    volumes: &[f64],
+    nodes: &[Vector<D>],
+    container: &super::container::Container<D>,
+    boundary: &[usize],
+) -> Vec<Vector<D>> {
+    let mut slots: Vec<(f64, Vector<D>)> = vec![(0.0, Vector::<D>::zeros()); adj.nodes.len()];
+    {
+        let out = SlotWriter(slots.as_mut_ptr());
+        let out = &out;
+        (0..volumes.len()).into_par_iter().for_each(|p| {
+            let vp = volumes[p];
+            for slot in adj.offsets[p]..adj.offsets[p + 1] {
+                let i = adj.t_position[slot] as usize;
+                // SAFETY: as in `diffusion`: `t_position` is a permutation of the slots.
+                unsafe {
+                    *out.0.add(i) = (vp * shape.n[slot], shape.grad[slot] * vp);
+                }
+            }
+        });
+    }
+    let mut free_surface = vec![false; nodes.len()];
+    for &a in boundary {
+        free_surface[a] = true;
+    }
+    // A node counts as on the wall within a billionth of the container's size (stage 6 puts
+    // them on it to round-off).
+    let contact = 1e-9 * container.bounding_radius();
+    let sums: Vec<(f64, Vector<D>)> = (0..nodes.len())
+        .into_par_iter()
+        .map(|a| {
+            let mut va = 0.0;
+            let mut sa = Vector::<D>::zeros();
+            for &(vn, vg) in &slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+                va += vn;
+                sa += vg;
+            }
+            (va, sa)
+        })
+        .collect();
+    // A node that MPs barely see (V_a -> 0 at a diffusion front) would get an unbounded
+    // correction and velocity; below a tenth of the median V_a the correction is that of a
+    // node with that support (the same floor as `Scheme::LumpedFloor`'s).
+    let floor = CONSISTENT_FLOOR * median(sums.iter().map(|s| s.0).filter(|v| *v > 0.0));
+    (0..nodes.len())
+        .into_par_iter()
+        .map(|a| {
+            let (va, sa) = sums[a];
+            if va <= 0.0 {
+                return Vector::<D>::zeros();
+            }
+            let (distance, normal) = container.distance_and_normal(&nodes[a]);
+            let target = if distance.is_finite() && distance.abs() <= contact {
+                normal * sa.dot(&normal)
+            } else if free_surface[a] {
+                sa
+            } else {
+                Vector::<D>::zeros()
+            };
+            (target - sa) / va.max(floor)
+        })
+        .collect()
+}
+
+/// The floor of `consistent_correction`'s nodal volumes, as a fraction of their median.
+const CONSISTENT_FLOOR: f64 = 0.1;
+
+/// The flux of the corrected gradients: `f_a += kappa M_a xi_a` (= `kappa sum_p m_p N_a xi_a`).
+///
+/// The paper's flux sums to zero over the nodes (partition of unity); the correction does not
+/// where it replaces the quadrature by the boundary it stands for: at a uniform density its sum
+/// is the walls' normal parts and the free surface's push, as in the continuum, where a wall
+/// exerts the force that keeps the material in. So no mean is removed (removing it would give
+/// a filled container a spurious drift). In free space the sum is the quadrature error of the
+/// free surface; the centre of mass drifts by it (measured in docs/numerics.md#volumes).
+fn correct_flux<const D: usize>(
+    flux: &mut [Vector<D>],
+    nodal_mass: &[f64],
+    xi: &[Vector<D>],
+    kappa: f64,
+) {
+    for ((f, m), x) in flux.iter_mut().zip(nodal_mass).zip(xi) {
+        *f += x * (kappa * m);
+    }
 }
 
 /// Nodal velocities from the lumped mass and the flux (eqs. 44-45).

@@ -318,3 +318,41 @@ fn long_run_reaches_the_uniform_state() {
         "mean {mean} vs uniform {uniform}"
     );
 }
+
+/// Issue 12 (volumes that add up): a container filled at uniform density is a steady state.
+/// The ball mesh fills a ball container exactly (its surface nodes on the wall). With the
+/// paper's one-point integration the quadrature error of `sum_p v_p grad N_a` acts as a flux,
+/// and the summed MP volume grows although nothing can expand; with the consistent integration
+/// nothing moves: the volume and every density stay what they were, to round-off.
+#[test]
+fn a_filled_container_at_uniform_density_stays_at_rest_with_consistent_integration() {
+    let run = |integration: Integration| {
+        let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+        let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
+        let settings = Settings {
+            integration,
+            ..Settings::default()
+        };
+        let mut setup = sphere_setup(disc, 1.0, settings);
+        setup.container = Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius,
+        };
+        let mut s = Solver::new(setup).expect("valid setup");
+        let v0 = s.report().occupied_volume;
+        s.advance(0.05).unwrap();
+        assert!(s.report().step >= 5, "{} steps", s.report().step);
+        let d = s.densities();
+        let spread = d.iter().map(|x| (x - 1.0).abs()).fold(0.0, f64::max);
+        ((s.report().occupied_volume - v0) / v0, spread)
+    };
+    let (growth, spread) = run(Integration::Consistent);
+    assert!(
+        growth.abs() < 1e-9,
+        "consistent: volume changed by {growth:e}"
+    );
+    assert!(spread < 1e-9, "consistent: densities moved by {spread:e}");
+    let (growth, spread) = run(Integration::Point);
+    assert!(growth > 1e-3, "point: volume grew by only {growth:e}");
+    assert!(spread > 1e-2, "point: densities moved by only {spread:e}");
+}

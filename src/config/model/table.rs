@@ -6,7 +6,7 @@
 use super::spec::ParamSpec;
 use super::store::ParamStore;
 use crate::config::params_file::ParamValue;
-use crate::solver::{PRESETS, Scheme, Settings, VolumeUpdate};
+use crate::solver::{Integration, PRESETS, Scheme, Settings, VolumeUpdate};
 
 /// The advection fields the swirl parameters apply to.
 const SWIRL: &[&str] = &["swirl"];
@@ -183,6 +183,13 @@ pub fn declarations() -> Vec<ParamSpec> {
         )
         .choices(&["point_jacobian", "nodal_average"])
         .physics(),
+        ParamSpec::string(
+            "solver.integration",
+            "point",
+            "Gradient integration: 'point' (the paper's one-point quadrature per MP) or 'consistent' (variationally consistent: no interior flux at uniform density, MP volumes that stop growing once a container is filled; docs/numerics.md#volumes).",
+        )
+        .choices(&["point", "consistent"])
+        .physics(),
         ParamSpec::integer(
             "solver.threads",
             0,
@@ -289,6 +296,13 @@ pub fn solver_values(s: &Settings) -> Vec<(String, ParamValue)> {
                 VolumeUpdate::NodalAverage => "nodal_average",
             },
         ),
+        t(
+            "integration",
+            match s.integration {
+                Integration::Point => "point",
+                Integration::Consistent => "consistent",
+            },
+        ),
     ];
     // The floor of a 'lumped' preset is left as it is (it only matters with 'lumped_floor').
     if let Some(f) = floor {
@@ -327,6 +341,10 @@ pub fn solver_settings(p: &ParamStore) -> Settings {
     s.volume_update = match p.string("solver.volume_update") {
         "nodal_average" => VolumeUpdate::NodalAverage,
         _ => VolumeUpdate::PointJacobian,
+    };
+    s.integration = match p.string("solver.integration") {
+        "consistent" => Integration::Consistent,
+        _ => Integration::Point,
     };
     s.threads = p.integer("solver.threads").max(0) as usize;
     s

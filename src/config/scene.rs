@@ -24,12 +24,11 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::config::model::{Field, Physics, SimError};
+use crate::config::params_file::ParamValue;
 use crate::mesh;
 use crate::solver::advection::Advection;
 use crate::solver::container::Container;
-use crate::solver::{
-    AnySolver, Scheme, Settings, Setup, Solver, SolverError, Vector, VolumeUpdate,
-};
+use crate::solver::{AnySolver, Settings, Setup, Solver, SolverError, Vector};
 
 /// A scene file that could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -204,82 +203,83 @@ pub enum MeshSpec {
     },
 }
 
-/// Optional overrides of solver settings (names as the node's `solver.*` parameters).
-#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct SolverOverrides {
-    /// See [`Settings::gamma`].
-    pub gamma: Option<f64>,
-    /// See [`Settings::dt_factor`].
-    pub dt_factor: Option<f64>,
-    /// See [`Settings::max_displacement`].
-    pub max_displacement: Option<f64>,
-    /// See [`Settings::courant`].
-    pub courant: Option<f64>,
-    /// See [`Settings::neighbor_tolerance`].
-    pub neighbor_tolerance: Option<f64>,
-    /// See [`Settings::rebuild_tolerance`].
-    pub rebuild_tolerance: Option<f64>,
-    /// `lumped` (the paper's) or `lumped_floor`.
-    pub scheme: Option<String>,
-    /// Floor fraction of `lumped_floor`.
-    pub mass_floor: Option<f64>,
-    /// Worker threads (0: one per core).
-    pub threads: Option<usize>,
-    /// `point_jacobian` (the paper's) or `nodal_average`.
-    pub volume_update: Option<String>,
-}
+/// The scene file's `solver:` overrides of its preset: `key: value` for the parameter
+/// `solver.<key>`, in file order. Nothing about them is declared here: each is checked against
+/// the parameter's declaration (`config/model/table.rs`: type, range, choices) and mapped onto
+/// the settings as a `-p solver.<key>:=value` is ([`crate::config::model::solver_settings_with`]);
+/// a whole number is taken for a double (`gamma: 2`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SolverOverrides(Vec<(String, ParamValue)>);
 
 impl SolverOverrides {
-    /// Applies the overrides to `s`; errors name the key.
-    pub fn apply(&self, s: &mut Settings) -> Result<(), (String, String)> {
-        macro_rules! set {
-            ($f:ident) => {
-                if let Some(v) = self.$f {
-                    s.$f = v;
+    /// Sets `key` (without the `solver.` prefix) to `value`, replacing an earlier value.
+    pub fn set(&mut self, key: &str, value: ParamValue) {
+        match self.0.iter_mut().find(|(k, _)| k == key) {
+            Some(entry) => entry.1 = value,
+            None => self.0.push((key.to_owned(), value)),
+        }
+    }
+
+    /// The value given for `key`, if any.
+    pub fn get(&self, key: &str) -> Option<&ParamValue> {
+        self.0.iter().find(|(k, _)| k == key).map(|(_, v)| v)
+    }
+
+    /// The overrides in file order, keys without the prefix.
+    pub fn entries(&self) -> &[(String, ParamValue)] {
+        &self.0
+    }
+}
+
+impl<'de> Deserialize<'de> for SolverOverrides {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::{self, MapAccess, Visitor};
+        /// One scalar: what a `solver.*` parameter can hold.
+        struct Scalar(ParamValue);
+        impl<'de> Deserialize<'de> for Scalar {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct V;
+                impl Visitor<'_> for V {
+                    type Value = Scalar;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str("a number, a string or a boolean")
+                    }
+                    fn visit_bool<E>(self, v: bool) -> Result<Scalar, E> {
+                        Ok(Scalar(ParamValue::Bool(v)))
+                    }
+                    fn visit_i64<E>(self, v: i64) -> Result<Scalar, E> {
+                        Ok(Scalar(ParamValue::Integer(v)))
+                    }
+                    fn visit_u64<E: de::Error>(self, v: u64) -> Result<Scalar, E> {
+                        i64::try_from(v)
+                            .map(|v| Scalar(ParamValue::Integer(v)))
+                            .map_err(|_| E::custom(format!("{v} is out of the int64 range")))
+                    }
+                    fn visit_f64<E>(self, v: f64) -> Result<Scalar, E> {
+                        Ok(Scalar(ParamValue::Double(v)))
+                    }
+                    fn visit_str<E>(self, v: &str) -> Result<Scalar, E> {
+                        Ok(Scalar(ParamValue::String(v.to_owned())))
+                    }
                 }
-            };
-        }
-        set!(gamma);
-        set!(dt_factor);
-        set!(max_displacement);
-        set!(courant);
-        set!(neighbor_tolerance);
-        set!(rebuild_tolerance);
-        set!(threads);
-        let floor = self.mass_floor.unwrap_or(match s.scheme {
-            Scheme::LumpedFloor { floor } => floor,
-            Scheme::Lumped => 0.1,
-        });
-        match self.volume_update.as_deref() {
-            None => {}
-            Some("point_jacobian") => s.volume_update = VolumeUpdate::PointJacobian,
-            Some("nodal_average") => s.volume_update = VolumeUpdate::NodalAverage,
-            Some(other) => {
-                return Err((
-                    "solver.volume_update".into(),
-                    format!(
-                        "unknown volume update '{other}' (expected point_jacobian | nodal_average)"
-                    ),
-                ));
+                d.deserialize_any(V)
             }
         }
-        match self.scheme.as_deref() {
-            None => {
-                if let (Some(f), Scheme::LumpedFloor { .. }) = (self.mass_floor, s.scheme) {
-                    s.scheme = Scheme::LumpedFloor { floor: f };
+        struct M;
+        impl<'de> Visitor<'de> for M {
+            type Value = SolverOverrides;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a map of solver.* parameter names (without the prefix) to values")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<SolverOverrides, A::Error> {
+                let mut out = SolverOverrides::default();
+                while let Some((k, Scalar(v))) = m.next_entry::<String, Scalar>()? {
+                    out.set(&k, v);
                 }
-            }
-            Some("lumped") => s.scheme = Scheme::Lumped,
-            Some("lumped_floor") => s.scheme = Scheme::LumpedFloor { floor },
-            Some(other) => {
-                return Err((
-                    "solver.scheme".into(),
-                    format!("unknown scheme '{other}' (expected lumped | lumped_floor)"),
-                ));
+                Ok(out)
             }
         }
-        Ok(())
+        d.deserialize_map(M)
     }
 }
 
@@ -384,11 +384,7 @@ impl Scene {
         {
             return Err(self.invalid("end_time", format!("must be finite and >= 0 [s], got {t}")));
         }
-        let mut settings = self.preset_settings()?;
-        f.solver
-            .apply(&mut settings)
-            .map_err(|(k, p)| self.invalid(&k, p))?;
-        settings
+        self.settings()?
             .validate()
             .map_err(|e| self.invalid("solver", e.to_string()))?;
         Ok(())
@@ -416,14 +412,13 @@ impl Scene {
         })
     }
 
-    /// The solver settings: preset, then the scene's overrides.
+    /// The solver settings: preset, then the scene's overrides, each checked against its
+    /// declaration (the error names the file, `solver` and the parameter's limit).
     pub fn settings(&self) -> Result<Settings, SceneError> {
-        let mut s = self.preset_settings()?;
-        self.file
-            .solver
-            .apply(&mut s)
-            .map_err(|(k, p)| self.invalid(&k, p))?;
-        Ok(s)
+        self.preset_settings()?;
+        let accuracy = self.file.accuracy.as_deref().unwrap_or("balanced");
+        crate::config::model::solver_settings_with(accuracy, self.file.solver.entries())
+            .map_err(|problem| self.invalid("solver", problem))
     }
 
     /// Builds the solver of this scene with its own physics.

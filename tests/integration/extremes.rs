@@ -5,13 +5,14 @@
 //! must be refused before the first step.
 
 use otm_sim::config::model::Field;
+use otm_sim::config::params_file::ParamValue;
 use otm_sim::config::scene::{MeshSpec, Scene};
-use otm_sim::solver::{Discretisation, Setup, Solver, Vector, walls};
+use otm_sim::solver::{AnySolver, Discretisation, Setup, Solver, Vector, walls};
 
-use super::scenes::{all_inside, scene, solver3};
+use super::scenes::{all_inside, scene};
 
 /// Coarse hollow cylinder (spacing 0.05 m: ~100 nodes / ~430 MPs) with the given physics.
-fn coarse(kappa: f64, omega: f64, gamma: f64, dt_factor: f64) -> Scene {
+fn coarse(kappa: f64, omega: f64, gamma: f64) -> Scene {
     let mut sc = scene("hollow_cylinder");
     sc.file.initial.mesh = MeshSpec::Uniform { spacing: 0.05 };
     sc.file.kappa = kappa;
@@ -20,9 +21,21 @@ fn coarse(kappa: f64, omega: f64, gamma: f64, dt_factor: f64) -> Scene {
         center: [0.0; 3],
         velocity: [0.0; 3],
     };
-    sc.file.solver.gamma = Some(gamma);
-    sc.file.solver.dt_factor = Some(dt_factor);
+    sc.file.solver.set("gamma", ParamValue::Double(gamma));
     sc
+}
+
+/// The solver of `sc` with the time-step factor `dt_factor`, handed to the solver in the typed
+/// physics (`Scene::build_with`, checked by `Settings::validate`: any finite factor > 0). The
+/// matrix goes past the parameter's declared range [1e-4, 10] (which a scene file's `solver:`
+/// and `-p` are held to) on purpose: it is about the solver's own limits, not the interface's.
+fn solver_at(sc: &Scene, dt_factor: f64) -> Solver<3> {
+    let mut physics = sc.physics().expect("the scene's physics");
+    physics.solver.dt_factor = dt_factor;
+    match sc.build_with(&physics).expect("scene builds") {
+        AnySolver::D3(s) => *s,
+        AnySolver::D2(_) => panic!("expected a 3-D scene"),
+    }
 }
 
 /// End time: long enough for the material to spread over its own radius (kappa t = 2 R0^2,
@@ -70,7 +83,7 @@ fn kappa_and_omega_matrix() {
     for kappa in [0.0, 1e-12, 1e-3, 10.0, 1e3] {
         for omega in [0.0, 4.0, 400.0] {
             let label = format!("kappa = {kappa:e}, omega = {omega}");
-            let mut s = solver3(&coarse(kappa, omega, 1.8, 0.25));
+            let mut s = solver_at(&coarse(kappa, omega, 1.8), 0.25);
             let (steps, projected) = run_and_check(&mut s, end_time(kappa), &label);
             eprintln!(
                 "{label}: ok, t = {:.3e} s in {steps} steps, {projected} MPs put back, under-resolved {}",
@@ -86,7 +99,7 @@ fn gamma_matrix() {
     for gamma in [0.5, 1.8, 6.0] {
         for kappa in [1e-3, 10.0] {
             let label = format!("gamma = {gamma}, kappa = {kappa:e}");
-            let mut s = solver3(&coarse(kappa, 4.0, gamma, 0.25));
+            let mut s = solver_at(&coarse(kappa, 4.0, gamma), 0.25);
             let (steps, projected) = run_and_check(&mut s, end_time(kappa), &label);
             eprintln!(
                 "{label}: ok in {steps} steps, {projected} MPs put back, fallbacks {}, growths {}",
@@ -103,7 +116,7 @@ fn gamma_matrix() {
 fn time_step_factor_below_at_and_above_the_stable_limit() {
     for c in [0.02, 0.25, 4.0, 100.0] {
         let label = format!("dt_factor = {c}");
-        let mut s = solver3(&coarse(10.0, 400.0, 1.8, c));
+        let mut s = solver_at(&coarse(10.0, 400.0, 1.8), c);
         let (steps, _) = run_and_check(&mut s, end_time(10.0), &label);
         eprintln!(
             "{label}: ok in {steps} steps, rejected {}, shortened {}, last dt {:.3e} (diffusive limit {:.3e}, displacement {:.3e})",
@@ -118,7 +131,7 @@ fn time_step_factor_below_at_and_above_the_stable_limit() {
 
 /// The coarse scene's setup, for cases that edit the discretisation.
 fn setup(kappa: f64) -> Setup<3> {
-    let sc = coarse(kappa, 4.0, 1.8, 0.25);
+    let sc = coarse(kappa, 4.0, 1.8);
     let container = sc.container::<3>().unwrap();
     let mut d = sc.discretisation::<3>().unwrap();
     walls::fit_initial_nodes(&container, &mut d.nodes, 0.01).unwrap();

@@ -343,3 +343,91 @@ fn kappa_above_its_range_is_refused_by_both_runners() {
     let e = node("disc_2d.yaml", &o).unwrap_err();
     assert!(err.contains(&e), "node: {e}\nheadless: {err}");
 }
+
+/// A value as a YAML scalar of a scene file.
+fn yaml_scalar(v: &ParamValue) -> String {
+    match v {
+        ParamValue::Double(d) if d.is_nan() => ".nan".into(),
+        ParamValue::Double(d) if d.is_infinite() => if *d > 0.0 { ".inf" } else { "-.inf" }.into(),
+        ParamValue::Double(d) => format!("{d:?}"),
+        ParamValue::Integer(i) => i.to_string(),
+        ParamValue::Bool(b) => b.to_string(),
+        ParamValue::String(s) => serde_json::to_string(s).unwrap(),
+        other => panic!("not a scalar: {other:?}"),
+    }
+}
+
+/// Issue 13: a scene file's `solver:` keys are the `solver.*` parameters, with nothing declared
+/// twice: every `solver.*` declaration at every trial value is taken by a scene's `solver:` iff
+/// `-p` takes it, with the same reason when refused and the same settings when taken (main
+/// declared the keys, their choices and their mapping again in config/scene.rs, and took
+/// `dt_factor: 100` that `-p` refuses). A whole number for a double is the double there (YAML
+/// `gamma: 2`), where `-p` is typed as ROS 2 types it.
+#[test]
+fn a_scenes_solver_keys_are_the_declared_parameters() {
+    use otm_sim::config::model::{Physics, resolve};
+    use otm_sim::config::scene::Scene;
+    let path = scene("expanding_sphere_coarse.yaml");
+    let base = std::fs::read_to_string(&path).unwrap();
+    let plain = Scene::load(&path).unwrap();
+    let mut compared = (0, 0);
+    for spec in declarations() {
+        let Some(key) = spec.name.strip_prefix("solver.") else {
+            continue;
+        };
+        for value in trials(&spec) {
+            let text = format!("{base}solver: {{{key}: {}}}\n", yaml_scalar(&value));
+            let from_scene = Scene::from_str(&text, path.clone())
+                .map_err(|e| e.to_string())
+                .and_then(|s| s.physics().map_err(|e| e.to_string()));
+            let as_p = match (&spec.default, &value) {
+                (ParamValue::Double(_), ParamValue::Integer(i)) => ParamValue::Double(*i as f64),
+                _ => value.clone(),
+            };
+            let o = ParamOverride {
+                name: spec.name.clone(),
+                value: as_p,
+            };
+            let from_p = resolve(&plain, &[o])
+                .map(|r| Physics::from_store(&r.params))
+                .map_err(|e| e.to_string());
+            match (&from_scene, &from_p) {
+                (Ok(s), Ok(p)) => {
+                    assert_eq!(s.solver, p.solver, "{key}: {value}");
+                    compared.0 += 1;
+                }
+                (Err(s), Err(p)) => {
+                    // A non-finite number is refused by the scene's YAML reader already (line
+                    // and column), before the declaration is asked.
+                    let non_finite = matches!(value, ParamValue::Double(d) if !d.is_finite());
+                    assert!(
+                        s.contains(path.to_str().unwrap())
+                            && (s.contains(p.as_str()) || non_finite && s.contains("non-finite")),
+                        "{key}: {value}: scene says {s:?}, -p says {p:?}"
+                    );
+                    compared.1 += 1;
+                }
+                _ => panic!("{key}: {value}: scene {from_scene:?}, -p {from_p:?}"),
+            }
+        }
+    }
+    assert!(compared.0 > 10 && compared.1 > 10, "{compared:?}");
+    // The solver itself takes dt_factor 100 (tests/integration/extremes.rs gives it to the
+    // solver directly); the declaration does not, and neither does a scene.
+    let text = format!("{base}solver: {{dt_factor: 100.0}}\n");
+    let e = Scene::from_str(&text, path.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.ends_with("solver: parameter 'solver.dt_factor': 100 is outside the range [0.0001, 10]"),
+        "{e}"
+    );
+    let text = format!("{base}solver: {{dt_factr: 0.1}}\n");
+    let e = Scene::from_str(&text, path.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("unknown key 'dt_factr'") && e.contains("dt_factor"),
+        "{e}"
+    );
+}

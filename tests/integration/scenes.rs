@@ -350,14 +350,20 @@ fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_005_and_0_05() {
 /// (`dt_limited_by == Wall`), not as under-resolved; the paper's mesh at the start is resolved
 /// by the spatial criterion (predicted spill 0.047 h_p < 0.1 h_p). dt_factor and
 /// max_displacement 100 make the wall limit (0.01 R^2 / kappa = 0.625 s at kappa 1e-3) the
-/// binding one at the first step.
+/// binding one at the first step. Both are past their declared ranges (10), which a scene's
+/// `solver:` and `-p` are held to: they go to the solver in the typed physics
+/// (`Scene::build_with`), which takes any finite value > 0 (`Settings::validate`).
 #[test]
 fn a_wall_dt_cut_is_a_dt_limit_not_under_resolution() {
     let mut sc = with_kappa("hollow_cylinder", 1e-3);
-    sc.file.solver.dt_factor = Some(100.0);
-    sc.file.solver.max_displacement = Some(100.0);
     sc.file.advection = otm_sim::config::model::Field::None;
-    let mut s = solver3(&sc);
+    let mut physics = sc.physics().unwrap();
+    physics.solver.dt_factor = 100.0;
+    physics.solver.max_displacement = 100.0;
+    let mut s = match sc.build_with(&physics).expect("scene builds") {
+        AnySolver::D3(s) => *s,
+        AnySolver::D2(_) => panic!("expected a 3-D scene"),
+    };
     let r = s.step().unwrap().clone();
     assert_eq!(r.dt_limited_by, DtLimit::Wall, "{r:?}");
     assert_eq!(r.dt, r.dt_limit_wall);

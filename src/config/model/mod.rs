@@ -15,7 +15,9 @@ mod tests;
 pub use physics::{Field, Physics, SceneContext};
 pub use spec::{ParamSpec, ParamType, Range, Runners};
 pub use store::{Change, ParamStore};
-pub use table::{declarations, set_solver_initial, solver_settings, solver_values};
+pub use table::{
+    declarations, set_solver_initial, solver_settings, solver_settings_with, solver_values,
+};
 
 use crate::config::params_file::ParamOverride;
 use crate::config::scene::{Scene, SceneError};

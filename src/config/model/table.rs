@@ -3,7 +3,7 @@
 //! [`declarations`] for a new parameter; a physics parameter also gets its arm in
 //! [`super::physics::Physics`] (see docs/architecture.md).
 
-use super::spec::ParamSpec;
+use super::spec::{ParamSpec, ParamType};
 use super::store::ParamStore;
 use crate::config::params_file::ParamValue;
 use crate::solver::{PRESETS, Scheme, Settings, VolumeUpdate};
@@ -342,4 +342,42 @@ pub fn set_solver_initial(p: &mut ParamStore, s: &Settings) -> Result<(), String
         "solver.threads",
         ParamValue::Integer(i64::try_from(s.threads).unwrap_or(i64::MAX)),
     )
+}
+
+/// The settings of the preset `accuracy` with `overrides` (`key` = the parameter
+/// `solver.<key>`, as a scene file's `solver:` gives them) applied through the declarations:
+/// each value is checked as a start-up value is (a whole number is taken for a double). `Err`
+/// names the parameter and the limit, or the keys there are.
+pub fn solver_settings_with(
+    accuracy: &str,
+    overrides: &[(String, ParamValue)],
+) -> Result<Settings, String> {
+    let preset = Settings::preset(accuracy).ok_or_else(|| {
+        format!(
+            "parameter 'accuracy': '{accuracy}' is not one of: {}",
+            PRESETS.join(", ")
+        )
+    })?;
+    let mut p = ParamStore::new(declarations());
+    p.set_initial("accuracy", ParamValue::String(accuracy.to_owned()))?;
+    set_solver_initial(&mut p, &preset)?;
+    for (key, value) in overrides {
+        let name = format!("solver.{key}");
+        let Some(spec) = p.spec(&name) else {
+            let keys: Vec<&str> = p
+                .names()
+                .filter_map(|n| n.strip_prefix("solver."))
+                .collect();
+            return Err(format!(
+                "unknown key '{key}' (the solver.* parameters: {})",
+                keys.join(", ")
+            ));
+        };
+        let value = match (spec.ty, value) {
+            (ParamType::Double, ParamValue::Integer(i)) => ParamValue::Double(*i as f64),
+            _ => value.clone(),
+        };
+        p.set_initial(&name, value)?;
+    }
+    Ok(solver_settings(&p))
 }

@@ -107,8 +107,9 @@ impl HeadlessBag {
         })
     }
 
-    /// Records the current state (clock, status, diagnostics, material points).
-    pub fn snapshot(&self, solver: &AnySolver, wall_seconds: f64) {
+    /// Records the current state (clock, status, diagnostics, material points). `Err` when the
+    /// cloud cannot be built (see [`crate::ros::messages::points_cloud`]).
+    pub fn snapshot(&self, solver: &AnySolver, wall_seconds: f64) -> anyhow::Result<()> {
         let r = solver.report();
         let stamps = Stamps::simulated_at(self.epoch, r.time);
         let stamp = Time::from_seconds(r.time);
@@ -129,8 +130,10 @@ impl HeadlessBag {
             status: vec![solver_diagnostic(r, "otm_sim")],
         };
         self.recorder.record(&self.diagnostics, &diag, stamps);
-        let cloud = crate::ros::messages::points_cloud(&solver.snapshot(), "world");
+        let cloud = crate::ros::messages::points_cloud(&solver.snapshot(), "world")
+            .map_err(|e| anyhow::anyhow!("{POINTS_TOPIC} at t = {} s: {e}", r.time))?;
         self.recorder.record(&self.points, &cloud, stamps);
+        Ok(())
     }
 
     /// Completes the MCAP and writes metadata.yaml.

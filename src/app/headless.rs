@@ -245,7 +245,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         None => None,
     };
     if let Some(b) = &bag {
-        b.snapshot(&solver, 0.0);
+        b.snapshot(&solver, 0.0)?;
     }
     let mut next_snapshot = every;
     while solver.time() < until {
@@ -254,7 +254,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         let r = solver.step_until(target)?.clone();
         if solver.time() >= target {
             if let Some(b) = &bag {
-                b.snapshot(&solver, start.elapsed().as_secs_f64());
+                b.snapshot(&solver, start.elapsed().as_secs_f64())?;
             }
             next_snapshot += every;
         }

@@ -4,7 +4,7 @@
 
 use super::sim::{Snapshot, TickOutput};
 use crate::msgs::sim_srv::simulation_state;
-use crate::msgs::{Header, PointCloud2, SolverStatus, Time};
+use crate::msgs::{CloudError, Header, PointCloud2, SolverStatus, Time};
 
 /// The node's `~/status`: the tick's step report with the tick's timing.
 pub fn node_status(out: &TickOutput, frame_id: &str, accuracy: &str) -> SolverStatus {
@@ -66,8 +66,10 @@ pub fn solver_status(
     }
 }
 
-/// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32.
-pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+/// The PointCloud2 of a snapshot's material points: x y z density volume mass, FLOAT32. `Err`
+/// for a snapshot whose columns differ in length (never one of the solver's: its columns come
+/// from one state) or too large for the message's `uint32` fields; the caller reports it.
+pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> Result<PointCloud2, CloudError> {
     points_cloud_subset(snapshot, frame_id, 1)
 }
 
@@ -92,17 +94,21 @@ pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
 }
 
 /// The PointCloud2 of every `stride`-th material point of a snapshot (see [`subset_indices`];
-/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values.
-pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -> PointCloud2 {
+/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values. `Err` as
+/// [`points_cloud`].
+pub fn points_cloud_subset(
+    snapshot: &Snapshot,
+    frame_id: &str,
+    stride: usize,
+) -> Result<PointCloud2, CloudError> {
     let n = snapshot.points.len();
-    // All MPs: the snapshot's own columns, no copy.
+    // All MPs: the snapshot's own columns, no copy (a column of another length is passed as it
+    // is, for `from_columns` to refuse).
     fn pick(v: &[f64], n: usize, stride: usize) -> std::borrow::Cow<'_, [f64]> {
-        if stride <= 1 {
+        if stride <= 1 || v.len() != n {
             std::borrow::Cow::Borrowed(v)
         } else {
-            subset_indices(n, stride)
-                .map(|i| v.get(i).copied().unwrap_or(f64::NAN))
-                .collect()
+            subset_indices(n, stride).map(|i| v[i]).collect()
         }
     }
     let col = |k: usize| {
@@ -125,15 +131,11 @@ pub fn points_cloud_subset(snapshot: &Snapshot, frame_id: &str, stride: usize) -
             ("mass", &pick(&snapshot.masses, n, stride)),
         ],
     )
-    .unwrap_or_else(|e| {
-        // Columns come from one solver state: equal lengths; only an absurd size fails.
-        eprintln!("point cloud not built: {e}");
-        PointCloud2::default()
-    })
 }
 
-/// The PointCloud2 of a snapshot's nodes: x y z, FLOAT32.
-pub fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
+/// The PointCloud2 of a snapshot's nodes: x y z, FLOAT32. `Err` only for more nodes than the
+/// message's `uint32` fields hold.
+pub fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> Result<PointCloud2, CloudError> {
     let col = |k: usize| snapshot.nodes.iter().map(|p| p[k]).collect::<Vec<f64>>();
     let (x, y, z) = (col(0), col(1), col(2));
     PointCloud2::from_columns(
@@ -143,7 +145,6 @@ pub fn nodes_cloud(snapshot: &Snapshot, frame_id: &str) -> PointCloud2 {
         },
         &[("x", &x), ("y", &y), ("z", &z)],
     )
-    .unwrap_or_default()
 }
 
 #[cfg(test)]

@@ -183,11 +183,11 @@ fn the_subset_is_deterministic_and_evenly_spread() {
 #[test]
 fn subset_rows_are_the_mps_own_values() {
     let snap = line(1000);
-    let full = points_cloud(&snap, "world");
+    let full = points_cloud(&snap, "world").unwrap();
     assert_eq!(full.width, 1000);
     let k = decimation_stride(1000, 64);
     assert_eq!(k, 16);
-    let sub = points_cloud_subset(&snap, "world", k);
+    let sub = points_cloud_subset(&snap, "world", k).unwrap();
     assert_eq!(sub.width, 63);
     assert_eq!(sub.height, 1);
     assert_eq!(sub.fields.len(), 6);
@@ -198,4 +198,40 @@ fn subset_rows_are_the_mps_own_values() {
         let i = (j * k) as f32;
         assert_eq!(*r, [i, 0.0, 0.0, 2.0 * i, 3.0 * i, 4.0 * i]);
     }
+}
+
+/// A snapshot whose columns differ in length is refused with the column named, whole or
+/// decimated (main printed it to stderr and published an empty cloud); the node turns the
+/// error into a `/rosout` and `/diagnostics` warning and skips the cloud (`node::publish_tick`).
+#[test]
+fn a_cloud_of_unequal_columns_is_an_error_naming_the_column() {
+    let mut snap = line(100);
+    snap.volumes.pop();
+    for stride in [1, 7] {
+        let e = points_cloud_subset(&snap, "world", stride).unwrap_err();
+        assert_eq!(
+            e,
+            crate::msgs::CloudError::Length {
+                name: "volume".into(),
+                len: 99,
+                first: "x".into(),
+                expected: 100usize.div_ceil(stride),
+            },
+            "stride {stride}"
+        );
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "column 'volume' has 99 values, column 'x' has {}",
+                100usize.div_ceil(stride)
+            )
+        );
+    }
+    // The nodes' cloud of the same snapshot is unaffected; an empty snapshot is an empty cloud.
+    snap.nodes = vec![[1.0, 2.0, 3.0]];
+    assert_eq!(nodes_cloud(&snap, "world").unwrap().width, 1);
+    assert_eq!(
+        points_cloud(&Snapshot::default(), "world").unwrap().width,
+        0
+    );
 }

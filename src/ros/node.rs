@@ -364,7 +364,8 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     let mut warned = diagnostics::Warnings::default();
     let mut stats = PublisherStats::default();
     let mut timings = CloudTimings::default();
-    let mut next_diag = Instant::now();
+    // When /diagnostics last went out (None: due now).
+    let mut last_diag: Option<Instant> = None;
     let mut loads = Loads {
         loader: setup.loader.take(),
         inflight: None,
@@ -384,7 +385,7 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                 ERROR,
                 &format!("recorder stopped, the simulation goes on without a bag: {reason}"),
             );
-            next_diag = Instant::now();
+            last_diag = None;
         }
         // 1. Services.
         let (changes, warnings) = param_services.poll(&mut params);
@@ -439,8 +440,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         match sim.outputs.recv_timeout(Duration::from_millis(5)) {
             Ok(out) => {
                 let quitting = out.state == simulation_state::QUITTING;
-                publish_tick(&mut pubs, &mut tap, &fqn, &params, &out, &mut timings);
-                for w in &out.warnings {
+                let unpublished =
+                    publish_tick(&mut pubs, &mut tap, &fqn, &params, &out, &mut timings);
+                for w in out.warnings.iter().chain(&unpublished) {
                     rosout.log(&mut tap, WARN, w);
                     warned.push(w);
                 }
@@ -467,12 +469,13 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         pubs.points.poll(Instant::now());
         list_cloud_writer(&mut node, &mut pubs);
 
-        // 4. Diagnostics at their period.
-        if Instant::now() >= next_diag {
+        // 4. Diagnostics at their period, read every turn: a new period counts from the last
+        // message (a shorter one is in force at once, not after the old period has run out).
+        let period = Duration::from_secs_f64(params.double("diagnostic_updater.period"));
+        if last_diag.is_none_or(|t| t.elapsed() >= period) {
+            last_diag = Some(Instant::now());
             rosout.flush_suppressed(&mut tap, Duration::from_secs(1));
             timings.fill(&mut stats, pubs.points.report());
-            let period = params.double("diagnostic_updater.period");
-            next_diag = Instant::now() + Duration::from_secs_f64(period);
             let recorder = tap.as_ref().map_or(RecorderState::Disabled, |t| t.state());
             let services = {
                 let a = param_services.stats();
@@ -575,6 +578,9 @@ impl CloudTimings {
     }
 }
 
+/// Publishes (and records) one tick's messages. Returns the warnings for `/rosout` and
+/// `/diagnostics`: a cloud that could not be built (it is skipped, the tick's other messages go
+/// out).
 fn publish_tick(
     pubs: &mut Pubs,
     tap: &mut Option<Box<dyn Tap>>,
@@ -582,7 +588,8 @@ fn publish_tick(
     params: &ParamStore,
     out: &TickOutput,
     timings: &mut CloudTimings,
-) {
+) -> Vec<String> {
+    let mut warnings = Vec::new();
     let stamp = Time::from_seconds(out.summary.time);
     let clock = Clock { clock: stamp };
     record(tap, "/clock", &clock);
@@ -599,7 +606,13 @@ fn publish_tick(
         // change applies at the next one).
         let max_points = usize::try_from(params.integer("publish.max_points")).unwrap_or(0);
         let stride = decimation_stride(snap.points.len(), max_points);
-        let cloud = points_cloud_subset(snap, frame, stride);
+        let cloud = match points_cloud_subset(snap, frame, stride) {
+            Ok(c) => c,
+            Err(e) => {
+                warnings.push(format!("{fqn}/material_points not published: {e}"));
+                return warnings;
+            }
+        };
         let t1 = Instant::now();
         timings.build.push((t1 - t0).as_secs_f64());
         timings.last_bytes = cloud.data.len();
@@ -623,11 +636,16 @@ fn publish_tick(
         if let Some(p) = &pubs.nodes
             && params.boolean("publish.nodes")
         {
-            let cloud = nodes_cloud(snap, frame);
-            record(tap, &format!("{fqn}/nodes"), &cloud);
-            let _ = p.publish(cloud);
+            match nodes_cloud(snap, frame) {
+                Ok(cloud) => {
+                    record(tap, &format!("{fqn}/nodes"), &cloud);
+                    let _ = p.publish(cloud);
+                }
+                Err(e) => warnings.push(format!("{fqn}/nodes not published: {e}")),
+            }
         }
     }
+    warnings
 }
 
 /// A placeholder left in [`NodeSetup::sim`] after the real one moved to its thread.

@@ -1901,3 +1901,381 @@ fn a_set_is_answered_with_the_solvers_verdict_and_then_in_force() {
         "centroid turns at {omega} rad/s"
     );
 }
+
+/// What the in-process subscribers of [`node_parameters_are_in_force_at_the_next_tick`] saw.
+#[derive(Clone)]
+enum Seen {
+    Status(otm_sim::msgs::SolverStatus),
+    Cloud(otm_sim::msgs::PointCloud2),
+    Nodes(otm_sim::msgs::PointCloud2),
+    Diagnostics,
+}
+
+/// Subscribers to `~/status`, `~/material_points`, `~/nodes` and `/diagnostics` on their own
+/// thread and DDS participant, logging every message with its arrival instant.
+struct Wire {
+    log: Arc<std::sync::Mutex<Vec<(Instant, Seen)>>>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Wire {
+    fn start(domain: u16) -> Self {
+        use otm_sim::msgs::{DiagnosticArray, PointCloud2, SolverStatus};
+        use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions};
+        let log = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (l, s) = (log.clone(), stop.clone());
+        let handle = std::thread::spawn(move || {
+            let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+            let mut n = ctx
+                .new_node(
+                    NodeName::new("/", "in_force_wire").unwrap(),
+                    NodeOptions::new(),
+                )
+                .unwrap();
+            let qos = ros2_client::QosProfile::publisher_default()
+                .reliability(ros2_client::qos::Reliability::Reliable {
+                    when_full: ros2_client::qos::WhenFull::Wait(Duration::from_millis(100)),
+                })
+                .history(ros2_client::qos::History::KeepLast { depth: 10 });
+            let topic = |ns: &str, base: &str, pkg: &str, ty: &str| {
+                n.create_topic(
+                    &Name::new(ns, base).unwrap(),
+                    MessageTypeName::new(pkg, ty),
+                    &qos,
+                )
+                .unwrap()
+            };
+            let t_status = topic("/otm_sim", "status", "otm_msgs", "SolverStatus");
+            let t_cloud = topic("/otm_sim", "material_points", "sensor_msgs", "PointCloud2");
+            let t_nodes = topic("/otm_sim", "nodes", "sensor_msgs", "PointCloud2");
+            let t_diag = topic("/", "diagnostics", "diagnostic_msgs", "DiagnosticArray");
+            let status = n
+                .create_subscription::<SolverStatus>(&t_status, None)
+                .unwrap();
+            let cloud = n
+                .create_subscription::<PointCloud2>(&t_cloud, None)
+                .unwrap();
+            let nodes = n
+                .create_subscription::<PointCloud2>(&t_nodes, None)
+                .unwrap();
+            let diag = n
+                .create_subscription::<DiagnosticArray>(&t_diag, None)
+                .unwrap();
+            while !s.load(Ordering::SeqCst) {
+                let mut seen = Vec::new();
+                while let Ok(Some((m, _))) = status.take() {
+                    seen.push(Seen::Status(m));
+                }
+                while let Ok(Some((m, _))) = cloud.take() {
+                    seen.push(Seen::Cloud(m));
+                }
+                while let Ok(Some((m, _))) = nodes.take() {
+                    seen.push(Seen::Nodes(m));
+                }
+                while let Ok(Some(_)) = diag.take() {
+                    seen.push(Seen::Diagnostics);
+                }
+                if seen.is_empty() {
+                    // Nothing arrived: poll again (the arrival instants are within 1 ms).
+                    std::thread::sleep(Duration::from_millis(1));
+                } else {
+                    let now = Instant::now();
+                    l.lock().unwrap().extend(seen.into_iter().map(|m| (now, m)));
+                }
+            }
+        });
+        Self {
+            log,
+            stop,
+            handle: Some(handle),
+        }
+    }
+
+    fn seen(&self) -> Vec<(Instant, Seen)> {
+        self.log.lock().unwrap().clone()
+    }
+
+    /// `~/status` messages that arrived after `t`, with their arrival instants.
+    fn statuses_after(&self, t: Instant) -> Vec<(Instant, otm_sim::msgs::SolverStatus)> {
+        self.seen()
+            .into_iter()
+            .filter_map(|(at, m)| match m {
+                Seen::Status(s) if at > t => Some((at, s)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Stamps \[s\] of the clouds (`nodes`: of ~/nodes) that arrived after `t`.
+    fn clouds_after(&self, t: Instant, nodes: bool) -> Vec<(f64, u32)> {
+        self.seen()
+            .into_iter()
+            .filter_map(|(at, m)| match m {
+                Seen::Cloud(c) if !nodes && at > t => Some((c.header.stamp.as_seconds(), c.width)),
+                Seen::Nodes(c) if nodes && at > t => Some((c.header.stamp.as_seconds(), c.width)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Arrival instants of `/diagnostics` messages after `t`.
+    fn diagnostics_after(&self, t: Instant) -> Vec<Instant> {
+        self.seen()
+            .into_iter()
+            .filter_map(|(at, m)| matches!(m, Seen::Diagnostics).then_some(at))
+            .filter(|at| *at > t)
+            .collect()
+    }
+}
+
+impl Drop for Wire {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Polls `cond` until it holds; fails naming `what` after `limit`.
+fn wait_for(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
+    let deadline = Instant::now() + limit;
+    while !cond() {
+        assert!(Instant::now() < deadline, "{what}: not within {limit:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Issue 13, the node's own parameter families (the physics ones are in
+/// `a_set_is_answered_with_the_solvers_verdict_and_then_in_force`): a set answered successful
+/// is in force at the next tick, seen on the wire. The test double advances exactly
+/// `real_time_factor / rate_hz` of simulated time per tick, one step each, so the stamps count
+/// ticks exactly:
+/// - `rate_hz` 20 -> 50: the simulated time per tick on `~/status` goes from 0.05 s to 0.02 s
+///   at one tick, within three messages of the answer, and the messages come faster;
+/// - `publish.every_n_ticks` 1 -> 3: the clouds' stamps go from one tick apart to three;
+/// - `publish.nodes` false -> true -> false: `~/nodes` appears (8 points, one per node) and
+///   then stops while `~/material_points` goes on;
+/// - `diagnostic_updater.period` 0.2 -> 30 -> 0.2 s: no `/diagnostics` for seconds, then one at
+///   once (main counted a new period only from the message after next: the 0.2 s set waited
+///   for the 30 s one to run out).
+#[test]
+fn node_parameters_are_in_force_at_the_next_tick() {
+    use ros2_client::parameters::{Parameter, ParameterValue};
+    use ros2_client::rcl_interfaces::{SetParametersRequest, SetParametersResponse};
+    use ros2_client::{
+        Context, ContextOptions, Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName,
+    };
+    require_isolated_netns();
+    let domain = 98;
+    let _node = RunningNode::start("otm_sim", "/", domain, 20.0);
+    let wire = Wire::start(domain);
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
+    let mut client_node = ctx
+        .new_node(
+            NodeName::new("/", "in_force_client").unwrap(),
+            NodeOptions::new(),
+        )
+        .unwrap();
+    let qos = ros2_client::QosProfile::publisher_default()
+        .history(ros2_client::qos::History::KeepLast { depth: 10 });
+    let client = client_node
+        .create_client::<SetParametersRequest, SetParametersResponse>(
+            ServiceMapping::Enhanced,
+            &Name::new("/otm_sim", "set_parameters").unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", "SetParameters"),
+            qos.clone(),
+            qos,
+        )
+        .unwrap();
+    // Sets one parameter, resending until answered (requests sent before discovery are lost;
+    // a set is idempotent); returns the instant of the answer.
+    let set = |name: &str, value: ParameterValue| -> Instant {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            assert!(Instant::now() < deadline, "no answer to setting {name}");
+            let id = client
+                .send_request(SetParametersRequest {
+                    parameter: vec![
+                        Parameter {
+                            name: name.into(),
+                            value: value.clone(),
+                        }
+                        .into(),
+                    ],
+                })
+                .unwrap();
+            let wait = Instant::now() + Duration::from_secs(1);
+            while Instant::now() < wait {
+                if let Ok(Some((rid, resp))) = client.receive_response()
+                    && rid == id
+                {
+                    let r = &resp.results[0];
+                    assert!(r.successful, "setting {name}: {}", r.reason);
+                    return Instant::now();
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+    };
+    let start = Instant::now();
+    wait_for("~/status", Duration::from_secs(30), || {
+        wire.statuses_after(start).len() >= 5
+    });
+
+    // rate_hz: simulated time per tick (consecutive statuses, per step) 1/20 -> 1/50 s.
+    let answered = set("rate_hz", ParameterValue::Double(50.0));
+    wait_for(
+        "statuses after the rate change",
+        Duration::from_secs(20),
+        || wire.statuses_after(answered).len() >= 30,
+    );
+    let all = wire.statuses_after(start);
+    let per_tick: Vec<(Instant, f64)> = all
+        .windows(2)
+        .filter(|w| w[1].1.step > w[0].1.step)
+        .map(|w| {
+            let (a, b) = (&w[0].1, &w[1].1);
+            (w[1].0, (b.sim_time - a.sim_time) / (b.step - a.step) as f64)
+        })
+        .collect();
+    let switch = per_tick
+        .iter()
+        .position(|(_, dt)| (dt - 0.02).abs() < 1e-9)
+        .expect("no tick of 1/50 s");
+    for (i, (_, dt)) in per_tick.iter().enumerate() {
+        let want = if i < switch { 0.05 } else { 0.02 };
+        assert!(
+            (dt - want).abs() < 1e-9,
+            "tick {i}: {dt} s, expected {want}"
+        );
+    }
+    let after = all.iter().filter(|(at, _)| *at > answered).count();
+    let at_switch = per_tick[switch].0;
+    let late = all
+        .iter()
+        .filter(|(at, _)| *at > answered && *at < at_switch)
+        .count();
+    assert!(
+        late < 3,
+        "{late} statuses of the old rate after the answer ({after} after)"
+    );
+    // The wall-clock rate: the last 20 statuses come at more than the old 20 Hz (loosely: DDS
+    // delivery on 2 shared cores).
+    let last = &all[all.len() - 20..];
+    let rate = 19.0 / last[19].0.duration_since(last[0].0).as_secs_f64();
+    assert!(rate > 30.0, "~/status at {rate:.1} Hz after rate_hz := 50");
+
+    // publish.every_n_ticks: clouds one tick (0.02 s) apart, then three.
+    let answered = set("publish.every_n_ticks", ParameterValue::Integer(3));
+    wait_for(
+        "clouds after every_n_ticks",
+        Duration::from_secs(20),
+        || wire.clouds_after(answered, false).len() >= 8,
+    );
+    let clouds = wire.clouds_after(answered, false);
+    let gaps: Vec<f64> = clouds
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0) / 0.02)
+        .collect();
+    // The first clouds after the answer may be of ticks before it (in flight, or queued in
+    // the node); from the first gap of 3 ticks on, every gap is 3 ticks (a multiple of 3 should
+    // the node drop a tick's output when behind).
+    let first3 = gaps
+        .iter()
+        .position(|g| (g - 3.0).abs() < 1e-6)
+        .unwrap_or_else(|| panic!("no gap of 3 ticks: {gaps:?}"));
+    assert!(first3 <= 3, "old gaps after the answer: {gaps:?}");
+    for (i, g) in gaps.iter().enumerate().skip(first3) {
+        let k = g.round();
+        assert!(
+            (g - k).abs() < 1e-6 && k >= 3.0 && k % 3.0 == 0.0,
+            "cloud gap {i}: {g} ticks ({gaps:?})"
+        );
+    }
+    // Before the set, a cloud per tick (0.05 s at 20 Hz; a gap of more should the cloud writer
+    // skip one waiting for an acknowledgement).
+    let before = wire.clouds_after(start, false);
+    let early: Vec<f64> = before
+        .windows(2)
+        .take(5)
+        .map(|w| (w[1].0 - w[0].0) / 0.05)
+        .collect();
+    assert!(
+        early.iter().any(|g| (g - 1.0).abs() < 1e-6),
+        "at the start a cloud per tick: {early:?}"
+    );
+
+    // publish.nodes: absent, then present (8 nodes), then absent again.
+    assert!(
+        wire.clouds_after(start, true).is_empty(),
+        "~/nodes before it was asked for"
+    );
+    let answered = set("publish.nodes", ParameterValue::Boolean(true));
+    wait_for(
+        "~/nodes after publish.nodes := true",
+        Duration::from_secs(20),
+        || wire.clouds_after(answered, true).len() >= 3,
+    );
+    assert!(
+        wire.clouds_after(answered, true)
+            .iter()
+            .all(|(_, w)| *w == 8)
+    );
+    let answered = set("publish.nodes", ParameterValue::Boolean(false));
+    wait_for(
+        "statuses after publish.nodes := false",
+        Duration::from_secs(20),
+        || wire.statuses_after(answered).len() >= 15,
+    );
+    // The third status after the answer is of a tick after it; no ~/nodes from then on, while
+    // the material points go on.
+    let from = wire.statuses_after(answered)[2].1.header.stamp.as_seconds();
+    let nodes_late: Vec<f64> = wire
+        .clouds_after(answered, true)
+        .into_iter()
+        .map(|(t, _)| t)
+        .filter(|t| *t >= from)
+        .collect();
+    assert!(
+        nodes_late.is_empty(),
+        "~/nodes at {nodes_late:?} after {from}"
+    );
+    assert!(
+        wire.clouds_after(answered, false)
+            .iter()
+            .any(|(t, _)| *t >= from)
+    );
+
+    // diagnostic_updater.period: 0.2 s (the harness's), 30 s, back to 0.2 s.
+    let d = wire.diagnostics_after(start);
+    assert!(d.len() >= 3, "{} /diagnostics", d.len());
+    let answered = set("diagnostic_updater.period", ParameterValue::Double(30.0));
+    let quiet_from = answered + Duration::from_secs(1);
+    let quiet_to = answered + Duration::from_secs(4);
+    wait_for(
+        "the end of the quiet window",
+        Duration::from_secs(10),
+        || Instant::now() > quiet_to,
+    );
+    let in_window = wire
+        .diagnostics_after(quiet_from)
+        .into_iter()
+        .filter(|t| *t < quiet_to)
+        .count();
+    assert_eq!(in_window, 0, "/diagnostics within 3 s at a period of 30 s");
+    let answered = set("diagnostic_updater.period", ParameterValue::Double(0.2));
+    wait_for(
+        "/diagnostics after period := 0.2",
+        Duration::from_secs(10),
+        || wire.diagnostics_after(answered).len() >= 3,
+    );
+    let d = wire.diagnostics_after(answered);
+    let first = d[0].duration_since(answered);
+    assert!(
+        first < Duration::from_millis(1500),
+        "first /diagnostics {first:?} after the set"
+    );
+}

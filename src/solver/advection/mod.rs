@@ -429,3 +429,21 @@ impl<const D: usize> Advection<D> {
         }
     }
 }
+
+impl<const D: usize> RigidStep<D> {
+    /// The step of a rigid field over [t0, t1]; the identity for any other field.
+    fn new_from(a: &Advection<D>, t0: f64, t1: f64) -> Self {
+        match a {
+            Advection::Rigid {
+                angular_velocity,
+                center,
+                velocity,
+            } => RigidStep::new(*angular_velocity, *center, *velocity, t1 - t0),
+            _ => RigidStep {
+                rotation: Matrix::identity(),
+                center: Vector::zeros(),
+                shift: Vector::zeros(),
+            },
+        }
+    }
+}

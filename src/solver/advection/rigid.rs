@@ -1,6 +1,5 @@
 //! The rigid motion's flow map in closed form (Rodrigues' formula and its integral).
 
-use super::Advection;
 use crate::solver::types::{Matrix, Vector};
 
 /// The rigid-motion flow map over one interval dt in closed form:
@@ -82,24 +81,6 @@ impl<const D: usize> RigidStep<D> {
     /// chi(x) \[m\].
     pub fn apply(&self, x: &Vector<D>) -> Vector<D> {
         self.center + self.rotation * (x - self.center) + self.shift
-    }
-}
-
-impl<const D: usize> RigidStep<D> {
-    /// The step of a rigid field over [t0, t1]; the identity for any other field.
-    pub(super) fn new_from(a: &Advection<D>, t0: f64, t1: f64) -> Self {
-        match a {
-            Advection::Rigid {
-                angular_velocity,
-                center,
-                velocity,
-            } => RigidStep::new(*angular_velocity, *center, *velocity, t1 - t0),
-            _ => RigidStep {
-                rotation: Matrix::identity(),
-                center: Vector::zeros(),
-                shift: Vector::zeros(),
-            },
-        }
     }
 }
 

@@ -1905,7 +1905,7 @@ fn a_set_is_answered_with_the_solvers_verdict_and_then_in_force() {
 /// What the in-process subscribers of [`node_parameters_are_in_force_at_the_next_tick`] saw.
 #[derive(Clone)]
 enum Seen {
-    Status(otm_sim::msgs::SolverStatus),
+    Status(Box<otm_sim::msgs::SolverStatus>),
     Cloud(otm_sim::msgs::PointCloud2),
     Nodes(otm_sim::msgs::PointCloud2),
     Diagnostics,
@@ -1966,7 +1966,7 @@ impl Wire {
             while !s.load(Ordering::SeqCst) {
                 let mut seen = Vec::new();
                 while let Ok(Some((m, _))) = status.take() {
-                    seen.push(Seen::Status(m));
+                    seen.push(Seen::Status(Box::new(m)));
                 }
                 while let Ok(Some((m, _))) = cloud.take() {
                     seen.push(Seen::Cloud(m));
@@ -2002,7 +2002,7 @@ impl Wire {
         self.seen()
             .into_iter()
             .filter_map(|(at, m)| match m {
-                Seen::Status(s) if at > t => Some((at, s)),
+                Seen::Status(s) if at > t => Some((at, *s)),
                 _ => None,
             })
             .collect()

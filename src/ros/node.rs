@@ -579,8 +579,8 @@ impl CloudTimings {
 }
 
 /// Publishes (and records) one tick's messages. Returns the warnings for `/rosout` and
-/// `/diagnostics`: a cloud that could not be built (it is skipped, the tick's other messages go
-/// out).
+/// `/diagnostics`: a cloud that could not be built (`/clock` and `~/status` have gone out; a
+/// material-point cloud that fails skips the tick's `~/nodes` too).
 fn publish_tick(
     pubs: &mut Pubs,
     tap: &mut Option<Box<dyn Tap>>,

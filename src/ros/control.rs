@@ -134,7 +134,6 @@ impl ControlServices {
             answered: a.answered + s.answered,
             malformed: a.malformed + s.malformed,
             unmatched_replies: a.unmatched_replies + s.unmatched_replies,
-            oversized_replies: a.oversized_replies + s.oversized_replies,
         })
     }
 

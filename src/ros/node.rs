@@ -481,7 +481,6 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
                     answered: a.answered + b.answered,
                     malformed: a.malformed + b.malformed,
                     unmatched_replies: a.unmatched_replies + b.unmatched_replies,
-                    oversized_replies: a.oversized_replies + b.oversized_replies,
                 }
             };
             let msg = diagnostics::build(&DiagnosticsInput {

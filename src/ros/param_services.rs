@@ -270,7 +270,6 @@ impl ParamServices {
             answered: a.answered + s.answered,
             malformed: a.malformed + s.malformed,
             unmatched_replies: a.unmatched_replies + s.unmatched_replies,
-            oversized_replies: a.oversized_replies + s.oversized_replies,
         })
     }
 

@@ -26,16 +26,13 @@
 //! Malformed requests (short, wrong encapsulation, CDR that does not decode) are counted and
 //! dropped; they never panic and never reach the handler.
 //!
-//! Large replies (issue 14): RustDDS 0.15.1 writes a DATA_FRAG submessage's inline QoS as a
-//! speedy `Option` (`DataFrag::write_to` calls `write_value(&self.inline_qos)`), i.e. with a
-//! one-byte tag in front of the parameter list, so every fragmented sample that carries the
-//! related-sample-identity is malformed (Cyclone: "plist: parameter length ... mod 4 != 0",
-//! "malformed packet"); unfragmented DATA is written correctly. Replies are fragmented above one
-//! datagram (about 64 KB on loopback). So: Cyclone-layout replies carry no inline QoS (the
-//! 16-byte header in the payload is what rmw_cyclonedds matches on) and arrive at any size;
-//! Enhanced-layout replies need the inline QoS, and one above [`MAX_ENHANCED_REPLY`] is
-//! replaced by the empty response of its type (an answer the client can see, rather than a
-//! reply that never arrives), counted in [`ServerStats::oversized_replies`].
+//! Large replies (issue 14): a reply above one datagram (about 64 KB on loopback, 1.4 KB across
+//! a 1,500-byte MTU) is sent as DATA_FRAG submessages. RustDDS 0.15.1 wrote a DATA_FRAG's inline
+//! QoS as a speedy `Option` (a one-byte tag in front of the parameter list), so every fragmented
+//! Enhanced-layout reply (it carries the related-sample-identity) was malformed; the vendored
+//! rustdds writes the list itself (docs/upstream_patches.md), and replies of either layout arrive
+//! at any size. Cyclone-layout replies carry no inline QoS (the 16-byte header in the payload is
+//! what rmw_cyclonedds matches on).
 
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
@@ -61,11 +58,6 @@ fn prefix(g: &GUID) -> GuidPrefix {
     p.copy_from_slice(&b[..12]);
     p
 }
-
-/// The largest Enhanced-layout reply payload sent \[bytes\]: below one loopback datagram with
-/// its headers (see the module doc: larger ones would be fragmented, and RustDDS's fragments
-/// with inline QoS are malformed).
-pub const MAX_ENHANCED_REPLY: usize = 60_000;
 
 /// How long a reply waits for the client's reply reader to be matched \[s\].
 pub const MATCH_WAIT: Duration = Duration::from_secs(2);
@@ -173,8 +165,6 @@ pub struct ServerStats {
     pub malformed: u64,
     /// Replies sent after [`MATCH_WAIT`] without a matched reply reader.
     pub unmatched_replies: u64,
-    /// Enhanced-layout replies above [`MAX_ENHANCED_REPLY`], answered empty instead.
-    pub oversized_replies: u64,
 }
 
 /// A request payload as it arrived: every byte after the 4-byte encapsulation header.
@@ -348,22 +338,6 @@ impl<Req: DeserializeOwned, Resp: Serialize + Default> Server<Req, Resp> {
     /// matched (or after [`MATCH_WAIT`]). Call [`Self::flush`] regularly.
     pub fn reply(&mut self, token: RequestToken, response: &Resp) {
         let payload = match encode_reply(&token, response) {
-            Ok(p) if token.layout == Layout::Enhanced && p.len() > MAX_ENHANCED_REPLY => {
-                self.stats.oversized_replies += 1;
-                if self.stats.oversized_replies.is_power_of_two() {
-                    eprintln!(
-                        "{}: a {}-byte reply to a Fast DDS-layout client is above {MAX_ENHANCED_REPLY} \
-                         bytes (RustDDS fragments it malformed); answered empty ({} so far)",
-                        self.name,
-                        p.len(),
-                        self.stats.oversized_replies
-                    );
-                }
-                match encode_reply(&token, &Resp::default()) {
-                    Ok(p) => p,
-                    Err(_) => return,
-                }
-            }
             Ok(p) => p,
             Err(e) => {
                 // Our own message types always serialise; a failure here is a bug, reported once.
@@ -449,8 +423,7 @@ impl<Req: DeserializeOwned, Resp: Serialize + Default> Server<Req, Resp> {
             }
         };
         let mut options = WriteOptionsBuilder::new().source_timestamp(Timestamp::now());
-        // Cyclone layout: no inline QoS (the payload header identifies the request), so a
-        // fragmented reply is well-formed (module doc).
+        // Cyclone layout: no inline QoS (the payload header identifies the request).
         if p.token.layout == Layout::Enhanced {
             options = options.related_sample_identity(p.token.identity);
         }

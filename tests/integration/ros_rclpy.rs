@@ -581,3 +581,46 @@ fn rosidl_type_hashes_equal_the_nodes_and_the_bags() {
         );
     }
 }
+
+/// Issue 14 item 4: replies far above one datagram reach a Fast DDS (rmw_fastrtps_cpp) client
+/// complete: `get_parameters` of 1,500 names (~78 KB, sent as DATA_FRAG submessages with the
+/// related-sample-identity inline QoS) and `describe_parameters` of 1,000 names, and the same
+/// client's next call is answered. Before the vendored rustdds wrote a DATA_FRAG's inline QoS
+/// without speedy's `Option` tag, such replies were malformed, and the node answered the empty
+/// response instead (above 60 KB).
+#[test]
+fn large_replies_reach_fast_dds_clients() {
+    require_isolated_netns();
+    let domain = 158;
+    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let many = vec!["frame_id"; 1500];
+    let described = vec!["solver.dt_factor"; 1000];
+    let r = params(
+        domain,
+        serde_json::json!([
+            ["get", many],
+            ["describe", described],
+            ["get", ["frame_id"]]
+        ]),
+    );
+    let got = r[0].as_array().expect("get_parameters values");
+    assert_eq!(got.len(), 1500, "{:?}", r[0]);
+    assert!(got.iter().all(|v| v == "world"), "{:?}", r[0]);
+    let desc = r[1].as_array().expect("descriptors");
+    assert_eq!(desc.len(), 1000);
+    assert!(
+        desc.iter()
+            .all(|d| d["name"] == "solver.dt_factor" && d == &desc[0]),
+        "{:?}",
+        desc[0]
+    );
+    // The describe reply was above one datagram (so it was fragmented): its three strings per
+    // descriptor with their CDR length prefixes are a lower bound of its CDR size.
+    let text = |d: &Value, k: &str| d[k].as_str().map_or(0, str::len);
+    let lower: usize = desc
+        .iter()
+        .map(|d| 12 + text(d, "name") + text(d, "description") + text(d, "additional_constraints"))
+        .sum();
+    assert!(lower > 65_536, "describe reply >= {lower} bytes");
+    assert_eq!(r[2], serde_json::json!(["world"]));
+}

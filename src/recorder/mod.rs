@@ -38,9 +38,16 @@
 //!
 //! # Faults
 //! An unwritable directory, a full disk or any I/O error puts the recorder into
-//! [`RecorderState::Failed`] with a message naming the path and the OS error; it stops writing,
-//! keeps what was written (closed chunks), tries to leave a `metadata.yaml` for it, and counts
-//! every later message as dropped. The caller goes on.
+//! [`RecorderState::Failed`] with a message naming the path and the OS error (with its errno,
+//! e.g. `No space left on device (os error 28)`); it stops writing and counts every later
+//! message as dropped. The caller goes on. The broken file is ended as a readable MCAP: cut back
+//! to its last closed chunk, then every message written since (held in memory until its chunk
+//! reaches the file: at most `max(2 x chunk_size, 8 MiB)` of data, a flush is forced there) is
+//! appended as an unchunked Message record while the disk takes it, then a DataEnd and a footer
+//! without summary; messages are given back from the end until that tail and `metadata.yaml`
+//! (counting exactly what the MCAP holds) fit. On a full disk the bag thus keeps everything up
+//! to the failure less what the disk cannot hold (the tail and a `metadata.yaml` page); no
+//! temporary file is left. Readers read such a file non-indexed (rosbags, `mcap` streaming).
 //!
 //! # Example (the headless runner)
 //! ```no_run
@@ -808,7 +815,7 @@ fn run(
                     .fetch_sub(data.len() as u64, Ordering::SeqCst);
                 shared.queued.fetch_sub(1, Ordering::SeqCst);
                 match writer.as_mut() {
-                    Some(w) => match w.write(topic, stamps.log_time, stamps.publish_time, &data) {
+                    Some(w) => match w.write(topic, stamps.log_time, stamps.publish_time, data) {
                         Ok(()) => {
                             shared.written.fetch_add(1, Ordering::Relaxed);
                         }

@@ -80,6 +80,23 @@ impl Span {
     }
 }
 
+/// A message handed to the writer since the file's last flush, kept until it reaches the file:
+/// after a failure, [`BagWriter::abandon`] writes what of these still fits (MCAP Message records
+/// outside chunks) after the last closed chunk. Bounded by [`hold_limit`].
+struct Held {
+    topic: usize,
+    sequence: u32,
+    log_time: u64,
+    publish_time: u64,
+    data: Vec<u8>,
+}
+
+/// Message bytes held before a flush is forced \[bytes\]: twice the chunk size, at least 8 MiB
+/// (the recorder's memory beyond its queue is at most this plus one message).
+fn hold_limit(chunk_size: u64) -> u64 {
+    (2 * chunk_size).max(8 << 20)
+}
+
 struct OpenFile {
     mcap: mcap::Writer<CountingFile>,
     path: PathBuf,
@@ -99,14 +116,17 @@ struct OpenFile {
     durable: Span,
     /// File length \[bytes\] at the end of the last closed chunk that reached the file.
     durable_bytes: u64,
+    /// Channels (the first this many topics) whose Channel record is within `durable_bytes`.
+    durable_channels: usize,
+    /// The messages since the last flush, in order (also the one whose write failed).
+    held: Vec<Held>,
+    /// Their data bytes.
+    held_bytes: u64,
 }
 
-/// Cuts `file` to `len` bytes (the end of its last closed chunk) and ends it as a valid MCAP
-/// without summary: a DataEnd record (data section CRC 0: not computed), a Footer (summary start
-/// 0, summary offset start 0, CRC 0: no summary) and the closing magic (MCAP spec, "Records").
-fn end_truncated(mut file: File, len: u64) -> io::Result<()> {
-    file.set_len(len)?;
-    file.seek(SeekFrom::Start(len))?;
+/// The DataEnd record (data section CRC 0: not computed), a Footer (summary start 0, summary
+/// offset start 0, CRC 0: no summary) and the closing magic (MCAP spec, "Records").
+fn mcap_tail() -> Vec<u8> {
     let mut tail = Vec::with_capacity(13 + 29 + 8);
     tail.push(0x0F); // DataEnd
     tail.extend_from_slice(&4u64.to_le_bytes());
@@ -117,7 +137,72 @@ fn end_truncated(mut file: File, len: u64) -> io::Result<()> {
     tail.extend_from_slice(&0u64.to_le_bytes());
     tail.extend_from_slice(&0u32.to_le_bytes());
     tail.extend_from_slice(b"\x89MCAP0\r\n");
-    file.write_all(&tail)?;
+    tail
+}
+
+/// MCAP string / bytes: u32 length, then the bytes.
+fn put_sized(out: &mut Vec<u8>, b: &[u8]) {
+    out.extend_from_slice(&(b.len() as u32).to_le_bytes());
+    out.extend_from_slice(b);
+}
+
+/// One MCAP record: opcode, u64 content length, content.
+fn put_record(out: &mut Vec<u8>, op: u8, content: &[u8]) {
+    out.push(op);
+    out.extend_from_slice(&(content.len() as u64).to_le_bytes());
+    out.extend_from_slice(content);
+}
+
+/// The Schema (0x03) and Channel (0x04) records of `topic` (MCAP spec, "Records"): the same
+/// content the mcap writer gave them, so a reader meeting them twice sees identical records.
+fn schema_and_channel(out: &mut Vec<u8>, topic: &TopicSpec, schema: u16, channel: u16) {
+    let mut c = Vec::new();
+    c.extend_from_slice(&schema.to_le_bytes());
+    put_sized(&mut c, topic.type_name.as_bytes());
+    put_sized(&mut c, b"ros2msg");
+    put_sized(&mut c, topic.schema_text.as_bytes());
+    put_record(out, 0x03, &c);
+    let mut m = Vec::new();
+    for (k, v) in channel_metadata(topic) {
+        put_sized(&mut m, k.as_bytes());
+        put_sized(&mut m, v.as_bytes());
+    }
+    let mut c = Vec::new();
+    c.extend_from_slice(&channel.to_le_bytes());
+    c.extend_from_slice(&schema.to_le_bytes());
+    put_sized(&mut c, topic.name.as_bytes());
+    put_sized(&mut c, b"cdr");
+    put_sized(&mut c, &m);
+    put_record(out, 0x04, &c);
+}
+
+/// A Message (0x05) record outside any chunk.
+fn message_record(out: &mut Vec<u8>, channel: u16, h: &Held) {
+    out.push(0x05);
+    out.extend_from_slice(&(22 + h.data.len() as u64).to_le_bytes());
+    out.extend_from_slice(&channel.to_le_bytes());
+    out.extend_from_slice(&h.sequence.to_le_bytes());
+    out.extend_from_slice(&h.log_time.to_le_bytes());
+    out.extend_from_slice(&h.publish_time.to_le_bytes());
+    out.extend_from_slice(&h.data);
+}
+
+/// The metadata of a topic's channel (rosbag2's keys).
+fn channel_metadata(topic: &TopicSpec) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        (
+            "offered_qos_profiles".to_owned(),
+            qos_yaml_string(&[topic.qos]),
+        ),
+        ("topic_type_hash".to_owned(), topic.type_hash.clone()),
+    ])
+}
+
+/// Ends `file` at `len` with [`mcap_tail`]: a valid MCAP without summary.
+fn end_at(file: &mut File, len: u64) -> io::Result<()> {
+    file.set_len(len)?;
+    file.seek(SeekFrom::Start(len))?;
+    file.write_all(&mcap_tail())?;
     file.sync_all()
 }
 
@@ -218,6 +303,14 @@ impl BagWriter {
     fn open_next(&mut self) -> Result<(), RecorderError> {
         let path = self.dir.join(self.file_name(self.files.len()));
         let file = File::create_new(&path).map_err(|e| io_err("create", &path, e))?;
+        // A file that could not even take its header is not left behind (metadata.yaml would
+        // not list it).
+        self.start_file(path.clone(), file).inspect_err(|_| {
+            let _ = fs::remove_file(&path);
+        })
+    }
+
+    fn start_file(&mut self, path: PathBuf, file: File) -> Result<(), RecorderError> {
         let len = Arc::new(AtomicU64::new(0));
         let counting = CountingFile {
             inner: BufWriter::with_capacity(1 << 20, file),
@@ -247,6 +340,9 @@ impl BagWriter {
             pending_bytes: 0,
             durable: Span::default(),
             durable_bytes: 0,
+            durable_channels: 0,
+            held: Vec::new(),
+            held_bytes: 0,
         };
         for topic in &self.topics {
             Self::add_channel(&mut open, topic)?;
@@ -254,6 +350,7 @@ impl BagWriter {
         // The header, schemas and channels on disk: what a failure truncates back to at least.
         open.mcap.flush().map_err(|e| mcap_err(&open.path, e))?;
         open.durable_bytes = open.len.load(Ordering::Relaxed);
+        open.durable_channels = open.channels.len();
         self.current = Some(open);
         Ok(())
     }
@@ -270,13 +367,7 @@ impl BagWriter {
                 id
             }
         };
-        let metadata = BTreeMap::from([
-            (
-                "offered_qos_profiles".to_owned(),
-                qos_yaml_string(&[topic.qos]),
-            ),
-            ("topic_type_hash".to_owned(), topic.type_hash.clone()),
-        ]);
+        let metadata = channel_metadata(topic);
         let channel = open
             .mcap
             .add_channel(schema, &topic.name, "cdr", &metadata)
@@ -317,21 +408,35 @@ impl BagWriter {
     }
 
     /// Writes one message (CDR with encapsulation header). Splits first if the current file has
-    /// reached the maximum size (as rosbag2 does, before the write).
+    /// reached the maximum size (as rosbag2 does, before the write). The message is held until
+    /// it reaches the file (flushes are forced every [`hold_limit`] bytes).
     pub fn write(
         &mut self,
         topic: usize,
         log_time: u64,
         publish_time: u64,
-        data: &[u8],
+        data: Vec<u8>,
     ) -> Result<(), RecorderError> {
         // The file's size counts the open chunk at its uncompressed size, so that a file ends
         // near the limit even when its chunks are large.
         if let (Some(max), Some(open)) = (self.settings.max_file_size, self.current.as_ref())
             && open.len.load(Ordering::Relaxed) + open.pending_bytes >= max
             && open.pending_total.count + open.durable.count > 0
+            && let Err(e) = self.split()
         {
-            self.split()?;
+            // The full file is still open when closing it failed: hold the message there, for
+            // `abandon` (a failure in opening the next file leaves nothing to add it to).
+            if let Some(open) = self.current.as_mut() {
+                open.held_bytes += data.len() as u64;
+                open.held.push(Held {
+                    sequence: self.sequences[topic].wrapping_add(1),
+                    topic,
+                    log_time,
+                    publish_time,
+                    data,
+                });
+            }
+            return Err(e);
         }
         let open = self.current.as_mut().ok_or(RecorderError::Finished)?;
         self.sequences[topic] = self.sequences[topic].wrapping_add(1);
@@ -341,14 +446,24 @@ impl BagWriter {
             log_time,
             publish_time,
         };
-        open.mcap
-            .write_to_known_channel(&header, data)
-            .map_err(|e| mcap_err(&open.path, e))?;
+        let written = open.mcap.write_to_known_channel(&header, &data);
+        open.held_bytes += data.len() as u64;
+        open.held.push(Held {
+            topic,
+            sequence: header.sequence,
+            log_time,
+            publish_time,
+            data,
+        });
+        written.map_err(|e| mcap_err(&open.path, e))?;
         // Counted as durable at the next flush (a chunk that closes on size alone may still sit
         // in the file buffer until then).
         open.pending[topic].add(log_time);
         open.pending_total.add(log_time);
-        open.pending_bytes += data.len() as u64;
+        open.pending_bytes += open.held.last().map_or(0, |h| h.data.len() as u64);
+        if open.held_bytes >= hold_limit(self.settings.chunk_size) {
+            self.flush()?;
+        }
         Ok(())
     }
 
@@ -363,6 +478,9 @@ impl BagWriter {
         }
         open.mcap.flush().map_err(|e| mcap_err(&open.path, e))?;
         open.durable_bytes = open.len.load(Ordering::Relaxed);
+        open.durable_channels = open.channels.len();
+        open.held.clear();
+        open.held_bytes = 0;
         for (i, span) in open.pending.iter_mut().enumerate() {
             self.topic_counts[i] += span.count;
             *span = Span::default();
@@ -411,7 +529,9 @@ impl BagWriter {
     fn close_current(&mut self) -> Result<(), RecorderError> {
         self.flush()?;
         let metadata = self.metadata();
-        let Some(mut open) = self.current.take() else {
+        // Taken out only once its summary is written: after a failure here, `abandon` still
+        // has the file to cut back and end.
+        let Some(open) = self.current.as_mut() else {
             return Ok(());
         };
         let record = mcap::records::Metadata {
@@ -422,6 +542,9 @@ impl BagWriter {
             .write_metadata(&record)
             .map_err(|e| mcap_err(&open.path, e))?;
         open.mcap.finish().map_err(|e| mcap_err(&open.path, e))?;
+        let Some(open) = self.current.take() else {
+            return Ok(());
+        };
         let mut file = open.mcap.into_inner();
         file.flush().map_err(|e| io_err("write", &open.path, e))?;
         let inner = file
@@ -448,13 +571,20 @@ impl BagWriter {
 
     /// Writes `metadata.yaml` for what is durable now (a failed write leaves no temporary file).
     pub fn write_metadata_yaml(&self) -> Result<(), RecorderError> {
+        self.write_yaml(&self.metadata())
+    }
+
+    fn write_yaml(&self, meta: &BagMetadata) -> Result<(), RecorderError> {
         let path = self.dir.join("metadata.yaml");
         let tmp = self.dir.join(".metadata.yaml.tmp");
-        fs::write(&tmp, self.metadata().to_yaml()).map_err(|e| {
+        fs::write(&tmp, meta.to_yaml()).map_err(|e| {
             let _ = fs::remove_file(&tmp);
             io_err("write", &tmp, e)
         })?;
-        fs::rename(&tmp, &path).map_err(|e| io_err("rename", &path, e))
+        fs::rename(&tmp, &path).map_err(|e| {
+            let _ = fs::remove_file(&tmp);
+            io_err("rename", &path, e)
+        })
     }
 
     /// Completes the bag: the last file's summary and footer, then `metadata.yaml`.
@@ -467,30 +597,101 @@ impl BagWriter {
         Ok(self.metadata())
     }
 
-    /// After a failure: drop the broken file without touching it again (its closed chunks stay
-    /// readable) and try to leave a `metadata.yaml` for what is durable.
+    /// After a failure: end the broken file as a readable MCAP holding every message that fits,
+    /// and leave a `metadata.yaml` that counts exactly those.
+    ///
+    /// The file is cut back to its last closed chunk (`durable_bytes`: a full disk gets the torn
+    /// chunk's space back), then the held messages (everything handed to [`Self::write`] since,
+    /// including the one whose write failed) are appended one by one as Message records outside
+    /// chunks, after the Schema and Channel records of topics added since, until a write fails;
+    /// then a DataEnd and a footer without summary (MCAP readers read such a file whole,
+    /// non-indexed). Where the tail or `metadata.yaml` does not fit, held messages are dropped
+    /// from the end (one for the tail, 4 KiB of them per `metadata.yaml` retry) until both do. What is lost is
+    /// thus only what the disk cannot hold, less the room of the tail and `metadata.yaml`.
     pub fn abandon(&mut self) -> Result<(), RecorderError> {
-        if let Some(open) = self.current.take() {
+        /// What each retry of `metadata.yaml` gives back at least \[bytes\]: a page.
+        const YAML_ROOM: u64 = 4 << 10;
+        self.finished = true;
+        let Some(open) = self.current.take() else {
+            return self.write_metadata_yaml();
+        };
+        // Dropping the mcap writer would try to write a summary; take the file out without
+        // finishing and drop what is buffered.
+        let counting = open.mcap.into_inner();
+        let (mut file, _unwritten) = counting.inner.into_parts();
+        let base = open.durable_bytes;
+        let mut ends = Vec::with_capacity(open.held.len());
+        let appended = (|| -> io::Result<()> {
+            file.set_len(base)?;
+            file.seek(SeekFrom::Start(base))?;
+            let mut buf = Vec::new();
+            for (i, t) in self.topics.iter().enumerate().skip(open.durable_channels) {
+                if let (Some(&schema), Some(&channel)) =
+                    (open.schemas.get(&t.type_name), open.channels.get(i))
+                {
+                    schema_and_channel(&mut buf, t, schema, channel);
+                }
+            }
+            file.write_all(&buf)?;
+            let mut pos = base + buf.len() as u64;
+            for h in &open.held {
+                buf.clear();
+                message_record(&mut buf, open.channels[h.topic], h);
+                file.write_all(&buf)?;
+                pos += buf.len() as u64;
+                ends.push(pos);
+            }
+            Ok(())
+        })();
+        // Write errors here are the expected end of what fits (a full disk).
+        let _ = appended;
+        let end_of = |k: usize| if k == 0 { base } else { ends[k - 1] };
+        let mut kept = ends.len();
+        let ended = loop {
+            match end_at(&mut file, end_of(kept)) {
+                Ok(()) => break Ok(()),
+                Err(_) if kept > 0 => kept -= 1,
+                Err(e) => break Err(io_err("truncate", &open.path, e)),
+            }
+        };
+        let durable = (
+            self.topic_counts.clone(),
+            self.bag_span,
+            open.durable,
+            self.files.len(),
+        );
+        let mut meta_result;
+        loop {
+            // The counts as of `kept` rescued messages.
+            (self.topic_counts, self.bag_span) = (durable.0.clone(), durable.1);
+            let mut file_span = durable.2;
+            self.files.truncate(durable.3);
+            for h in &open.held[..kept] {
+                self.topic_counts[h.topic] += 1;
+                self.bag_span.add(h.log_time);
+                file_span.add(h.log_time);
+            }
             self.files.push(FileInfo {
                 path: self.file_name(self.files.len()),
-                starting_time: open.durable.start,
-                duration: open.durable.end - open.durable.start,
-                message_count: open.durable.count,
+                starting_time: file_span.start,
+                duration: file_span.end - file_span.start,
+                message_count: file_span.count,
             });
-            // Dropping the mcap writer would try to write a summary; take the file out
-            // without finishing, drop what is buffered, cut the file back to its last closed
-            // chunk (a full disk gets that space back) and end it with a DataEnd and a footer
-            // without summary: MCAP readers then read it whole (non-indexed), where the torn
-            // chunk made it unreadable.
-            let file = open.mcap.into_inner();
-            let (file, _unwritten) = file.inner.into_parts();
-            let ended = end_truncated(file, open.durable_bytes)
-                .map_err(|e| io_err("truncate", &open.path, e));
-            self.finished = true;
-            let meta = self.write_metadata_yaml();
-            return ended.and(meta);
+            meta_result = self.write_metadata_yaml();
+            if meta_result.is_ok() || kept == 0 || ended.is_err() {
+                break;
+            }
+            // Room for metadata.yaml: give back rescued messages from the end, at least
+            // `YAML_ROOM` bytes of them.
+            let target = end_of(kept).saturating_sub(YAML_ROOM);
+            while kept > 0 && end_of(kept) > target {
+                kept -= 1;
+            }
+            if end_at(&mut file, end_of(kept)).is_err() {
+                kept = 0;
+                let _ = end_at(&mut file, base);
+            }
         }
-        self.finished = true;
-        self.write_metadata_yaml()
+        ended.and(meta_result)
     }
 }

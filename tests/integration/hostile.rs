@@ -421,10 +421,11 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     assert_eq!(rec["level"], 2, "{v}");
 }
 
-/// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 4 MB with SIGXFSZ
+/// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ
 /// ignored, so writes past it fail with EFBIG as on a full file system) ends as a readable bag:
-/// the MCAP is cut back to its last closed chunk and ended with a footer, and metadata.yaml
-/// counts exactly the messages in it; no temporary file is left. (On main the MCAP had no
+/// the MCAP is cut back to its last closed chunk, the messages written since are appended as
+/// far as they fit, and it is ended with a footer; metadata.yaml counts exactly the messages in
+/// it; no temporary file is left. (On main the MCAP had no
 /// footer: the reader failed on the torn chunk.)
 #[test]
 fn a_bag_on_a_full_disk_stays_readable() {
@@ -447,8 +448,8 @@ fn a_bag_on_a_full_disk_stays_readable() {
         cmd.pre_exec(|| {
             libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
             let lim = libc::rlimit {
-                rlim_cur: 4_000_000,
-                rlim_max: 4_000_000,
+                rlim_cur: 2_000_000,
+                rlim_max: 2_000_000,
             };
             if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
                 return Err(std::io::Error::last_os_error());

@@ -192,6 +192,36 @@ pub fn write_state_csv(path: &std::path::Path, solver: &AnySolver) -> Result<()>
 /// run ended with a misleading "non-finite position".
 pub const MAX_UNTIL: f64 = 1e12;
 
+/// When the headless runner records: at the first step end at or after each multiple of the
+/// snapshot interval (one snapshot when a step passes several).
+#[derive(Debug, Clone, Copy)]
+pub struct SnapshotClock {
+    every: f64,
+    /// The multiple of `every` the next snapshot waits for.
+    k: f64,
+}
+
+impl SnapshotClock {
+    /// A clock for snapshots every `every` seconds (finite, > 0) of simulated time.
+    pub fn new(every: f64) -> Self {
+        Self { every, k: 1.0 }
+    }
+
+    /// Whether a step that ended at `t` takes a snapshot; if so, waits for the next multiple
+    /// of the interval after `t`.
+    pub fn due(&mut self, t: f64) -> bool {
+        if t < self.k * self.every {
+            return false;
+        }
+        // The next multiple after t (k grows by one at least: a multiple rounded below t).
+        self.k = ((t / self.every).floor() + 1.0).max(self.k + 1.0);
+        while self.k * self.every <= t {
+            self.k += 1.0;
+        }
+        true
+    }
+}
+
 /// Runs `otm_sim headless`.
 pub fn run(args: &HeadlessArgs) -> Result<()> {
     let (scene, params) = prepare(args)?;
@@ -247,16 +277,17 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     if let Some(b) = &bag {
         b.snapshot(&solver, 0.0);
     }
-    let mut next_snapshot = every;
+    let mut next_snapshot = SnapshotClock::new(every);
     while solver.time() < until {
-        // Steps end exactly on the snapshot times so that the bag holds the state at them.
-        let target = until.min(next_snapshot);
-        let r = solver.step_until(target)?.clone();
-        if solver.time() >= target {
-            if let Some(b) = &bag {
-                b.snapshot(&solver, start.elapsed().as_secs_f64());
-            }
-            next_snapshot += every;
+        // Every step is the solver's own (only the last one ends on `until`): a snapshot is the
+        // state at the first step end at or after each multiple of `every`. Ending steps on
+        // the snapshot times instead made the results depend on the sampling (issue 14 item 8:
+        // a split step is a different step, and every later step differs).
+        let r = solver.step_until(until)?.clone();
+        if (next_snapshot.due(solver.time()) || solver.time() >= until)
+            && let Some(b) = &bag
+        {
+            b.snapshot(&solver, start.elapsed().as_secs_f64());
         }
         let wall = start.elapsed().as_secs_f64();
         if let Some(w) = csv.as_mut() {

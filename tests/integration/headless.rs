@@ -192,3 +192,222 @@ fn bad_scene_names_file_key_and_limit() {
         );
     }
 }
+
+/// Runs the headless binary on `scene` with `args`; returns its output.
+fn headless(scene: &str, args: &[&str], dir: &std::path::Path) -> std::process::Output {
+    let _ = dir;
+    support::run_bounded(
+        Command::new(support::otm_sim_bin())
+            .current_dir(support::root())
+            .args(["headless", "--scene", scene, "--quiet"])
+            .args(args),
+        Duration::from_secs(300),
+    )
+}
+
+/// The clouds (stamp, columns) and the status steps of a bag, in order.
+fn clouds_and_steps(v: &Value) -> (Vec<Value>, Vec<Value>) {
+    let msgs = v["messages"].as_array().expect("messages");
+    let of = |topic: &str| -> Vec<Value> {
+        msgs.iter()
+            .filter(|m| m["topic"] == topic)
+            .map(|m| m["value"].clone())
+            .collect()
+    };
+    (
+        of("/otm_sim/material_points"),
+        of("/otm_sim/status")
+            .iter()
+            .map(|s| serde_json::json!([s["sim_time"], s["step"]]))
+            .collect(),
+    )
+}
+
+/// Issue 14 item 8: results do not depend on how often a run is sampled. Four snapshot
+/// settings (none, 0.025 s, 0.01 s, 1e10 s) give the same final state byte for byte (the CSV
+/// prints every f64 exactly), and two bags sample the same state at the step end they have in
+/// common (the first at or after 0.05 s, a multiple of both intervals). On main the runner
+/// ended a step on every snapshot time, and these states differed.
+#[test]
+fn sampling_does_not_change_the_results() {
+    let dir = scratch("sampling");
+    let scene = "config/scenes/expanding_sphere_coarse.yaml";
+    let common = [
+        "--until",
+        "0.1",
+        "--ros-args",
+        "-p",
+        "kappa:=0.5",
+        "-p",
+        "accuracy:=draft",
+    ];
+    let mut finals = Vec::new();
+    for (name, every) in [
+        ("none", None),
+        ("a", Some("0.025")),
+        ("b", Some("0.01")),
+        ("c", Some("1e10")),
+    ] {
+        let csv = dir.join(format!("{name}.csv"));
+        let bag = dir.join(name);
+        let mut args: Vec<&str> = vec!["--final-csv", csv.to_str().unwrap()];
+        if let Some(e) = every {
+            args.extend(["--snapshot-every", e, "--bag", bag.to_str().unwrap()]);
+        }
+        // The options before --ros-args.
+        let mut all = args.clone();
+        all.extend(common);
+        let out = headless(scene, &all, &dir);
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        finals.push((name, std::fs::read(&csv).unwrap()));
+    }
+    for (name, f) in &finals[1..] {
+        assert!(
+            *f == finals[0].1,
+            "final state with snapshots '{name}' differs"
+        );
+    }
+    let (a_clouds, a_steps) = clouds_and_steps(&read_bag("bag_mcap.py", &dir.join("a"), &dir));
+    let (b_clouds, b_steps) = clouds_and_steps(&read_bag("bag_mcap.py", &dir.join("b"), &dir));
+    // Sampling times are step ends: the first at or after each multiple of the interval.
+    let first_at_or_after = |steps: &[Value], t: f64| {
+        steps
+            .iter()
+            .position(|s| s[0].as_f64().unwrap() >= t - 1e-12)
+            .unwrap()
+    };
+    let ia = first_at_or_after(&a_steps, 0.05);
+    let ib = first_at_or_after(&b_steps, 0.05);
+    assert_eq!(
+        a_steps[ia], b_steps[ib],
+        "the common sample is the same step"
+    );
+    assert!(a_steps[ia][0].as_f64().unwrap() < 0.1, "{:?}", a_steps[ia]);
+    assert_eq!(a_clouds[ia], b_clouds[ib], "the state at the common sample");
+    // b samples at least as often as a, and both end on the final state.
+    assert!(
+        b_clouds.len() >= a_clouds.len(),
+        "{} {}",
+        b_clouds.len(),
+        a_clouds.len()
+    );
+    assert_eq!(a_clouds.last(), b_clouds.last());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 14 item 12: a headless bag written into a full file system (a 2 MiB tmpfs mounted in
+/// a user + mount namespace) ends readable by rosbags and mcap with every message that fits:
+/// the MCAP holds what was written up to the failure, not only the chunks before the last
+/// flush, the tmpfs has no room left for another cloud, metadata.yaml counts exactly what the
+/// MCAP holds, no temporary file is left, the error names the file and the errno, and the
+/// simulation went on to its end (its final state equals a run without a bag).
+#[test]
+fn a_headless_bag_on_a_full_tmpfs_keeps_everything_that_fits() {
+    let dir = scratch("tmpfs");
+    std::fs::create_dir_all(dir.join("full")).unwrap();
+    let scene = "config/scenes/disc_2d.yaml";
+    let run = ["--until", "8", "--snapshot-every", "1e-6"];
+    let reference = dir.join("reference.csv");
+    let mut args = vec!["--final-csv", reference.to_str().unwrap()];
+    args.extend(run);
+    let out = headless(scene, &args, &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let bag = dir.join("full/bag");
+    let copy = dir.join("bag");
+    let csv = dir.join("final.csv");
+    // Inside the namespace: mount, run (its status printed), report the free space, copy the
+    // bag out of the tmpfs (which vanishes with the namespace).
+    let script = format!(
+        "mount -t tmpfs -o size=2m tmpfs '{full}'; \
+         '{bin}' headless --scene {scene} --quiet {run} --final-csv '{csv}' --bag '{bag}'; \
+         echo RC=$?; echo FREE=$(stat -f -c '%a*%S' '{full}' | bc); ls -a '{bag}'; \
+         cp -r '{bag}' '{copy}'",
+        full = dir.join("full").display(),
+        bin = support::otm_sim_bin().display(),
+        run = run.join(" "),
+        csv = csv.display(),
+        bag = bag.display(),
+        copy = copy.display(),
+    );
+    let out = support::run_bounded(
+        Command::new("unshare")
+            .args(["-rm", "bash", "-c", &script])
+            .current_dir(support::root()),
+        Duration::from_secs(300),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        stdout.contains("RC=1"),
+        "the failure is the run's status\n{stdout}\n{stderr}"
+    );
+    let mcap = bag.join("bag_0.mcap");
+    assert!(
+        stderr.contains(&format!(
+            "{}: No space left on device (os error 28)",
+            mcap.display()
+        )),
+        "{stderr}"
+    );
+    assert!(!stdout.contains(".tmp"), "{stdout}");
+    // The simulation went on to its end: the same final state as without a bag.
+    assert!(std::fs::read(&csv).unwrap() == std::fs::read(&reference).unwrap());
+
+    // The MCAP read as a stream (it has no summary: a footer without one), to its end.
+    let out_file = dir.join("stream.json");
+    let out = support::run_python(
+        "bag_mcap.py",
+        &[
+            "--out",
+            out_file.to_str().unwrap(),
+            "--stream",
+            copy.join("bag_0.mcap").to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&std::fs::read(&out_file).unwrap()).unwrap();
+    let by_mcap = v[0].clone();
+    assert!(by_mcap["error"].is_null(), "{}", by_mcap["error"]);
+    let by_rosbags = read_bag("bag_rosbags.py", &copy, &dir);
+    let (clouds, steps) = clouds_and_steps(&by_mcap);
+    let (r_clouds, r_steps) = clouds_and_steps(&by_rosbags);
+    assert_eq!(steps, r_steps);
+    assert_eq!(clouds.len(), r_clouds.len());
+    let in_mcap = by_mcap["messages"].as_array().unwrap().len() as u64;
+    let counted = by_rosbags["metadata_yaml"]["rosbag2_bagfile_information"]["message_count"]
+        .as_u64()
+        .unwrap();
+    assert_eq!(in_mcap, counted, "metadata.yaml counts what the MCAP holds");
+    // Every snapshot in order from the start (the runner records one per step here).
+    for (k, s) in steps.iter().enumerate() {
+        assert_eq!(s[1].as_u64().unwrap(), k as u64, "{steps:?}");
+    }
+    // Everything up to the failure: the tmpfs has less room left than one more snapshot's
+    // cloud (the last cloud's size) plus the 4 KiB the writer gives back per metadata.yaml
+    // retry and a page of rounding each for the MCAP and metadata.yaml.
+    let free: u64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("FREE="))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    let cloud_bytes = 24 * clouds.last().unwrap()["width"].as_u64().unwrap();
+    assert!(
+        free < cloud_bytes + 3 * 4096,
+        "{free} bytes left, a cloud is {cloud_bytes}: more would have fit"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

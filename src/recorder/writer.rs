@@ -606,8 +606,9 @@ impl BagWriter {
     /// chunks, after the Schema and Channel records of topics added since, until a write fails;
     /// then a DataEnd and a footer without summary (MCAP readers read such a file whole,
     /// non-indexed). Where the tail or `metadata.yaml` does not fit, held messages are dropped
-    /// from the end (one for the tail, 4 KiB of them per `metadata.yaml` retry) until both do. What is lost is
-    /// thus only what the disk cannot hold, less the room of the tail and `metadata.yaml`.
+    /// from the end (one for the tail, 4 KiB of them per `metadata.yaml` retry) until both do.
+    /// What is lost is thus only what the disk cannot hold, less the room of the tail and
+    /// `metadata.yaml` (at most 4 KiB more than they need).
     pub fn abandon(&mut self) -> Result<(), RecorderError> {
         /// What each retry of `metadata.yaml` gives back at least \[bytes\]: a page.
         const YAML_ROOM: u64 = 4 << 10;

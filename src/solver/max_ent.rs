@@ -112,15 +112,16 @@ pub fn evaluate<const D: usize>(
             };
         }
     }
-    evaluate_impl(
+    evaluate_impl::<D, false>(
         x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
     )
 }
 
 /// [`evaluate_impl`] compiled for AVX2 and FMA. The kernel's multiply-adds are written as
 /// `f64::mul_add` (one rounding), which this build turns into FMA instructions and the portable
-/// build into calls of the correctly rounded `fma`: results are bitwise those of the portable
-/// build (tested), only faster.
+/// build into calls of the correctly rounded `fma`, and the two passes of [`eval_log_z`] over
+/// the neighbours run as AVX2 intrinsics doing the portable loops' operations lane for lane:
+/// results are bitwise those of the portable build (tested), only faster.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
@@ -136,14 +137,14 @@ fn evaluate_avx2<const D: usize>(
     grad_out: &mut [Vector<D>],
     scratch: &mut Scratch<D>,
 ) -> Outcome {
-    evaluate_impl(
+    evaluate_impl::<D, true>(
         x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
     )
 }
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn evaluate_impl<const D: usize>(
+fn evaluate_impl<const D: usize, const AVX: bool>(
     x: &Vector<D>,
     nodes: &[Vector<D>],
     nbrs: &[u32],
@@ -159,14 +160,18 @@ fn evaluate_impl<const D: usize>(
     debug_assert_eq!(n_out.len(), k);
     debug_assert_eq!(grad_out.len(), k);
     let inv_h = 1.0 / h;
-    // Padded to whole lanes: the padding has d = 0 and w = -inf, hence weight 0.
+    // Padded to whole lanes: the padding has d = 0 and w = -inf, hence weight 0. The buffers
+    // only grow; every entry of the first `kp` (`D kp` for d) is written here or, for q, by
+    // each evaluation of log Z, so nothing is zeroed per call.
     let kp = k.div_ceil(LANES) * LANES;
-    scratch.d.clear();
-    scratch.d.resize(D * kp, 0.0);
-    scratch.w.clear();
+    if scratch.d.len() < D * kp {
+        scratch.d.resize(D * kp, 0.0);
+    }
     scratch.w.resize(kp, f64::NEG_INFINITY);
-    scratch.q.clear();
-    scratch.q.resize(kp, 0.0);
+    scratch.w.truncate(kp);
+    if scratch.q.len() < kp {
+        scratch.q.resize(kp, 0.0);
+    }
     for (i, &a) in nbrs.iter().enumerate() {
         let d = (x - nodes[a as usize]) * inv_h;
         for c in 0..D {
@@ -174,10 +179,16 @@ fn evaluate_impl<const D: usize>(
         }
         scratch.w[i] = -gamma * d.norm_squared();
     }
+    for i in k..kp {
+        for c in 0..D {
+            scratch.d[c * kp + i] = 0.0;
+        }
+        scratch.w[i] = f64::NEG_INFINITY;
+    }
     let Scratch { d, w, q } = scratch;
     let (d, w) = (&d[..], &w[..]);
 
-    let mut state = eval_log_z::<D>(d, w, mu, q);
+    let mut state = eval_log_z::<D, AVX>(d, w, mu, q);
     let mut iterations = 0;
     let mut converged = false;
     loop {
@@ -199,7 +210,7 @@ fn evaluate_impl<const D: usize>(
         let mut accepted = None;
         for _ in 0..40 {
             let trial = *mu + step * t;
-            let s = eval_log_z::<D>(d, w, &trial, q);
+            let s = eval_log_z::<D, AVX>(d, w, &trial, q);
             if s.log_z.is_finite() && s.log_z <= state.log_z + 1e-4 * t * slope + slack {
                 accepted = Some((trial, s));
                 break;
@@ -215,7 +226,7 @@ fn evaluate_impl<const D: usize>(
             }
             None => {
                 // No progress possible: at the round-off floor, or a genuine failure.
-                state = eval_log_z::<D>(d, w, mu, q);
+                state = eval_log_z::<D, AVX>(d, w, mu, q);
                 converged = state.r.norm() <= ROUND_OFF_FLOOR;
                 break;
             }
@@ -325,14 +336,37 @@ struct LogZ<const D: usize> {
 ///
 /// Two passes over the neighbours: the exponents and their maximum, then the weights with the
 /// sums `Z`, `sum q d`, `sum q d d^T` (upper triangle) accumulated unnormalised and scaled once.
+/// With `AVX` (only from [`evaluate_avx2`]) the two passes run as AVX2 intrinsics, one register
+/// per partial sum: the same operations lane for lane (multiply, add, fused multiply-add,
+/// maximum) in the same order, hence the same bits as the portable loops, which LLVM vectorised
+/// only partly (2-wide, partial sums spilled to the stack).
 #[inline(always)]
-fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64]) -> LogZ<D> {
+fn eval_log_z<const D: usize, const AVX: bool>(
+    d: &[f64],
+    w: &[f64],
+    mu: &Vector<D>,
+    q: &mut [f64],
+) -> LogZ<D> {
     // Padded length (multiple of LANES); padding has d = 0, w = -inf and gets q = 0 below.
     let kp = w.len();
-    debug_assert_eq!(kp % LANES, 0);
-    let dc: [&[f64]; D] = std::array::from_fn(|c| &d[c * kp..(c + 1) * kp]);
+    assert!(kp % LANES == 0 && d.len() >= D * kp && q.len() >= kp);
     let q = &mut q[..kp];
-    // Exponents and their maximum, LANES partial maxima (the loop vectorises).
+    let d = &d[..D * kp];
+    let mut z_l = [0.0; LANES];
+    let mut r_l = [[0.0; LANES]; D];
+    let mut j_l = [[[0.0; LANES]; D]; D];
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: `AVX` is set only by `evaluate_avx2`, which runs only where AVX2 and FMA were
+        // detected; the slice lengths were checked above.
+        let emax_l = unsafe { avx::exponents::<D>(d, w, mu, q) };
+        let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        weights(q, w, emax);
+        unsafe { avx::sums::<D>(d, q, &mut z_l, &mut r_l, &mut j_l) };
+        return finish(emax, &z_l, &r_l, &j_l);
+    }
+    let dc: [&[f64]; D] = std::array::from_fn(|c| &d[c * kp..(c + 1) * kp]);
+    // Exponents and their maximum, LANES partial maxima.
     let mut emax_l = [f64::NEG_INFINITY; LANES];
     for (i0, (qc, wc)) in (0..kp)
         .step_by(LANES)
@@ -349,17 +383,8 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
         }
     }
     let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    exp_shifted(q, emax);
-    for (v, wi) in q.iter_mut().zip(w) {
-        // The padding's -inf exponents came out as exp(-708); make them exactly 0.
-        if *wi == f64::NEG_INFINITY {
-            *v = 0.0;
-        }
-    }
+    weights(q, w, emax);
     // Unnormalised sums, LANES partial sums each, added in a fixed order at the end.
-    let mut z_l = [0.0; LANES];
-    let mut r_l = [[0.0; LANES]; D];
-    let mut j_l = [[[0.0; LANES]; D]; D];
     for (i0, qc) in (0..kp).step_by(LANES).zip(q.chunks_exact(LANES)) {
         let dl: [&[f64; LANES]; D] = std::array::from_fn(|c| lanes(dc[c], i0));
         for c in 0..D {
@@ -375,8 +400,31 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
             z_l[l] += qc[l];
         }
     }
+    finish(emax, &z_l, &r_l, &j_l)
+}
+
+/// `q <- exp(q - emax)`, exactly 0 on the padding.
+#[inline(always)]
+fn weights(q: &mut [f64], w: &[f64], emax: f64) {
+    exp_shifted(q, emax);
+    for (v, wi) in q.iter_mut().zip(w) {
+        // The padding's -inf exponents came out as exp(-708); make them exactly 0.
+        if *wi == f64::NEG_INFINITY {
+            *v = 0.0;
+        }
+    }
+}
+
+/// log Z, r and J from the partial sums.
+#[inline(always)]
+fn finish<const D: usize>(
+    emax: f64,
+    z_l: &[f64; LANES],
+    r_l: &[[f64; LANES]; D],
+    j_l: &[[[f64; LANES]; D]; D],
+) -> LogZ<D> {
     let lane_sum = |v: &[f64; LANES]| (v[0] + v[1]) + (v[2] + v[3]);
-    let z = lane_sum(&z_l);
+    let z = lane_sum(z_l);
     let inv_z = 1.0 / z;
     let r = Vector::<D>::from_fn(|c, _| lane_sum(&r_l[c]) * inv_z);
     // J = sum N d d^T - r r^T, symmetric: the upper triangle mirrored.
@@ -389,6 +437,98 @@ fn eval_log_z<const D: usize>(d: &[f64], w: &[f64], mu: &Vector<D>, q: &mut [f64
         inv_z,
         r,
         j,
+    }
+}
+
+/// The two passes of [`eval_log_z`] in AVX2 intrinsics (4 lanes, the portable loops' `LANES`).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)]
+mod avx {
+    use super::{LANES, Vector};
+    use std::arch::x86_64::*;
+
+    /// Exponents `w + mu . d` into `q` and their lane-wise maxima. `_mm256_max_pd(e, m)` is
+    /// `if e > m { e } else { m }`: `f64::max` for every input the kernel meets (m is never NaN;
+    /// a NaN e leaves m as `f64::max` does; the sign of a zero maximum changes neither the
+    /// weights nor log Z).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn exponents<const D: usize>(
+        d: &[f64],
+        w: &[f64],
+        mu: &Vector<D>,
+        q: &mut [f64],
+    ) -> [f64; LANES] {
+        let kp = w.len();
+        assert!(kp % LANES == 0 && d.len() >= D * kp && q.len() >= kp);
+        let mut m = [_mm256_setzero_pd(); D];
+        for c in 0..D {
+            m[c] = _mm256_set1_pd(mu[c]);
+        }
+        let mut emax = _mm256_set1_pd(f64::NEG_INFINITY);
+        let mut i = 0;
+        while i < kp {
+            // SAFETY: i + LANES <= kp, and d holds D rows of kp, q at least kp (asserted).
+            unsafe {
+                let mut e = _mm256_loadu_pd(w.as_ptr().add(i));
+                for c in 0..D {
+                    e = _mm256_fmadd_pd(m[c], _mm256_loadu_pd(d.as_ptr().add(c * kp + i)), e);
+                }
+                _mm256_storeu_pd(q.as_mut_ptr().add(i), e);
+                emax = _mm256_max_pd(e, emax);
+            }
+            i += LANES;
+        }
+        let mut out = [0.0; LANES];
+        // SAFETY: out holds LANES doubles.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), emax) };
+        out
+    }
+
+    /// The partial sums `Z`, `sum q d`, `sum q d d^T` (upper triangle), lane by lane as the
+    /// portable loop: `qd = q d_c`, `r_c += qd`, `j_ce = fma(qd, d_e, j_ce)`, `z += q`.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn sums<const D: usize>(
+        d: &[f64],
+        q: &[f64],
+        z_l: &mut [f64; LANES],
+        r_l: &mut [[f64; LANES]; D],
+        j_l: &mut [[[f64; LANES]; D]; D],
+    ) {
+        let kp = q.len();
+        assert!(kp % LANES == 0 && d.len() >= D * kp);
+        let mut z = _mm256_setzero_pd();
+        let mut r = [_mm256_setzero_pd(); D];
+        let mut j = [[_mm256_setzero_pd(); D]; D];
+        let mut i = 0;
+        while i < kp {
+            // SAFETY: i + LANES <= kp, and d holds D rows of kp (asserted).
+            unsafe {
+                let qv = _mm256_loadu_pd(q.as_ptr().add(i));
+                let mut dv = [_mm256_setzero_pd(); D];
+                for c in 0..D {
+                    dv[c] = _mm256_loadu_pd(d.as_ptr().add(c * kp + i));
+                }
+                for c in 0..D {
+                    let qd = _mm256_mul_pd(qv, dv[c]);
+                    r[c] = _mm256_add_pd(r[c], qd);
+                    for e in c..D {
+                        j[c][e] = _mm256_fmadd_pd(qd, dv[e], j[c][e]);
+                    }
+                }
+                z = _mm256_add_pd(z, qv);
+            }
+            i += LANES;
+        }
+        // SAFETY: every destination holds LANES doubles.
+        unsafe {
+            _mm256_storeu_pd(z_l.as_mut_ptr(), z);
+            for c in 0..D {
+                _mm256_storeu_pd(r_l[c].as_mut_ptr(), r[c]);
+                for e in c..D {
+                    _mm256_storeu_pd(j_l[c][e].as_mut_ptr(), j[c][e]);
+                }
+            }
+        }
     }
 }
 
@@ -615,10 +755,18 @@ mod tests {
         // 343 nodes, not a multiple of the lane count: the padding is exercised.
         let nbrs: Vec<u32> = (0..nodes.len() as u32).collect();
         let st = NewtonSettings::default();
-        for x in [
-            Vector::<3>::new(0.13, -0.21, 0.07),
-            Vector::<3>::new(-1.2, 0.9, 1.1),
-        ] {
+        // Points inside the lattice's hull (cold and warm solves), near its edge and outside
+        // (a failing solve), and neighbourhoods of every padding length.
+        let mut cases: Vec<(Vector<3>, usize)> = vec![
+            (Vector::<3>::new(0.13, -0.21, 0.07), 339),
+            (Vector::<3>::new(-1.2, 0.9, 1.1), 339),
+        ];
+        for i in 0..24 {
+            let t = i as f64;
+            let x = Vector::<3>::new((t * 0.61).sin(), (t * 0.37).cos(), (t * 0.23).sin()) * 1.4;
+            cases.push((x, 339 - i % 4));
+        }
+        for (x, len) in cases {
             let run = |avx: bool| {
                 let mut n = vec![0.0; nodes.len()];
                 let mut g = vec![Vector::<3>::zeros(); nodes.len()];
@@ -630,27 +778,27 @@ mod tests {
                         evaluate_avx2(
                             &x,
                             &nodes,
-                            &nbrs[..339],
+                            &nbrs[..len],
                             0.5,
                             1.8,
                             &st,
                             &mut mu,
-                            &mut n[..339],
-                            &mut g[..339],
+                            &mut n[..len],
+                            &mut g[..len],
                             &mut s,
                         )
                     }
                 } else {
-                    evaluate_impl(
+                    evaluate_impl::<3, false>(
                         &x,
                         &nodes,
-                        &nbrs[..339],
+                        &nbrs[..len],
                         0.5,
                         1.8,
                         &st,
                         &mut mu,
-                        &mut n[..339],
-                        &mut g[..339],
+                        &mut n[..len],
+                        &mut g[..len],
                         &mut s,
                     )
                 };
@@ -658,8 +806,10 @@ mod tests {
             };
             let (oa, na, ga, ma) = run(true);
             let (op, np, gp, mp) = run(false);
-            assert!(oa.converged);
-            assert_eq!(oa, op);
+            assert!(oa.converged || x.norm() > 1.0, "{x:?}: {oa:?}");
+            assert_eq!(oa.iterations, op.iterations);
+            assert_eq!(oa.converged, op.converged);
+            assert_eq!(oa.residual.to_bits(), op.residual.to_bits());
             assert_eq!(ma, mp);
             assert!(na.iter().zip(&np).all(|(a, b)| a.to_bits() == b.to_bits()));
             assert!(ga.iter().zip(&gp).all(|(a, b)| a == b));

@@ -188,28 +188,66 @@ impl Adjacency {
     }
 
     /// Builds from the MP -> node CSR arrays (each MP's nodes ascending), adding the transpose.
+    ///
+    /// A counting sort by node, stable (slots come out ascending within each node), in parallel
+    /// over blocks of slots: each block counts its nodes, the per-node start of every block
+    /// follows from the counts of the blocks before it, and each block then writes its own slots
+    /// there. The result does not depend on the blocking (nor on the thread count): it is the
+    /// serial counting sort's, element for element.
     fn from_csr(
         offsets: Vec<usize>,
         nodes: Vec<u32>,
         slot_point: Vec<u32>,
         node_count: usize,
     ) -> Self {
-        // Counting sort by node: slots come out ascending within each node.
+        let total = nodes.len();
+        assert!(u32::try_from(total).is_ok(), "slot indices fit in u32");
+        let block = total.div_ceil(TRANSPOSE_BLOCKS).max(TRANSPOSE_MIN_BLOCK);
+        // Per block: how many of its slots each node has.
+        let mut starts: Vec<Vec<u32>> = nodes
+            .par_chunks(block)
+            .map(|c| {
+                let mut count = vec![0u32; node_count];
+                for &a in c {
+                    count[a as usize] += 1;
+                }
+                count
+            })
+            .collect();
+        // Node a's range in t_slots, and within it where each block's slots start.
         let mut t_offsets = vec![0usize; node_count + 1];
-        for &a in &nodes {
-            t_offsets[a as usize + 1] += 1;
-        }
+        let mut at = 0usize;
         for a in 0..node_count {
-            t_offsets[a + 1] += t_offsets[a];
+            t_offsets[a] = at;
+            for b in starts.iter_mut() {
+                let n = b[a] as usize;
+                b[a] = at as u32;
+                at += n;
+            }
         }
-        let mut fill = t_offsets.clone();
-        let mut t_slots = vec![0u32; nodes.len()];
-        let mut t_position = vec![0u32; nodes.len()];
-        for (s, &a) in nodes.iter().enumerate() {
-            let i = fill[a as usize];
-            t_slots[i] = s as u32;
-            t_position[s] = i as u32;
-            fill[a as usize] += 1;
+        t_offsets[node_count] = at;
+        let mut t_slots = vec![0u32; total];
+        let mut t_position = vec![0u32; total];
+        {
+            let out = SlotWriter(t_slots.as_mut_ptr());
+            let out = &out;
+            nodes
+                .par_chunks(block)
+                .zip(t_position.par_chunks_mut(block))
+                .zip(starts.par_iter_mut())
+                .enumerate()
+                .for_each(|(j, ((c, pos), fill))| {
+                    for (i, &a) in c.iter().enumerate() {
+                        let at = fill[a as usize];
+                        fill[a as usize] += 1;
+                        pos[i] = at;
+                        // SAFETY: the positions handed out (the blocks' disjoint ranges of each
+                        // node's range) are distinct and below `total`, so every element of
+                        // t_slots is written by exactly one slot, hence one task; t_slots has
+                        // length `total` and outlives the loop.
+                        unsafe { *out.0.add(at as usize) = (j * block + i) as u32 };
+                    }
+                });
         }
         Self {
             offsets,
@@ -301,6 +339,52 @@ fn kth_distinct<const D: usize>(
     Err(last)
 }
 
+/// Largest `k` for which [`kth_smallest`] keeps the `k` smallest values in a small sorted array
+/// (the spacing uses `k = D + 1`); larger `k` select in a copy.
+const SMALL_K: usize = 8;
+
+/// The `k`-th smallest of `v` (`1 <= k <= min(v.len(), SMALL_K)`) in the order of
+/// `f64::total_cmp`: the value `select_nth_unstable_by(k - 1, f64::total_cmp)` gives, bit for bit
+/// (that order is total, so its rank `k - 1` element is one bit pattern), without permuting `v`.
+/// One pass keeping the `k` smallest sorted: ~K comparisons for K values instead of the
+/// quickselect's partitions (15 % of a bucket step's instructions with K = 77).
+fn kth_smallest(v: &[f64], k: usize) -> f64 {
+    assert!((1..=SMALL_K).contains(&k) && k <= v.len());
+    // `f64::total_cmp` is the order of these integer keys (its own definition); the map is its
+    // own inverse.
+    let key = |x: u64| {
+        let b = x as i64;
+        b ^ ((((b >> 63) as u64) >> 1) as i64)
+    };
+    let mut best = [0i64; SMALL_K];
+    // The first k values, sorted by insertion.
+    for (len, &x) in v[..k].iter().enumerate() {
+        let kx = key(x.to_bits());
+        let mut i = len;
+        while i > 0 && kx < best[i - 1] {
+            best[i] = best[i - 1];
+            i -= 1;
+        }
+        best[i] = kx;
+    }
+    // The rest: most values are not below the k-th smallest so far (one compare each).
+    let mut threshold = best[k - 1];
+    for &x in &v[k..] {
+        let kx = key(x.to_bits());
+        if kx >= threshold {
+            continue;
+        }
+        let mut i = k - 1;
+        while i > 0 && kx < best[i - 1] {
+            best[i] = best[i - 1];
+            i -= 1;
+        }
+        best[i] = kx;
+        threshold = best[k - 1];
+    }
+    f64::from_bits(key(threshold as u64) as u64)
+}
+
 /// The local spacing `h_p`: distance from `x` to its `k`-th nearest distinct node among `nbrs`
 /// (module doc; the farthest distinct one when there are fewer than `k`), using `buf` as
 /// scratch. Equal, bitwise, to the plain k-th nearest distance when no two of the `k` nearest
@@ -318,15 +402,21 @@ pub fn kth_distance<const D: usize>(
         return 0.0;
     }
     let k = k.min(buf.len()).max(1);
-    let (_, kth, _) = buf.select_nth_unstable_by(k - 1, f64::total_cmp);
-    let kth = *kth;
+    let kth = if k <= SMALL_K {
+        kth_smallest(buf, k)
+    } else {
+        let mut copy = buf.clone();
+        let (_, kth, _) = copy.select_nth_unstable_by(k - 1, f64::total_cmp);
+        *kth
+    };
     // Fast path: the nodes within the k-th distance, checked pairwise (k = D + 1: at most 6
-    // pairs); only a clustered neighbourhood takes the sorted greedy count.
+    // pairs); only a clustered neighbourhood takes the sorted greedy count. `buf` still holds
+    // the squared distances in neighbour order.
     let mut near = [0u32; 8];
     let mut m = 0;
     let mut clustered = false;
-    for &a in nbrs {
-        if (x - nodes[a as usize]).norm_squared() <= kth {
+    for (&a, &d2) in nbrs.iter().zip(buf.iter()) {
+        if d2 <= kth {
             if m == near.len() {
                 clustered = true;
                 break;
@@ -361,6 +451,17 @@ pub fn kth_distance<const D: usize>(
         Ok(d2) | Err(d2) => d2.sqrt(),
     }
 }
+
+/// Blocks of slots of the parallel transpose ([`Adjacency::from_csr`]): at most this many (each
+/// holds one count per node), of at least [`TRANSPOSE_MIN_BLOCK`] slots.
+const TRANSPOSE_BLOCKS: usize = 16;
+/// Smallest block of the parallel transpose \[slots\].
+const TRANSPOSE_MIN_BLOCK: usize = 16_384;
+
+/// A pointer to the transpose's slot array, written by blocks at disjoint positions.
+struct SlotWriter(*mut u32);
+// SAFETY: shared only by the tasks of `from_csr`, which write disjoint elements.
+unsafe impl Sync for SlotWriter {}
 
 /// MPs per task of [`build_adjacency`]: large enough that a task's buffers amortise, small
 /// enough for load balance (1e5 MPs: ~50 tasks).
@@ -576,6 +677,50 @@ mod tests {
         }
     }
 
+    /// The blocked parallel transpose equals the serial counting sort, for sizes of one block
+    /// and of many.
+    #[test]
+    fn transpose_matches_serial_counting_sort() {
+        let mut s = 7u64;
+        let mut rnd = |n: u32| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) % u64::from(n)) as u32
+        };
+        for (points, node_count) in [(10usize, 5usize), (3000, 700), (12_000, 2000)] {
+            let lists: Vec<Vec<u32>> = (0..points)
+                .map(|_| {
+                    let mut l: Vec<u32> =
+                        (0..1 + rnd(60)).map(|_| rnd(node_count as u32)).collect();
+                    l.sort_unstable();
+                    l.dedup();
+                    l
+                })
+                .collect();
+            let nodes: Vec<u32> = lists.iter().flatten().copied().collect();
+            let adj = Adjacency::from_lists(lists, node_count);
+            let mut want_offsets = vec![0usize; node_count + 1];
+            for &a in &nodes {
+                want_offsets[a as usize + 1] += 1;
+            }
+            for a in 0..node_count {
+                want_offsets[a + 1] += want_offsets[a];
+            }
+            let mut fill = want_offsets.clone();
+            let mut want_slots = vec![0u32; nodes.len()];
+            for (slot, &a) in nodes.iter().enumerate() {
+                want_slots[fill[a as usize]] = slot as u32;
+                fill[a as usize] += 1;
+            }
+            assert_eq!(adj.t_offsets, want_offsets);
+            assert_eq!(adj.t_slots, want_slots);
+            for (i, &slot) in adj.t_slots.iter().enumerate() {
+                assert_eq!(adj.t_position[slot as usize] as usize, i);
+            }
+        }
+    }
+
     #[test]
     fn transpose_is_consistent() {
         let lists = vec![vec![0, 2, 3], vec![1, 2], vec![0, 3]];
@@ -600,6 +745,44 @@ mod tests {
         let all: Vec<u32> = (0..200).collect();
         let mut buf = Vec::new();
         assert_eq!(kth_distance(&x, &nodes, &all, 4, &mut buf), d[3].sqrt());
+    }
+
+    /// The one-pass selection gives the quickselect's value bit for bit, ties, zeros, infinities
+    /// and NaNs included, for every k it handles.
+    #[test]
+    fn kth_smallest_matches_select_nth() {
+        let mut s = 42u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..2000 {
+            let len = 1 + case % 90;
+            let mut v: Vec<f64> = (0..len)
+                .map(|_| {
+                    let r = rnd();
+                    // Many ties (coarse values), some special values.
+                    match (r * 40.0) as u32 {
+                        0 => 0.0,
+                        1 => f64::INFINITY,
+                        2 if case % 7 == 0 => f64::NAN,
+                        3 => -0.0,
+                        4 if case % 5 == 0 => -f64::NAN,
+                        5 => -r,
+                        _ => (r * 16.0).floor() / 4.0,
+                    }
+                })
+                .collect();
+            for k in 1..=SMALL_K.min(len) {
+                let got = kth_smallest(&v, k);
+                let mut sel = v.clone();
+                let (_, want, _) = sel.select_nth_unstable_by(k - 1, f64::total_cmp);
+                assert_eq!(got.to_bits(), want.to_bits(), "len {len} k {k}");
+            }
+            v.clear();
+        }
     }
 
     /// Clustered nodes count once for h_p (module doc): three nodes within 1e-9 of each other at

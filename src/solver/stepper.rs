@@ -274,12 +274,14 @@ fn shape_stage<const D: usize>(
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
     let total = adj.nodes.len();
-    // The last step's arrays, reused: no fresh pages (and page faults) for them every step.
+    // The last step's arrays, reused: no fresh pages (and page faults) for them every step,
+    // and no serial pass zeroing them: every MP's task below writes all of its slots (the shape
+    // functions, or zeros where the solve failed, as a zeroed array would hold).
     let (mut n, mut grad) = spare;
-    n.clear();
     n.resize(total, 0.0);
-    grad.clear();
+    n.truncate(total);
     grad.resize(total, Vector::<D>::zeros());
+    grad.truncate(total);
     // Per-MP disjoint output slices.
     let mut slices: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(points.len());
     {
@@ -324,6 +326,11 @@ fn shape_stage<const D: usize>(
                         x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
                     );
                     out.iterations += iterations;
+                }
+                if !out.converged {
+                    // A failed solve writes no outputs; its slots read as zeros.
+                    n_out.fill(0.0);
+                    g_out.fill(Vector::<D>::zeros());
                 }
                 (mu, h, out)
             },

@@ -349,7 +349,7 @@ fn eval_log_z<const D: usize, const AVX: bool>(
 ) -> LogZ<D> {
     // Padded length (multiple of LANES); padding has d = 0, w = -inf and gets q = 0 below.
     let kp = w.len();
-    assert!(kp % LANES == 0 && d.len() >= D * kp && q.len() >= kp);
+    assert!(kp.is_multiple_of(LANES) && d.len() >= D * kp && q.len() >= kp);
     let q = &mut q[..kp];
     let d = &d[..D * kp];
     let mut z_l = [0.0; LANES];
@@ -459,7 +459,7 @@ mod avx {
         q: &mut [f64],
     ) -> [f64; LANES] {
         let kp = w.len();
-        assert!(kp % LANES == 0 && d.len() >= D * kp && q.len() >= kp);
+        assert!(kp.is_multiple_of(LANES) && d.len() >= D * kp && q.len() >= kp);
         let mut m = [_mm256_setzero_pd(); D];
         for c in 0..D {
             m[c] = _mm256_set1_pd(mu[c]);
@@ -495,7 +495,7 @@ mod avx {
         j_l: &mut [[[f64; LANES]; D]; D],
     ) {
         let kp = q.len();
-        assert!(kp % LANES == 0 && d.len() >= D * kp);
+        assert!(kp.is_multiple_of(LANES) && d.len() >= D * kp);
         let mut z = _mm256_setzero_pd();
         let mut r = [_mm256_setzero_pd(); D];
         let mut j = [[_mm256_setzero_pd(); D]; D];

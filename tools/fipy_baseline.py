@@ -17,12 +17,22 @@ Cases (kappa = 1, ball R = 1, density 1; all lengths in m, times in s):
                             SCHEME = upwind | vanleer, Courant number 0.5 on the ring's outer
                             radius (|u| = 2 m/s), implicit Euler; the ring's walls are imposed
                             through a stream function clamped to the ring (see ring()).
+  peclet N SCHEME CFL KAPPA OMEGA T R L W PN
+                            the high-Peclet study (src/study/peclet.rs): a disc of radius R
+                            centred at (L, 0) rotating at OMEGA about the origin for a time T
+                            while diffusing with KAPPA, on the grid [-W, W]^2 with N cells per
+                            axis; SCHEME = upwind (implicit) | vanleer (FiPy's explicit TVD
+                            term), implicit diffusion, dt = CFL h / (OMEGA W). The velocity
+                            comes from the stream function -OMEGA r^2 / 2 clamped at r = W
+                            (exactly divergence-free, no flux through the box).
 
 Output: for the diffusion cases, one CSV on stdout with columns t,wall_s,x,y,z,rho,vol (x = r
 for sphere1d; cell centres, densities and volumes) for the Rust side to score against its exact
 solution; for `ring` one line `wall_s,peak,rms,mass_drift` (peak = max density / initial peak,
 rms = mass-weighted RMS of |rho - rho_exact| over the peak, rho_exact = the initial cell-averaged
-indicator, which one revolution maps onto itself).
+indicator, which one revolution maps onto itself); for `peclet` a first line
+`wall_s,steps,mass_drift,cx,cy,peak` (cx, cy: centre of mass) and then the density bilinearly
+interpolated from the cell centres at the PN^2 midpoints of [-W, W]^2 (x fastest), one a line.
 Wall times cover term assembly and the solves, not interpreter start-up or mesh generation.
 """
 import sys
@@ -135,12 +145,67 @@ def ring(n, scheme):
     print(f"{wall:.6f},{rho.max():.17g},{rms:.17g},{(np.sum(rho * vol) - m0) / m0:.17g}")
 
 
+def peclet(n, scheme, cfl, kappa, omega, t_end, radius, arm, w, pn):
+    h = 2 * w / n
+    mesh = fp.Grid2D(nx=n, ny=n, dx=h, dy=h) + [[-w], [-w]]
+    c = np.asarray(mesh.cellCenters)
+    rho0 = indicator_average(c, h, radius, (arm, 0.0))
+    phi = fp.CellVariable(mesh=mesh, value=rho0)
+
+    def psi(x, y):
+        r = np.minimum(np.hypot(x, y), w)
+        return -omega * r**2 / 2
+
+    xf = np.asarray(mesh.faceCenters)
+    nrm = np.asarray(mesh.faceNormals)
+    vertical = np.abs(nrm[0]) > 0.5
+    ux = np.where(vertical, (psi(xf[0], xf[1] + h / 2) - psi(xf[0], xf[1] - h / 2)) / h, 0.0)
+    uy = np.where(vertical, 0.0, -(psi(xf[0] + h / 2, xf[1]) - psi(xf[0] - h / 2, xf[1])) / h)
+    u = fp.FaceVariable(mesh=mesh, rank=1, value=np.array([ux, uy]))
+    term = {"upwind": fp.UpwindConvectionTerm, "vanleer": fp.VanLeerConvectionTerm}[scheme]
+    eq = fp.TransientTerm() + term(coeff=u) == fp.DiffusionTerm(coeff=kappa)
+    steps = int(np.ceil(t_end / (cfl * h / (omega * w))))
+    dt = t_end / steps
+    # Upwind makes the matrix non-symmetric (GMRES); explicit van Leer leaves the symmetric
+    # transient + diffusion matrix (PCG).
+    if scheme == "upwind":
+        solver = fp.LinearGMRESSolver(tolerance=1e-10, iterations=1000)
+    else:
+        solver = fp.LinearPCGSolver(tolerance=1e-10, iterations=1000)
+    vol = np.asarray(mesh.cellVolumes)
+    m0 = float(np.sum(rho0 * vol))
+    start = time.perf_counter()
+    for _ in range(steps):
+        eq.solve(var=phi, dt=dt, solver=solver)
+    wall = time.perf_counter() - start
+    rho = np.asarray(phi.value)
+    m = float(np.sum(rho * vol))
+    cx = float(np.sum(rho * vol * c[0]) / m)
+    cy = float(np.sum(rho * vol * c[1]) / m)
+    # Bilinear interpolation of the cell-centre values at the probes.
+    d = 2 * w / pn
+    p = -w + (np.arange(pn) + 0.5) * d
+    f = (p + w) / h - 0.5
+    i0 = np.clip(np.floor(f).astype(int), 0, n - 2)
+    tx = np.clip(f - i0, 0.0, 1.0)
+    g = rho.reshape(n, n)  # [j, i]: x fastest
+    rows = (1 - tx)[:, None] * g[i0, :] + tx[:, None] * g[i0 + 1, :]  # [j_probe, i_cell]
+    val = rows[:, i0] * (1 - tx)[None, :] + rows[:, i0 + 1] * tx[None, :]  # [j_probe, i_probe]
+    out = [f"{wall:.6f},{steps},{(m - m0) / m0:.17g},{cx:.17g},{cy:.17g},{rho.max():.17g}"]
+    out.extend(f"{v:.17g}" for v in val.ravel())
+    print("\n".join(out))
+
+
 def main(argv):
     case = argv[1]
     if case in ("sphere1d", "sphere3d"):
         n, steps = int(argv[2]), int(argv[3])
         times = [float(v) for v in argv[4].split(",")]
         (sphere1d if case == "sphere1d" else sphere3d)(n, steps, times)
+    elif case == "peclet":
+        n, scheme, cfl = int(argv[2]), argv[3], float(argv[4])
+        kappa, omega, t_end, radius, arm, w = (float(v) for v in argv[5:11])
+        peclet(n, scheme, cfl, kappa, omega, t_end, radius, arm, w, int(argv[11]))
     elif case == "ring":
         ring(int(argv[2]), argv[3])
     else:

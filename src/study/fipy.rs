@@ -193,3 +193,72 @@ pub fn ring_rows(py: &Path, root: &Path, quick: bool) -> Result<Vec<AdvectionRow
     }
     Ok(rows)
 }
+
+/// FiPy on the high-Peclet problem ([`super::peclet`]): one grid, scheme and Courant number,
+/// scored on `probes` against the exact densities `exact_rho`.
+#[allow(clippy::too_many_arguments)]
+pub fn peclet_row(
+    py: &Path,
+    root: &Path,
+    scheme: &str,
+    cells: usize,
+    cfl: f64,
+    pe: f64,
+    kappa: f64,
+    probes: &super::peclet::Probes,
+    exact_rho: &[f64],
+) -> Result<super::peclet::PecletRow> {
+    use super::peclet::{ARM, END_TIME, OMEGA, RADIUS};
+    let args: Vec<String> = [
+        "peclet".to_string(),
+        cells.to_string(),
+        scheme.to_string(),
+        format!("{cfl:e}"),
+        format!("{kappa:e}"),
+        format!("{OMEGA:e}"),
+        format!("{END_TIME:e}"),
+        format!("{RADIUS:e}"),
+        format!("{ARM:e}"),
+        format!("{:e}", probes.half_width),
+        probes.n.to_string(),
+    ]
+    .into();
+    let out = script(py, root, &args)?;
+    let mut lines = out.lines();
+    let head: Vec<f64> = lines
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(|v| v.parse().unwrap_or(f64::NAN))
+        .collect();
+    if head.len() != 6 {
+        bail!("fipy_baseline.py peclet printed {:?}", out.lines().next());
+    }
+    let f: Vec<f64> = lines.map(|v| v.parse().unwrap_or(f64::NAN)).collect();
+    if f.len() != exact_rho.len() {
+        bail!(
+            "fipy_baseline.py peclet printed {} probe values, expected {}",
+            f.len(),
+            exact_rho.len()
+        );
+    }
+    let c = super::peclet::center_at(END_TIME);
+    let steps = head[1] as u64;
+    Ok(super::peclet::PecletRow {
+        pe,
+        kappa,
+        method: format!("fipy_{scheme}"),
+        resolution: format!("{cells}^2 cfl {cfl}"),
+        size: cells * cells,
+        steps,
+        cfl,
+        wall_s: head[0],
+        work: (cells * cells) as f64 * steps as f64,
+        l2: super::peclet::relative_l2(&f, exact_rho),
+        own_rms: f64::NAN,
+        com: ((head[3] - c[0]).powi(2) + (head[4] - c[1]).powi(2)).sqrt() / RADIUS,
+        peak: head[5],
+        mass_drift: head[2],
+        status: "ok".into(),
+    })
+}

@@ -24,6 +24,7 @@
 //! all methods compare as ratios on the same core.
 
 pub mod fipy;
+pub mod peclet;
 pub mod plot;
 pub mod random_walk;
 
@@ -980,6 +981,8 @@ pub struct Results {
     pub stability: Vec<StabilityRow>,
     /// advection.csv rows.
     pub advection: Vec<AdvectionRow>,
+    /// peclet.csv rows (the high-Peclet study, [`peclet`]).
+    pub peclet: Vec<peclet::PecletRow>,
 }
 
 fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
@@ -1000,13 +1003,15 @@ pub fn replot(out: &Path) -> Result<Results> {
         baselines: read_csv(&out.join("baselines.csv"))?,
         stability: read_csv(&out.join("stability.csv"))?,
         advection: read_csv(&out.join("advection.csv"))?,
+        peclet: read_csv(&out.join("peclet.csv"))?,
     };
     std::fs::write(out.join("study_tables.md"), tables(&res))?;
     plot::all(&res, out)?;
     Ok(res)
 }
 
-/// Runs the study and writes its outputs into `opts.out`.
+/// Runs the study and writes its outputs into `opts.out`. With `--only`, the sections not run
+/// keep their CSVs in `out` (read back, so that the tables and plots stay complete).
 pub fn run(opts: &Options) -> Result<Results> {
     if opts.replot {
         return replot(&opts.out);
@@ -1037,8 +1042,17 @@ pub fn run(opts: &Options) -> Result<Results> {
         );
         res.accuracy.extend(rows);
     }
-    write_csv(&opts.out.join("accuracy.csv"), &res.accuracy)?;
+    if total > 0 {
+        write_csv(&opts.out.join("accuracy.csv"), &res.accuracy)?;
+    } else {
+        res.accuracy = read_csv(&opts.out.join("accuracy.csv"))?;
+    }
 
+    let py = if opts.no_fipy || !(wanted("baselines") || wanted("peclet")) {
+        None
+    } else {
+        Some(fipy::ensure_venv(&opts.root)?)
+    };
     if wanted("baselines") {
         let sizes: Vec<usize> = if opts.quick {
             vec![600]
@@ -1047,11 +1061,10 @@ pub fn run(opts: &Options) -> Result<Results> {
         };
         eprintln!("random walk: {sizes:?} particles");
         res.baselines = random_walk_rows(&sizes, &TIMES, opts.threads)?;
-        if !opts.no_fipy {
-            let py = fipy::ensure_venv(&opts.root)?;
-            let mut f = fipy::sphere_rows(&py, &opts.root, opts.quick)?;
+        if let Some(py) = &py {
+            let mut f = fipy::sphere_rows(py, &opts.root, opts.quick)?;
             res.baselines.append(&mut f);
-            res.advection = fipy::ring_rows(&py, &opts.root, opts.quick)?;
+            res.advection = fipy::ring_rows(py, &opts.root, opts.quick)?;
         }
         let ring_mesh = if opts.quick { 0.02 } else { 0.005 };
         res.advection.push(otm_ring(
@@ -1061,11 +1074,27 @@ pub fn run(opts: &Options) -> Result<Results> {
         )?);
         write_csv(&opts.out.join("baselines.csv"), &res.baselines)?;
         write_csv(&opts.out.join("advection.csv"), &res.advection)?;
+    } else {
+        res.baselines = read_csv(&opts.out.join("baselines.csv"))?;
+        res.advection = read_csv(&opts.out.join("advection.csv"))?;
     }
     if wanted("stability") {
         eprintln!("stability sweep");
         res.stability = stability_rows(opts.quick, opts.threads, 8)?;
         write_csv(&opts.out.join("stability.csv"), &res.stability)?;
+    } else {
+        res.stability = read_csv(&opts.out.join("stability.csv"))?;
+    }
+    if wanted("peclet") {
+        eprintln!("high-Peclet study");
+        res.peclet = peclet::rows(
+            opts.quick,
+            opts.threads,
+            py.as_deref().map(|p| (p, opts.root.as_path())),
+        )?;
+        write_csv(&opts.out.join("peclet.csv"), &res.peclet)?;
+    } else {
+        res.peclet = read_csv(&opts.out.join("peclet.csv"))?;
     }
     let md = tables(&res);
     std::fs::write(opts.out.join("study_tables.md"), md)?;
@@ -1313,5 +1342,68 @@ pub fn tables(res: &Results) -> String {
         }
         let _ = writeln!(s);
     }
+    if !res.peclet.is_empty() {
+        peclet_tables(&mut s, &res.peclet);
+    }
     s
+}
+
+/// The high-Peclet section of `study_tables.md`: every run, then the winner per Pe and budget.
+fn peclet_tables(s: &mut String, rows: &[peclet::PecletRow]) {
+    let _ = writeln!(
+        s,
+        "## High Peclet: rotating, diffusing disc, one revolution\n\nDisc R = {} at L = {} from the axis, omega = 2 pi rad/s, T = {} s, kappa = omega R L / Pe. l2 = relative L2 density error over the orbit's square (same {}^2 probes for every method), own rms = density RMS / peak at the method's own points, mass-weighted (MPs, particles; the sphere study's measure), com = centre-of-mass error / R, work = MP-, cell- or particle-steps. Wall: stepping only (random walk: walk + KDE at the particles), one thread.\n\n| Pe | kappa | method | resolution | size | steps | wall s | work | l2 | own rms | com | peak | mass drift | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        peclet::RADIUS,
+        peclet::ARM,
+        peclet::END_TIME,
+        peclet::PROBES
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {:.0e} | {} | {} | {} | {} | {} | {} | {:.1e} | {} | {} | {:.1e} | {} | {:.1e} | {} |",
+            r.pe,
+            fmt_g(r.kappa),
+            r.method,
+            r.resolution,
+            r.size,
+            r.steps,
+            fmt_g(r.wall_s),
+            r.work,
+            fmt_g(r.l2),
+            fmt_g(r.own_rms),
+            r.com,
+            fmt_g(r.peak),
+            r.mass_drift,
+            if r.status == "ok" { "ok" } else { "FAILED" }
+        );
+    }
+    let mut pes: Vec<f64> = rows.iter().map(|r| r.pe).collect();
+    pes.sort_by(f64::total_cmp);
+    pes.dedup();
+    let _ = writeln!(
+        s,
+        "\n### Winner at equal wall time\n\nFor each Pe and wall-time budget: the method whose best run within the budget has the smallest l2 (its l2; the runner-up and its l2 in brackets; - where no run fits). The random-walk oracle is left out (it needs the exact solution).\n"
+    );
+    let mut head = "| Pe |".to_string();
+    let mut rule = "|---|".to_string();
+    for b in peclet::BUDGETS {
+        let _ = write!(head, " <= {b} s |");
+        rule.push_str("---|");
+    }
+    let _ = writeln!(s, "{head}\n{rule}");
+    for pe in pes {
+        let mut line = format!("| {pe:.0e} |");
+        for b in peclet::BUDGETS {
+            let v = peclet::best_within(rows, pe, b);
+            let cell = match v.as_slice() {
+                [] => "-".to_string(),
+                [(m, e)] => format!("{m} {}", fmt_g(*e)),
+                [(m, e), (m2, e2), ..] => format!("{m} {} ({m2} {})", fmt_g(*e), fmt_g(*e2)),
+            };
+            let _ = write!(line, " {cell} |");
+        }
+        let _ = writeln!(s, "{line}");
+    }
+    let _ = writeln!(s);
 }

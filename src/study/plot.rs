@@ -59,6 +59,119 @@ pub fn all(res: &Results, out: &Path) -> Result<()> {
             one(res, t, name, f, &path)?;
         }
     }
+    if !res.peclet.is_empty() {
+        peclet(&res.peclet, &out.join("peclet.png"))?;
+    }
+    Ok(())
+}
+
+/// The high-Peclet study: relative L2 error against wall time, one panel per Pe, one curve
+/// per method (runs in order of wall time).
+pub fn peclet(rows: &[super::peclet::PecletRow], path: &Path) -> Result<()> {
+    let text = fonts();
+    let mut pes: Vec<f64> = rows.iter().map(|r| r.pe).collect();
+    pes.sort_by(f64::total_cmp);
+    pes.dedup();
+    let methods = [
+        ("otm", RGBColor(0, 0, 139)),
+        ("fipy_upwind", RGBColor(214, 39, 40)),
+        ("fipy_vanleer", RGBColor(255, 127, 14)),
+        ("random_walk", RGBColor(44, 160, 44)),
+        ("random_walk_oracle", RGBColor(150, 150, 150)),
+    ];
+    let ok: Vec<&super::peclet::PecletRow> = rows
+        .iter()
+        .filter(|r| r.status == "ok" && r.wall_s > 0.0 && r.l2 > 0.0 && r.l2.is_finite())
+        .collect();
+    if ok.is_empty() {
+        return Ok(());
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, 0.0_f64, f64::INFINITY, 0.0_f64);
+    for r in &ok {
+        x0 = x0.min(r.wall_s);
+        x1 = x1.max(r.wall_s);
+        y0 = y0.min(r.l2);
+        y1 = y1.max(r.l2);
+    }
+    let cols = pes.len().min(3);
+    let nrows = pes.len().div_ceil(cols);
+    let root =
+        BitMapBackend::new(path, (480 * cols as u32, 420 * nrows as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let body = if text {
+        let (top, body) = root.split_vertically(40);
+        top.titled(
+            "High Peclet: rotating, diffusing disc, one revolution: L2 density error vs wall time (one thread)",
+            ("sans-serif", 18),
+        )
+        .map_err(|e| anyhow!("{e}"))?;
+        body
+    } else {
+        root.clone()
+    };
+    let panels = body.split_evenly((nrows, cols));
+    for (k, pe) in pes.iter().enumerate() {
+        let mut b = ChartBuilder::on(&panels[k]);
+        b.margin(10);
+        if text {
+            b.caption(format!("Pe = {pe:.0e}"), ("sans-serif", 18))
+                .x_label_area_size(40)
+                .y_label_area_size(55);
+        }
+        let mut chart = b
+            .build_cartesian_2d(
+                (x0 * 0.7..x1 * 1.4).log_scale(),
+                (y0 * 0.7..y1 * 1.5).log_scale(),
+            )
+            .map_err(|e| anyhow!("{e}"))?;
+        {
+            let mut mesh = chart.configure_mesh();
+            if text {
+                mesh.x_desc("wall time [s]")
+                    .y_desc("relative L2 error")
+                    .label_style(("sans-serif", 13))
+                    .x_label_formatter(&|v| format!("{v:.2}"))
+                    .y_label_formatter(&|v| format!("{v:.3}"));
+            } else {
+                mesh.x_labels(0).y_labels(0);
+            }
+            mesh.draw().map_err(|e| anyhow!("{e}"))?;
+        }
+        for (m, color) in methods {
+            let mut pts: Vec<(f64, f64)> = ok
+                .iter()
+                .filter(|r| r.pe == *pe && r.method == m)
+                .map(|r| (r.wall_s, r.l2))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let style = ShapeStyle::from(&color).stroke_width(2);
+            let drawn = chart
+                .draw_series(LineSeries::new(pts.clone(), style))
+                .map_err(|e| anyhow!("{e}"))?;
+            if text && k == 0 {
+                drawn
+                    .label(m)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            }
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        if text && k == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+    }
+    root.present().map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }
 

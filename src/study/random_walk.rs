@@ -106,6 +106,32 @@ impl<const D: usize> RandomWalk<D> {
         }
         self.time = t;
     }
+
+    /// [`Self::advance_to`] with a rigid rotation at `omega` \[rad/s\] about the origin in the
+    /// (x, y) plane (the z axis in 3-D): each step rotates every particle exactly by `omega h`,
+    /// then adds the Gaussian step. Diffusion commutes with the rotation, so the positions are
+    /// exact in distribution for any `dt`. The wall is ignored (free space).
+    pub fn advance_rotating_to(&mut self, t: f64, dt: f64, omega: f64) {
+        let remaining = t - self.time;
+        if remaining <= 0.0 || D < 2 {
+            return;
+        }
+        let steps = (remaining / dt).ceil().max(1.0) as usize;
+        let h = remaining / steps as f64;
+        let sigma = (2.0 * self.kappa * h).sqrt();
+        let (sn, cs) = (omega * h).sin_cos();
+        for _ in 0..steps {
+            for x in &mut self.positions {
+                let (a, b) = (x[0], x[1]);
+                x[0] = cs * a - sn * b;
+                x[1] = sn * a + cs * b;
+                for k in 0..D {
+                    x[k] += sigma * normal(&mut self.rng);
+                }
+            }
+        }
+        self.time = t;
+    }
 }
 
 /// Silverman's rule-of-thumb bandwidth \[m\] for a `D`-variate Gaussian KDE of `points`.
@@ -163,6 +189,42 @@ pub fn kde_at_particles<const D: usize>(points: &[Vector<D>], mass: f64, h: f64)
                 .map(|nb| (-nb.distance * inv).exp())
                 .sum();
             s * norm
+        })
+        .collect()
+}
+
+/// Gaussian KDE of equal-mass particles at arbitrary points `at` [kg/m^D] (every particle
+/// counts), truncated at [`KDE_CUTOFF`] `h` and renormalised as [`kde_at_particles`].
+pub fn kde_at<const D: usize>(
+    points: &[Vector<D>],
+    mass: f64,
+    h: f64,
+    at: &[Vector<D>],
+) -> Vec<f64> {
+    use rayon::prelude::*;
+    let coords: Vec<[f64; D]> = points.iter().map(|x| (*x).into()).collect();
+    let Ok(tree) = ImmutableKdTree::<f64, D>::new_from_slice(&coords) else {
+        return vec![f64::NAN; at.len()];
+    };
+    let cut = KDE_CUTOFF * h;
+    let norm = mass
+        / ((2.0 * std::f64::consts::PI).powf(D as f64 / 2.0)
+            * h.powi(D as i32)
+            * gaussian_mass_within::<D>(KDE_CUTOFF));
+    let inv = 1.0 / (2.0 * h * h);
+    at.par_iter()
+        .map(|x| {
+            let q: [f64; D] = (*x).into();
+            let found = tree
+                .query(&q)
+                .within::<SquaredEuclidean<f64>>(cut * cut)
+                .unsorted()
+                .execute();
+            found
+                .iter()
+                .map(|nb| (-nb.distance * inv).exp())
+                .sum::<f64>()
+                * norm
         })
         .collect()
 }

@@ -75,6 +75,33 @@ fn quick_sweep_writes_the_columns_and_finite_values() {
     let again = study::replot(&out).expect("replot");
     assert_eq!(again.accuracy.len(), res.accuracy.len());
     assert_eq!(again.baselines.len(), res.baselines.len());
+    // The high-Peclet quick sweep (Pe 1e4): every method scored, mass exact, OTM's centre of
+    // mass exact to round-off (rigid rotation in closed form, diffusion conserves it). Measured:
+    // OTM coarse l2 0.133 against the random walk's 0.178 (2000 particles): the rotation costs
+    // OTM nothing, while the walk's KDE smears the front.
+    let len = std::fs::metadata(out.join("peclet.png"))
+        .map(|m| m.len())
+        .unwrap_or(0);
+    assert!(len > 0, "peclet.png missing or empty");
+    assert_eq!(again.peclet.len(), res.peclet.len());
+    let otm_pe = res
+        .peclet
+        .iter()
+        .find(|r| r.method == "otm")
+        .expect("otm peclet row");
+    let rw_pe = res
+        .peclet
+        .iter()
+        .find(|r| r.method == "random_walk")
+        .expect("random-walk peclet row");
+    assert_eq!(otm_pe.status, "ok");
+    assert!(otm_pe.com < 1e-12 && otm_pe.mass_drift == 0.0, "{otm_pe:?}");
+    assert!(
+        otm_pe.l2 > 0.0 && otm_pe.l2 < rw_pe.l2,
+        "{otm_pe:?} vs {rw_pe:?}"
+    );
+    let table = std::fs::read_to_string(out.join("study_tables.md")).unwrap();
+    assert!(table.contains("### Winner at equal wall time"));
     // Our kappa = 0 rotation of the ring's blob keeps its peak exactly.
     let otm = res
         .advection
@@ -147,4 +174,79 @@ fn pareto_front_and_interpolation() {
     assert!((x - 2.0).abs() < 1e-12);
     // No extrapolation.
     assert!(study::loglog_interp(&curve, 20.0).is_none());
+}
+
+/// The high-Peclet study's pieces (issue 12 item 5): the exact solution on the probes carries
+/// the disc's mass, OTM's kappa = 0 revolution is exact (its error is the error of representing
+/// the initial disc, to round-off), the random walk's mass is exact, and the quick sweep (run
+/// by the test above) is scored on the same probes.
+#[test]
+fn peclet_exact_mass_and_exact_rotation() {
+    use otm_sim::mesh::{self, BallMesh, PaperSize};
+    use otm_sim::study::peclet;
+    // The exact density on the probes integrates to pi R^2 (midpoint rule; the window holds
+    // all but exp(-12.5) of the profile; at Pe 1e4 the front is 1.2 probe spacings wide).
+    let kappa = peclet::kappa_of(1e4);
+    let probes = peclet::Probes {
+        half_width: peclet::half_width(kappa),
+        n: 160,
+    };
+    let ex = peclet::exact(kappa).unwrap();
+    let rho = probes.exact(&ex);
+    let mass: f64 = rho.iter().sum::<f64>() * probes.spacing().powi(2);
+    let pi = std::f64::consts::PI;
+    assert!(
+        (mass - pi).abs() < 1e-3 * pi,
+        "exact mass on the probes {mass}"
+    );
+
+    // kappa = 0: one revolution in closed form returns every MP to its start; the L2 error is
+    // then that of the initial mesh's field against the initial disc.
+    let probes0 = peclet::Probes {
+        half_width: peclet::half_width(0.0),
+        n: 160,
+    };
+    let rho0 = probes0.exact(&peclet::exact(0.0).unwrap());
+    let case = peclet::OtmCase {
+        name: "coarse".into(),
+        mesh: BallMesh::Paper(PaperSize::Coarse),
+        settings: otm_sim::solver::Settings {
+            threads: 1,
+            ..Default::default()
+        },
+    };
+    let row = peclet::otm_row(&case, f64::INFINITY, 0.0, &probes0, &rho0).unwrap();
+    let disc = mesh::ball::<2>(peclet::center_at(0.0), peclet::RADIUS, &case.mesh, 1).unwrap();
+    let f0 = peclet::otm_field(
+        &disc.points,
+        &vec![1.0; disc.points.len()],
+        &disc.nodes,
+        &disc.boundary,
+        &probes0.points(),
+    )
+    .unwrap();
+    let l2_initial = peclet::relative_l2(&f0, &rho0);
+    eprintln!(
+        "kappa = 0: l2 after one revolution {} vs initial {l2_initial}",
+        row.l2
+    );
+    assert_eq!(row.status, "ok");
+    assert!(
+        (row.l2 - l2_initial).abs() < 1e-12,
+        "l2 {} vs {l2_initial}",
+        row.l2
+    );
+    // The initial field is the disc up to its polygon's chords and the MP-hull band: small but
+    // not zero (a broken field, e.g. densities 0 or the polygon test inverted, gives >= 1).
+    assert!(l2_initial > 0.0 && l2_initial < 0.1, "{l2_initial}");
+    assert!(row.com < 1e-12 && row.mass_drift == 0.0, "{row:?}");
+    assert_eq!(row.peak, 1.0);
+
+    // The random walk's particles carry exactly the disc's mass; its centre-of-mass error is
+    // sampling noise: per axis sqrt((R^2 / 4 + 2 kappa T) / n) = 0.011 R for n = 2000.
+    let rw = peclet::random_walk_rows(2000, 1e4, kappa, &probes, &rho);
+    assert!(rw[0].mass_drift.abs() < 1e-14, "{:?}", rw[0]);
+    assert!(rw[0].com < 0.05, "{:?}", rw[0]);
+    // The oracle's bandwidth is the best of a set that contains Silverman's.
+    assert!(rw[1].l2 <= rw[0].l2);
 }

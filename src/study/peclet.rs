@@ -31,6 +31,8 @@
 //!   triangulation of the MPs, the nearest MP's between the MPs' hull and the boundary polygon
 //!   of the initial mesh through the moved nodes (the region the material occupies), and 0
 //!   outside that polygon.
+//! * `own_rms`: the sphere study's measure, the mass-weighted RMS of `|rho_i - rho(x_i)|` at the
+//!   method's own points (MPs, particles) over the exact peak (NaN for FV).
 //! * `com`: distance of the centre of mass from the exact one (the rotated centre), over `R`.
 //! * `wall_s`: the stepping only, one thread (the study's convention); for the random walk also
 //!   the KDE at the particles (its density output, what OTM's `m_p / v_p` is for free). The

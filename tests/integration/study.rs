@@ -236,9 +236,14 @@ fn peclet_exact_mass_and_exact_rotation() {
         "l2 {} vs {l2_initial}",
         row.l2
     );
-    // The initial field is the disc up to its polygon's chords and the MP-hull band: small but
-    // not zero (a broken field, e.g. densities 0 or the polygon test inverted, gives >= 1).
-    assert!(l2_initial > 0.0 && l2_initial < 0.1, "{l2_initial}");
+    // On these probes the initial field is the disc itself (measured 2.5e-17: no probe falls
+    // in the thin band between the circle and the boundary polygon); a broken field (densities
+    // 0, the polygon test inverted) or a wrong rotation gives an l2 of order 1.
+    assert!(
+        l2_initial < 1e-9 && row.l2 < 1e-9,
+        "{l2_initial} {}",
+        row.l2
+    );
     assert!(row.com < 1e-12 && row.mass_drift == 0.0, "{row:?}");
     assert_eq!(row.peak, 1.0);
 

@@ -14,7 +14,10 @@ run() { # bin scene [extra -p args...] -> wall seconds
   local bin=$1 scene=$2; shift 2
   local s e
   s=$(date +%s.%N)
-  "$bin" headless --scene "config/scenes/$scene.yaml" --until "$UNTIL" --quiet "$@" >/dev/null
+  # No snapshots: older binaries ended a step on every snapshot time (issue 14 item 8), which
+  # would time a different step sequence.
+  "$bin" headless --scene "config/scenes/$scene.yaml" --until "$UNTIL" --snapshot-every 1e10 \
+    --quiet "$@" >/dev/null
   e=$(date +%s.%N)
   echo "$e - $s" | bc -l
 }

@@ -1084,7 +1084,17 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
             .contains("lumped_floor"),
         "{d}"
     );
-    assert_eq!(r[2]["names"].as_array().unwrap().len(), 10, "{}", r[2]);
+    // list_parameters with prefix "solver": every declared solver.* parameter, no other.
+    let declared = otm_sim_specs()
+        .iter()
+        .filter(|p| p.name.starts_with("solver."))
+        .count();
+    assert_eq!(
+        r[2]["names"].as_array().unwrap().len(),
+        declared,
+        "{}",
+        r[2]
+    );
     assert_eq!(r[3], serde_json::json!([0.25, "balanced"]));
 
     // Paused: the status repeats the last step's report.

@@ -37,11 +37,12 @@ pub enum Integration {
     /// The paper's: `grad N_a(x_p)` as evaluated, MP sums as a one-point quadrature each.
     Point,
     /// Variationally consistent (VCI; Chen, Wu, Yoon & You 2001): each node's gradients get a
-    /// correction `N_a(x_p) xi_a` so that `sum_p v_p grad~N_a(x_p)` equals the boundary integral
-    /// `B_a` of the material's surface, which the MP quadrature of `grad N_a` misses. Then a
-    /// uniform density has no interior flux and the summed MP volume follows the volume the
-    /// material encloses (docs/numerics.md#volumes). Needs the mesh boundary; without one it
-    /// acts as `Point`.
+    /// correction `N_a(x_p) xi_a` so that `sum_p v_p grad~N_a(x_p)` equals `B_a`: zero for an
+    /// interior node, the normal part of the quadrature for a node on a wall, the quadrature
+    /// itself on the free surface (`stepper::consistent_correction`). Then a uniform density
+    /// has no interior flux and the summed MP volume stops growing once a container is filled;
+    /// what the front adds before that stays (disc_2d 1.14x the container; docs/numerics.md#volumes).
+    /// Needs the mesh boundary (it tells the free surface); without one it acts as `Point`.
     Consistent,
 }
 

@@ -1171,7 +1171,7 @@ const CONSISTENT_FLOOR: f64 = 0.1;
 /// is the walls' normal parts and the free surface's push, as in the continuum, where a wall
 /// exerts the force that keeps the material in. So no mean is removed (removing it would give
 /// a filled container a spurious drift). In free space the sum is the quadrature error of the
-/// free surface; the centre of mass drifts by it (measured in docs/numerics.md#volumes).
+/// free surface; the centre of mass drifts by it (not measured yet: issue 12 note).
 fn correct_flux<const D: usize>(
     flux: &mut [Vector<D>],
     nodal_mass: &[f64],

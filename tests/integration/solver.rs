@@ -346,6 +346,11 @@ fn a_filled_container_at_uniform_density_stays_at_rest_with_consistent_integrati
         let spread = d.iter().map(|x| (x - 1.0).abs()).fold(0.0, f64::max);
         ((s.report().occupied_volume - v0) / v0, spread)
     };
+    // Consistent: the interior flux is S_a - S_a, zero to the round-off of sums of ~50 terms
+    // (1e-15 relative per step, a few steps): 1e-9 leaves six digits of margin and still fails
+    // at any real motion. Point: the inflation rate kappa rho |S_a|^2 / M_a over kappa t = 0.05
+    // grows the volume by far more than 1e-3 and moves densities by more than 1 % (both
+    // thresholds an order below what the defect gives, far above the round-off).
     let (growth, spread) = run(Integration::Consistent);
     assert!(
         growth.abs() < 1e-9,

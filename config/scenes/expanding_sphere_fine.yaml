@@ -1,6 +1,8 @@
 # The expanding sphere of the seed paper (Sec. 3.1, Figs. 1-2), fine mesh of Table I:
 # a ball of radius 1 and uniform density 1 diffusing inside a spherical container of radius 7.
 # The paper gives no kappa: results depend on kappa t only, so kappa = 1.
+# mesh: fine gives 1469 nodes / 5031 MPs with seed 1 (Table I: 1510 / 4997), sized for accuracy
+# (docs/numerics.md#meshes).
 name: expanding_sphere_fine
 dimension: 3
 container: {type: sphere, center: [0.0, 0.0, 0.0], radius: 7.0}

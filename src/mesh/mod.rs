@@ -13,11 +13,13 @@
 //! - Boundary: Fibonacci points on the sphere (nearly hexagonal, `n_s` points) or equally spaced
 //!   points on the circle, exactly at radius `R` before the volume scaling below.
 //! - [`BallMesh::Uniform`] uses the same spacing on the surface and inside (the converging family
-//!   of the prototype's u1-u3, docs/numerics.md#meshes). [`BallMesh::Paper`] reproduces the node and MP counts of the paper's
-//!   Table I (coarse 235 / 593, medium 442 / 1,259, fine 1,510 / 4,997), which needs a surface
-//!   denser than the interior (docs/numerics.md#meshes); the parameters are in [`PaperSize::parameters`].
-//!   In 2-D, Table I does not apply: `Paper(size)` gives a disc with the same node count as the
-//!   3-D size and the same surface-to-interior spacing ratio.
+//!   of the prototype's u1-u3, docs/numerics.md#meshes). [`BallMesh::Paper`] has node and MP
+//!   counts near the paper's Table I (coarse 235 / 593, medium 442 / 1,259, fine 1,510 / 4,997),
+//!   which needs a surface denser than the interior, and is sized for accuracy within that
+//!   (docs/numerics.md#meshes): the interior lattice comes within 0.1 spacing of the surface.
+//!   The parameters are in [`PaperSize::parameters`]. In 2-D, Table I does not apply:
+//!   `Paper(size)` gives a disc with the node count of the 3-D size and the surface-to-interior
+//!   spacing ratio of the sphere sizing before that retune (`paper_disc`).
 //!
 //! # Triangulation
 //! - 2-D: `spade` (Delaunay triangulation with exact predicates, MIT/Apache-2.0).
@@ -29,10 +31,12 @@
 //!   property by brute force, and that the union of its tetrahedra is convex (= the hull).
 //!
 //! Every simplex of the Delaunay triangulation is kept: with the lattice margin no simplex is
-//! flat (the tests assert `v_p > 0`), so no sliver removal is done. `v_min / v_mean` is 0.072 /
-//! 0.041 / 0.021 on the coarse / medium / fine paper meshes and 0.015-0.044 on uniform ones,
-//! where fewer than 1 % of the tetrahedra are below 0.1 `v_mean`, all in the layer between the
-//! lattice and the surface (test `uniform_interior_is_well_shaped`).
+//! flat (the tests assert `v_p > 0`; no flat simplex in seeds 0-99 of the paper sizes), so no
+//! sliver removal is done. `v_min / v_mean` is 0.049 / 0.027 / 0.022 on the coarse / medium /
+//! fine paper meshes and 0.015-0.044 on uniform ones, where fewer than 1 % of the tetrahedra
+//! are below 0.1 `v_mean`, all in the layer between the lattice and the surface (test
+//! `uniform_interior_is_well_shaped`). Tetrahedron shapes are not what sets the accuracy
+//! (docs/numerics.md#meshes): the gap between the lattice and the surface is.
 //!
 //! # Volume scaling
 //! The inscribed polytope is smaller than the ball. After meshing, node positions are scaled
@@ -48,14 +52,14 @@
 //!
 //! | mesh | nodes / MPs | v_min/v_mean | h_min | median nearest | MPs at r0 > 0.8 R | s |
 //! |---|---|---|---|---|---|---|
-//! | `Paper(Coarse)` (Table I: 235 / 593) | 233 / 592 | 0.072 | 0.210 | 0.232 | 0.75 | 1.0091 |
-//! | `Paper(Medium)` (442 / 1,259) | 441 / 1,232 | 0.041 | 0.155 | 0.169 | 0.76 | 1.0048 |
-//! | `Paper(Fine)` (1,510 / 4,997) | 1,494 / 5,020 | 0.021 | 0.090 | 0.099 | 0.74 | 1.0016 |
+//! | `Paper(Coarse)` (Table I: 235 / 593) | 212 / 646 | 0.049 | 0.061 | 0.253 | 0.77 | 1.0110 |
+//! | `Paper(Medium)` (442 / 1,259) | 417 / 1,362 | 0.027 | 0.070 | 0.183 | 0.81 | 1.0057 |
+//! | `Paper(Fine)` (1,510 / 4,997) | 1,478 / 5,088 | 0.022 | 0.033 | 0.100 | 0.79 | 1.0017 |
 //! | 2-D `Paper(Coarse / Medium / Fine)` | 231 / 372, 440 / 748, 1,509 / 2,769 | 0.40, 0.32, 0.33 | 0.071, 0.048, 0.025 | 0.122, 0.088, 0.046 | 0.40 | 1.0004 |
 //! | `Uniform { spacing: 0.3 }` | 250 / 966 | 0.044 | 0.234 | 0.268 | 0.52 | 1.0122 |
 //! | `Uniform { spacing: 0.21 }` | 663 / 2,964 | 0.015 | 0.163 | 0.186 | 0.47 | 1.0059 |
 //! | `Uniform { spacing: 0.141 }` | 2,077 / 10,353 | 0.028 | 0.100 | 0.125 | 0.42 | 1.0027 |
-//! | `Uniform { spacing: 0.03 }` | 203,516 / 1,178,381 (1.9 s) | 0.007 | 0.021 | 0.027 | 0.47 | 1.0001 |
+//! | `Uniform { spacing: 0.03 }` | 203,516 / 1,178,381 (1.9 s alone, 27 s at load 13) | 0.007 | 0.021 | 0.027 | 0.47 | 1.0001 |
 //!
 //! # Output layout
 //! [`Discretisation`]: `nodes[a]` (positions \[m\]), `points[p]` (MP positions \[m\]) and
@@ -187,26 +191,30 @@ impl PaperSize {
         }
     }
 
-    /// The node-set parameters, chosen by a scan to hit Table I: over seeds 0-99 the counts
-    /// stay within nodes -3 % .. 0 % and MPs -7 % .. +4 % (coarse), -1 % .. +1 % and
-    /// -5 % .. +2 % (medium), -1.5 % .. -0.5 % and -1 % .. +2 % (fine); test
-    /// `paper_sizes_hit_table_i`.
+    /// The node-set parameters, chosen by a scan of (surface points, interior spacing, margin)
+    /// for the smallest error of the default scheme at kappa t = 0.2 with counts near Table I
+    /// (docs/numerics.md#meshes, issue 12): the interior lattice reaches within 0.1 spacing of
+    /// the surface, and the surface has fewer points than before (180 / 340 / 1,150 against
+    /// 220 / 400 / 1,183), which costs MPs: over seeds 0-99 the counts are nodes -12 % .. -9 %
+    /// and MPs +1 % .. +13 % (coarse), -8 % .. -5 % and 0 % .. +10 % (medium), -3 % .. -2 % and
+    /// 0 % .. +3 % (fine) of Table I; tests `paper_sizes_hit_table_i` (within 15 %) and
+    /// `paper_lattice_reaches_the_surface`.
     pub fn parameters(self) -> PaperParameters {
         match self {
             PaperSize::Coarse => PaperParameters {
-                surface_points: 220,
-                interior_spacing: 0.52,
-                margin: 0.6,
+                surface_points: 180,
+                interior_spacing: 0.53,
+                margin: 0.1,
             },
             PaperSize::Medium => PaperParameters {
-                surface_points: 400,
+                surface_points: 340,
                 interior_spacing: 0.4,
-                margin: 0.55,
+                margin: 0.1,
             },
             PaperSize::Fine => PaperParameters {
-                surface_points: 1183,
-                interior_spacing: 0.227,
-                margin: 0.55,
+                surface_points: 1150,
+                interior_spacing: 0.25,
+                margin: 0.1,
             },
         }
     }
@@ -341,12 +349,32 @@ pub fn ball<const D: usize>(
     build(center, radius, n_surface, spacing, margin, seed)
 }
 
-/// 2-D counterpart of a paper size: the 3-D ratio of surface spacing to interior spacing
+/// 2-D counterpart of a paper size: the surface-to-interior spacing ratio of a sphere sizing
 /// (surface spacing ~ sqrt(2 pi / (sqrt(3) n_s)) on the sphere) and Table I's node count.
 /// Returns (boundary points, interior spacing, margin) for the unit disc.
+///
+/// The sphere sizing used here is the one the 3-D paper meshes had before they were retuned
+/// for accuracy (docs/numerics.md#meshes): the 2-D discs were not part of that study, so they
+/// are kept as they were (their results in docs/accuracy.md, the Peclet study, stay valid).
 fn paper_disc(size: PaperSize) -> (usize, f64, f64) {
     use std::f64::consts::PI;
-    let p = size.parameters();
+    let p = match size {
+        PaperSize::Coarse => PaperParameters {
+            surface_points: 220,
+            interior_spacing: 0.52,
+            margin: 0.6,
+        },
+        PaperSize::Medium => PaperParameters {
+            surface_points: 400,
+            interior_spacing: 0.4,
+            margin: 0.55,
+        },
+        PaperSize::Fine => PaperParameters {
+            surface_points: 1183,
+            interior_spacing: 0.227,
+            margin: 0.55,
+        },
+    };
     let surface_spacing = (4.0 * PI / (0.5 * 3f64.sqrt() * p.surface_points as f64)).sqrt();
     let ratio = surface_spacing / p.interior_spacing;
     let (nodes, _) = size.table_counts();

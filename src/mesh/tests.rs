@@ -398,6 +398,34 @@ fn uniform_interior_is_well_shaped() {
     }
 }
 
+/// What makes a paper-size mesh accurate (docs/numerics.md#meshes): the interior lattice
+/// reaches close to the surface. The gap between the outermost interior node and the sphere is
+/// at most 0.3 interior spacings (the margin is 0.1; before issue 12's retune it was 0.55-0.6,
+/// and the density error 1.2-1.8x what it is now).
+#[test]
+fn paper_lattice_reaches_the_surface() {
+    for size in SIZES {
+        let h = size.parameters().interior_spacing;
+        for seed in [0, 1, 7] {
+            let d = ball::<3>(Vector::<3>::zeros(), 1.0, &BallMesh::Paper(size), seed)
+                .expect("paper mesh");
+            let s = quality(&d, Vector::<3>::zeros(), 1.0).max_node_radius;
+            // Boundary nodes sit at radius s (round-off aside); interior ones well inside.
+            let outer = d
+                .nodes
+                .iter()
+                .map(|x| x.norm() / s)
+                .filter(|&r| r < 1.0 - 1e-9)
+                .fold(0.0, f64::max);
+            let gap = (1.0 - outer) / h;
+            assert!(
+                (0.1 * (1.0 - 1e-12)..=0.3).contains(&gap),
+                "{size:?} seed {seed}: gap {gap:.3} interior spacings"
+            );
+        }
+    }
+}
+
 /// Count ranges over seeds 0-99 quoted in [`PaperSize::parameters`]:
 /// `cargo test --release --lib mesh::tests::paper_counts_over_seeds -- --ignored --nocapture`.
 #[test]
@@ -487,9 +515,10 @@ fn boundary_facets_enclose_the_mesh_volume() {
             "D = {D}: enclosed {enclosed} vs sum v_p {sum}"
         );
         // The boundary runs through the surface nodes only, all at one radius (R scaled by the
-        // polytope's volume correction, within 1 % of R).
+        // polytope's volume correction s, 1 < s < 1.03 as in `check_ball`: 1.011 for the coarse
+        // paper mesh's 180 surface points).
         let r0 = (d.nodes[d.boundary[0]] - c).norm();
-        assert!((r0 - 2.0).abs() < 0.02, "surface radius {r0}");
+        assert!(r0 > 2.0 && r0 < 2.0 * 1.03, "surface radius {r0}");
         for &a in &d.boundary {
             let r = (d.nodes[a] - c).norm();
             assert!(

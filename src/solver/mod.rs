@@ -13,6 +13,7 @@
 //!   masses:  [m_0, ..., m_{M-1}]             constant (eq. 27)
 //!   volumes: [v_0, ..., v_{M-1}]             v_p *= det F_p every step; density = m_p / v_p
 //!   mu:      [mu_0, ..., mu_{M-1}]           LME multipliers (scaled), the Newton warm start
+//!   mu_prev: [mu_0, ..., mu_{M-1}]           the step before's, in the same frame and scale
 //!   stretch: [F_0, ..., F_{M-1}]             deformation since the last neighbour rebuild
 //! ```
 
@@ -25,13 +26,14 @@ pub mod metrics;
 pub mod neighbors;
 mod report;
 mod settings;
+pub mod smoothing;
 mod stepper;
 mod types;
 pub mod walls;
 
 pub use any::{AnySolver, Snapshot};
 pub use report::{DtLimit, StageTimes, StepReport, TickReport};
-pub use settings::{Integration, PRESETS, Scheme, Settings, VolumeUpdate};
+pub use settings::{BetaSchedule, Integration, PRESETS, Scheme, Settings, VolumeUpdate};
 pub use types::{Matrix, SolverError, Vector, det};
 
 use advection::Advection;
@@ -81,6 +83,9 @@ pub struct Solver<const D: usize> {
     masses: Vec<f64>,
     volumes: Vec<f64>,
     mu: Vec<Vector<D>>,
+    /// The multipliers of the step before `mu`'s, carried to `mu`'s frame and spacing: with
+    /// `mu` they extrapolate the next warm start (zeros: no history).
+    mu_prev: Vec<Vector<D>>,
     stretch: Vec<Matrix<D>>,
     time: f64,
     // --- physics and settings ---
@@ -173,6 +178,7 @@ impl<const D: usize> Solver<D> {
             masses,
             volumes: d.volumes.clone(),
             mu: vec![Vector::<D>::zeros(); m],
+            mu_prev: vec![Vector::<D>::zeros(); m],
             stretch: vec![Matrix::<D>::identity(); m],
             time: 0.0,
             kappa: setup.kappa,
@@ -294,6 +300,7 @@ impl<const D: usize> Solver<D> {
         self.volumes = d.volumes.clone();
         self.masses = d.volumes.iter().map(|v| self.density0 * v).collect();
         self.mu = vec![Vector::<D>::zeros(); self.points.len()];
+        self.mu_prev = vec![Vector::<D>::zeros(); self.points.len()];
         self.stretch = vec![Matrix::<D>::identity(); self.points.len()];
         self.time = 0.0;
         self.work = stepper::Work::default();

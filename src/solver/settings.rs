@@ -43,7 +43,51 @@ pub enum Integration {
     /// has no interior flux and the summed MP volume stops growing once a container is filled;
     /// what the front adds before that stays (disc_2d 1.14x the container; docs/numerics.md#volumes).
     /// Needs the mesh boundary (it tells the free surface); without one it acts as `Point`.
+    /// The mean velocity of the nodes off the walls is removed, so that the MP centre of mass
+    /// stays put in free space as with `Point` (`stepper::remove_mean_velocity`).
     Consistent,
+}
+
+/// How the max-ent locality `beta_p` of each MP is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BetaSchedule {
+    /// The paper's: `beta_p = gamma / h_p^2` at every step.
+    Fixed,
+    /// A width that follows the diffusion length while it is shorter than the node spacing
+    /// (accuracy-study FINDINGS, "Recommendation" 2):
+    ///
+    /// ```text
+    ///   beta_p = clip( 1 / (2 c^2 (K + kappa dt / 2)),  gamma / h_p^2,  gamma_max / h_p^2 )
+    ///   dt    <= max(0.25 K / kappa, first_dt h_min^2 / kappa)   while some beta_p > gamma / h_p^2
+    ///   dt    <= 0.5 / (kappa max_p beta_p)
+    /// ```
+    ///
+    /// with `K = int kappa dt` the diffusion integral since the initial state (`2 K` is the
+    /// variance of the heat kernel the material has been smoothed by; it is `kappa t` for a
+    /// constant kappa) and `h_min` the smallest node spacing. Early on the initial
+    /// discontinuity is narrower than the nodes, and the paper's width puts a third of an interior
+    /// MP's weight on the fast surface nodes; a sharper width keeps the early flux local. Once
+    /// `K` has passed `h_p^2 / (2 c^2 gamma)` every MP is back at `gamma / h_p^2` and the step
+    /// is the paper's. The neighbour lists stay those of `gamma` (a superset of what a sharper
+    /// width needs, at least 12 nodes on every mesh here).
+    Diffusion {
+        /// `c`: the width as a multiple of the diffusion length `sqrt(2 K)` (> 0). Default 1.
+        width: f64,
+        /// Sharpest locality `gamma_max >= gamma` (dimensionless). Default 8.
+        gamma_max: f64,
+        /// The first step, `dt_0 = first_dt h_min^2 / kappa` (dimensionless, > 0). Default 0.005
+        /// (the study's 2e-4 s on the paper meshes).
+        first_dt: f64,
+    },
+}
+
+impl BetaSchedule {
+    /// The schedule with the study's values (`c = 1`, `gamma_max = 8`, `first_dt = 0.005`).
+    pub const DIFFUSION: Self = Self::Diffusion {
+        width: 1.0,
+        gamma_max: 8.0,
+        first_dt: 0.005,
+    };
 }
 
 /// Solver settings. Every field has a default that the accuracy tables in `docs/` justify.
@@ -80,6 +124,8 @@ pub struct Settings {
     pub volume_update: VolumeUpdate,
     /// Integration of the gradients. Default [`Integration::Point`] (the paper's).
     pub integration: Integration,
+    /// Max-ent width schedule. Default [`BetaSchedule::Fixed`] (the paper's).
+    pub beta_schedule: BetaSchedule,
     /// Newton settings of the shape functions.
     pub newton: super::max_ent::NewtonSettings,
     /// Worker threads of the solver's own pool (0: one per core). Results do not depend on it.
@@ -99,6 +145,7 @@ impl Default for Settings {
             scheme: Scheme::Lumped,
             volume_update: VolumeUpdate::PointJacobian,
             integration: Integration::Point,
+            beta_schedule: BetaSchedule::Fixed,
             newton: Default::default(),
             threads: 0,
         }
@@ -142,6 +189,22 @@ impl Settings {
         if let Scheme::LumpedFloor { floor } = self.scheme {
             pos("scheme.floor", floor)?;
         }
+        if let BetaSchedule::Diffusion {
+            width,
+            gamma_max,
+            first_dt,
+        } = self.beta_schedule
+        {
+            pos("beta_schedule.width", width)?;
+            pos("beta_schedule.first_dt", first_dt)?;
+            if !(gamma_max.is_finite() && gamma_max >= self.gamma) {
+                return Err(E {
+                    name: "beta_schedule.gamma_max",
+                    value: gamma_max,
+                    limit: "must be finite and >= gamma",
+                });
+            }
+        }
         if self.spacing_neighbor == Some(0) {
             return Err(E {
                 name: "spacing_neighbor",
@@ -172,8 +235,15 @@ impl Settings {
     ///   neighbours per MP) and rare rebuilds: 0.65-0.7x the steps at the same bulk error
     ///   (medium 0.067 / 0.061), a larger max error at the front.
     /// * `balanced`: the defaults (medium 0.068 / 0.060, fine 0.046 / 0.073).
-    /// * `precise`: gamma 1.2 and the mass floor: fine 0.034 / 0.047 (density max 0.14 instead
-    ///   of 0.28) at about 2x the cost of `balanced`.
+    /// * `precise`: gamma 1.2, the mass floor 0.1, the consistent integration and the diffusion
+    ///   width schedule (`otm_sim study --only matrix`, docs/accuracy.md#combinations): the one
+    ///   combination of the 16 measured that beats `balanced` on every mesh and in every setup:
+    ///   medium 0.067 / 0.058, fine 0.043 / 0.056, u0.18 0.047 / 0.031, and in a filled container
+    ///   (walled, kappa t = 0.5) density 0.052 against 0.130, at 0.9-1.4x the MP-steps of
+    ///   `balanced` on the medium, fine and uniform meshes (2.5x on coarse; ~2x the wall time:
+    ///   gamma 1.2 has ~1.7x the neighbours). Without walls, point integration with the same
+    ///   width, floor and gamma is better (medium 0.063 / 0.051, fine 0.038 / 0.051) but 1.5x
+    ///   worse than `balanced` in the filled container.
     pub fn preset(name: &str) -> Option<Self> {
         let base = Self::default();
         match name {
@@ -187,6 +257,8 @@ impl Settings {
             "precise" => Some(Self {
                 gamma: 1.2,
                 scheme: Scheme::LumpedFloor { floor: 0.1 },
+                integration: Integration::Consistent,
+                beta_schedule: BetaSchedule::DIFFUSION,
                 ..base
             }),
             _ => None,
@@ -210,6 +282,9 @@ mod tests {
         // The presets differ where the study says they should.
         let precise = Settings::preset("precise").unwrap();
         assert!(matches!(precise.scheme, Scheme::LumpedFloor { .. }));
+        assert_eq!(precise.integration, Integration::Consistent);
+        assert_eq!(precise.beta_schedule, BetaSchedule::DIFFUSION);
+        assert_eq!(precise.gamma, 1.2);
         assert!(Settings::preset("draft").unwrap().neighbor_tolerance > precise.neighbor_tolerance);
     }
 }

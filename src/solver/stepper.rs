@@ -35,7 +35,7 @@ use rayon::prelude::*;
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
 use super::types::{Matrix, SolverError, Vector, det};
-use super::{DtLimit, Integration, Scheme, Solver, VolumeUpdate};
+use super::{BetaSchedule, DtLimit, Integration, Scheme, Solver, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
 /// carrying mass for the time-step limits: they are the massless runaway nodes of the front
@@ -82,6 +82,13 @@ pub(super) struct Work<const D: usize> {
     /// Estimates from the last accepted step, for the next step's first dt.
     dt_diffusive: Option<f64>,
     dt_displacement: Option<f64>,
+    /// `K = int kappa dt` since the initial state \[m^2\] (`BetaSchedule::Diffusion`): half the
+    /// variance of the heat kernel the material has been smoothed by. Kept by `invalidate`
+    /// (a settings change does not make the state any less smooth).
+    pub(super) diffused: f64,
+    /// Whether every MP's width was back at `gamma / h_p^2` at the last step (the schedule's
+    /// step limit is then off).
+    beta_settled: bool,
 }
 
 impl<const D: usize> Work<D> {
@@ -260,17 +267,72 @@ struct ShapeStage<const D: usize> {
     grad: Vec<Vector<D>>,
     mu: Vec<Vector<D>>,
     h: Vec<f64>,
+    /// Each MP's locality `gamma_p = beta_p h_p^2` under `BetaSchedule::Diffusion` (empty when
+    /// fixed: every MP has `settings.gamma`).
+    gamma_p: Vec<f64>,
     outcomes: Vec<Outcome>,
 }
 
+/// The width schedule of one step (`BetaSchedule::Diffusion`): the unclipped `beta` of the
+/// step's planned midpoint and the clip range.
+#[derive(Clone, Copy)]
+struct BetaPlan {
+    /// `1 / (2 c^2 (K + kappa dt_plan / 2))` \[1/m^2\].
+    beta: f64,
+    gamma_max: f64,
+    /// `max(0.25 K / kappa, dt_0)` while some MP is sharper than `gamma` (else infinite) \[s\].
+    dt_cap: f64,
+}
+
+/// The schedule's plan for the coming step, or None for `BetaSchedule::Fixed`. The midpoint is
+/// that of the planned step `min(remaining, dt_cap)`; a step that the other limits cut shorter
+/// uses a width a little wider than its own midpoint's (never outside the clip range).
+fn beta_plan<const D: usize>(s: &Solver<D>, remaining: f64, spacing: &[f64]) -> Option<BetaPlan> {
+    let BetaSchedule::Diffusion {
+        width,
+        gamma_max,
+        first_dt,
+    } = s.settings.beta_schedule
+    else {
+        return None;
+    };
+    let kappa = s.kappa;
+    let k = s.work.diffused;
+    let h0 = spacing
+        .iter()
+        .copied()
+        .filter(|h| h.is_finite() && *h > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let dt0 = if h0.is_finite() {
+        first_dt * h0 * h0 / kappa
+    } else {
+        f64::INFINITY
+    };
+    let dt_cap = if s.work.beta_settled {
+        f64::INFINITY
+    } else {
+        (0.25 * k / kappa).max(dt0)
+    };
+    let dt_plan = remaining.min(dt_cap);
+    let beta = 1.0 / (2.0 * width * width * (k + 0.5 * kappa * dt_plan));
+    Some(BetaPlan {
+        beta,
+        gamma_max,
+        dt_cap,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
 fn shape_stage<const D: usize>(
     s: &Solver<D>,
     adj: &Adjacency,
     nodes: &[Vector<D>],
     points: &[Vector<D>],
     mu0: &[Vector<D>],
+    mu_prev: &[Vector<D>],
     h0: Option<&[f64]>,
     spare: (Vec<f64>, Vec<Vector<D>>),
+    plan: Option<BetaPlan>,
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
     let total = adj.nodes.len();
@@ -297,7 +359,7 @@ fn shape_stage<const D: usize>(
     }
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
-    let results: Vec<(Vector<D>, f64, Outcome)> = slices
+    let results: Vec<(Vector<D>, f64, f64, Outcome)> = slices
         .into_par_iter()
         .enumerate()
         .map_init(
@@ -306,22 +368,47 @@ fn shape_stage<const D: usize>(
                 let nbrs = adj.of(p);
                 let x = &points[p];
                 let h = neighbors::kth_distance(x, nodes, nbrs, k, buf);
-                // mu = lambda h: the warm start's lambda at the new spacing.
-                let mut mu = match h0.map(|h0| h0[p]) {
-                    Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
-                        mu0[p] * (h / h_old)
-                    }
-                    _ => mu0[p],
+                // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
+                let gamma = match plan {
+                    Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
+                    None => gamma,
                 };
+                // mu = lambda h: the warm start's lambda at the new spacing.
+                let scale = match h0.map(|h0| h0[p]) {
+                    Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
+                        h / h_old
+                    }
+                    _ => 1.0,
+                };
+                // The warm start extrapolated linearly from the last two steps' multipliers
+                // (both in this frame and spacing): the multiplier drifts smoothly with the
+                // nodes' motion relative to the MP, and the extrapolation starts Newton nearer
+                // to the solution than the last one alone (bucket to t = 3: 2.98 -> 2.32 Newton
+                // iterations per solve). Where it does not converge, the last multiplier, then the
+                // cold start.
+                let last = mu0[p] * scale;
+                let first = if mu_prev[p] == Vector::<D>::zeros() {
+                    last
+                } else {
+                    (mu0[p] * 2.0 - mu_prev[p]) * scale
+                };
+                // A warm start from a far-off multiplier (that of a widened support, or of an MP
+                // that was outside its nodes' hull) can leave Newton where the weights sit on one
+                // node; the cold start is the one the solve is sure of.
+                let cold = (mu0[p] != Vector::<D>::zeros()).then(Vector::<D>::zeros);
+                let mut mu = first;
                 let mut out = max_ent::evaluate(
                     x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
                 );
-                if !out.converged && mu0[p] != Vector::<D>::zeros() {
-                    // A warm start from a far-off multiplier (that of a widened support, or of
-                    // an MP that was outside its nodes' hull) can leave Newton where the weights
-                    // sit on one node; the cold start is the one the solve is sure of.
+                for start in [(first != last).then_some(last), cold]
+                    .into_iter()
+                    .flatten()
+                {
+                    if out.converged {
+                        break;
+                    }
                     let iterations = out.iterations;
-                    mu = Vector::<D>::zeros();
+                    mu = start;
                     out = max_ent::evaluate(
                         x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
                     );
@@ -332,16 +419,20 @@ fn shape_stage<const D: usize>(
                     n_out.fill(0.0);
                     g_out.fill(Vector::<D>::zeros());
                 }
-                (mu, h, out)
+                (mu, h, gamma, out)
             },
         )
         .collect();
     let mut mu = Vec::with_capacity(points.len());
     let mut h = Vec::with_capacity(points.len());
+    let mut gamma_p = Vec::with_capacity(if plan.is_some() { points.len() } else { 0 });
     let mut outcomes = Vec::with_capacity(points.len());
-    for (m, hh, o) in results {
+    for (m, hh, g, o) in results {
         mu.push(m);
         h.push(hh);
+        if plan.is_some() {
+            gamma_p.push(g);
+        }
         outcomes.push(o);
     }
     ShapeStage {
@@ -349,6 +440,7 @@ fn shape_stage<const D: usize>(
         grad,
         mu,
         h,
+        gamma_p,
         outcomes,
     }
 }
@@ -424,6 +516,9 @@ struct Diffusion<const D: usize> {
     h_lme: f64,
     dt_diff: f64,
     dt_disp: f64,
+    /// `BetaSchedule::Diffusion`'s limits, `min(dt_cap, 0.5 / (kappa max_p beta_p))` (infinite
+    /// when fixed); reported as part of the diffusive limit.
+    dt_beta: f64,
 }
 
 fn diffusion<const D: usize>(
@@ -431,6 +526,7 @@ fn diffusion<const D: usize>(
     nodes: &[Vector<D>],
     points: &[Vector<D>],
     spacing: &[f64],
+    plan: Option<BetaPlan>,
     times: &mut super::StageTimes,
 ) -> Result<Diffusion<D>, SolverError> {
     // 2. Shape functions.
@@ -445,8 +541,10 @@ fn diffusion<const D: usize>(
         nodes,
         points,
         &s.mu,
+        &s.mu_prev,
         s.work.h.as_deref(),
         spare,
+        plan,
     );
     let failed: Vec<usize> = (0..points.len())
         .filter(|&p| !shape.outcomes[p].converged)
@@ -523,7 +621,10 @@ fn diffusion<const D: usize>(
         }
         _ => None,
     };
-    let velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
+    let mut velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
+    if xi.is_some() {
+        remove_mean_velocity(&mut velocity, &nodal_mass, nodes, &s.container);
+    }
     times.fluxes += started.elapsed().as_secs_f64();
 
     // 5. Time-step limits from the nodes that carry mass.
@@ -541,6 +642,19 @@ fn diffusion<const D: usize>(
     // MP keeps its support, and a dt bound on their distance collapsed 13x for nothing.
     let h_lme = shape.h.iter().copied().fold(f64::INFINITY, f64::min);
     let dt_diff = s.settings.dt_factor * h_lme * h_lme / kappa;
+    let dt_beta = match plan {
+        Some(b) => {
+            let beta_max = shape
+                .gamma_p
+                .iter()
+                .zip(&shape.h)
+                .map(|(g, h)| g / (h * h))
+                .filter(|b| b.is_finite())
+                .fold(0.0, f64::max);
+            b.dt_cap.min(0.5 / (kappa * beta_max))
+        }
+        None => f64::INFINITY,
+    };
     let dt_disp = (0..nodes.len())
         .filter(|&a| carrying(a))
         .map(|a| {
@@ -563,6 +677,7 @@ fn diffusion<const D: usize>(
         h_lme,
         dt_diff,
         dt_disp,
+        dt_beta,
     })
 }
 
@@ -619,9 +734,10 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     // The diffusive stages of a frame-invariant step, once, at the state the step starts from.
     let start_nodes = s.nodes.clone();
     let start_points = s.points.clone();
+    let plan = beta_plan(s, remaining, &spacing);
     let once = if invariant {
-        let d = diffusion(s, &start_nodes, &start_points, &spacing, &mut times)?;
-        dt = dt.min(d.dt_diff).min(d.dt_disp).min(dt_wall);
+        let d = diffusion(s, &start_nodes, &start_points, &spacing, plan, &mut times)?;
+        dt = dt.min(d.dt_diff).min(d.dt_disp).min(dt_wall).min(d.dt_beta);
         Some(d)
     } else {
         None
@@ -668,9 +784,16 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let d: &Diffusion<D> = match &once {
             Some(d) => d,
             None => {
-                per_attempt = Some(diffusion(s, &adv.nodes, &adv.points, &spacing, &mut times)?);
+                per_attempt = Some(diffusion(
+                    s,
+                    &adv.nodes,
+                    &adv.points,
+                    &spacing,
+                    plan,
+                    &mut times,
+                )?);
                 let d = per_attempt.as_ref().expect("just set");
-                let allowed = d.dt_diff.min(d.dt_disp).min(dt_wall);
+                let allowed = d.dt_diff.min(d.dt_disp).min(dt_wall).min(d.dt_beta);
                 if dt > allowed * (1.0 + 1e-12) {
                     // The advected state was for the longer dt: redo it.
                     tries.dt = allowed;
@@ -964,6 +1087,7 @@ fn commit<const D: usize>(
         flux,
         dt_diff,
         dt_disp,
+        dt_beta,
         h_min,
         h_lme,
         failed_solves,
@@ -971,6 +1095,10 @@ fn commit<const D: usize>(
     } = d;
     let mut min_det = f64::INFINITY;
     let mut mu = shape.mu;
+    // The multipliers solved a step ago (at the spacing of then) become the history, at this
+    // step's spacing; an MP without a usable one gets none (zeros).
+    let mut mu_prev = std::mem::take(&mut s.mu);
+    let h_then = s.work.h.as_deref();
     for (p, (x, f, det)) in updated.into_iter().enumerate() {
         s.points[p] = x;
         let mut v = s.volumes[p] * volume_factor[p];
@@ -993,8 +1121,17 @@ fn commit<const D: usize>(
         // map of MP and nodes, a rotation in particular; the next solve rescales it by the
         // ratio of the new to the old support spacing, as mu = lambda h).
         let m = inverse_transpose(&whole);
+        let scale = match h_then.map(|h| h[p]) {
+            Some(h_old) if h_old > 0.0 && h_old.is_finite() && shape.h[p].is_finite() => {
+                shape.h[p] / h_old
+            }
+            _ => 0.0,
+        };
         if m.iter().all(|c| c.is_finite()) {
             mu[p] = m * mu[p];
+            mu_prev[p] = m * (mu_prev[p] * scale);
+        } else {
+            mu_prev[p] = Vector::<D>::zeros();
         }
         s.volumes[p] = v;
         s.stretch[p] = stretch;
@@ -1002,6 +1139,7 @@ fn commit<const D: usize>(
     }
     s.nodes = moved.nodes;
     s.mu = mu;
+    s.mu_prev = mu_prev;
     let StepLimits {
         dt,
         t_max,
@@ -1011,12 +1149,17 @@ fn commit<const D: usize>(
         rejected,
     } = limits;
     s.time = if dt >= remaining { t_max } else { s.time + dt };
+    s.work.diffused += s.kappa * dt;
+    if !shape.gamma_p.is_empty() {
+        let gamma = s.settings.gamma;
+        s.work.beta_settled = shape.gamma_p.iter().all(|&g| g <= gamma);
+    }
 
     let iters: u64 = shape.outcomes.iter().map(|o| o.iterations as u64).sum();
     let r = &mut s.report;
     r.step += 1;
     r.dt = dt;
-    r.dt_limit_diffusive = dt_diff;
+    r.dt_limit_diffusive = dt_diff.min(dt_beta);
     r.dt_limit_displacement = dt_disp;
     r.dt_limit_advective = dt_adv;
     r.h_min = h_min;
@@ -1050,7 +1193,7 @@ fn commit<const D: usize>(
     } else {
         [
             (DtLimit::Interval, remaining),
-            (DtLimit::Diffusive, dt_diff),
+            (DtLimit::Diffusive, dt_diff.min(dt_beta)),
             (DtLimit::Displacement, dt_disp),
             (DtLimit::Advective, dt_adv),
             (DtLimit::Wall, dt_wall),
@@ -1169,9 +1312,9 @@ const CONSISTENT_FLOOR: f64 = 0.1;
 /// The paper's flux sums to zero over the nodes (partition of unity); the correction does not
 /// where it replaces the quadrature by the boundary it stands for: at a uniform density its sum
 /// is the walls' normal parts and the free surface's push, as in the continuum, where a wall
-/// exerts the force that keeps the material in. So no mean is removed (removing it would give
-/// a filled container a spurious drift). In free space the sum is the quadrature error of the
-/// free surface; the centre of mass drifts by it (not measured yet: issue 12 note).
+/// exerts the force that keeps the material in. Off the walls the sum is the quadrature error of
+/// the free surface (interior nodes get `B_a = 0`, free-surface nodes keep `S_a`, and the two do
+/// not cancel), and the MP centre of mass drifts by it: `remove_mean_velocity` takes it out.
 fn correct_flux<const D: usize>(
     flux: &mut [Vector<D>],
     nodal_mass: &[f64],
@@ -1180,6 +1323,53 @@ fn correct_flux<const D: usize>(
 ) {
     for ((f, m), x) in flux.iter_mut().zip(nodal_mass).zip(xi) {
         *f += x * (kappa * m);
+    }
+}
+
+/// Makes the nodal momentum off the walls zero, `sum_a M_a v_a = 0` over the nodes not in wall
+/// contact, by a uniform velocity shift of those nodes (`Integration::Consistent`).
+///
+/// Why: the incremental update moves the MP centre of mass by exactly the nodal momentum,
+/// `sum_p m_p dx_p = sum_a (sum_p m_p N_a(x_p)) dx_a = dt sum_a M_a v_a`. In free space diffusion
+/// does not move the centre of mass (`d/dt int x rho = -kappa int_boundary rho n dA = 0`), and
+/// the paper's lumped scheme keeps it exactly (`M_a v_a = f_a`, `sum_a f_a = 0` by the partition of
+/// unity); the consistent correction's free-surface quadrature error breaks that (measured: the
+/// expanding sphere, coarse, floor 0.1: 1.7e-3 R by kappa t = 0.2; docs/accuracy.md). A uniform shift is a
+/// rigid translation: it changes no gradient, no F and no volume, only the drift. Wall nodes are
+/// left out and their momentum kept: a wall legitimately pushes the material (the boundary
+/// integral above is not zero there), so a filled container at uniform density (zero interior
+/// flux) gets no shift. Sums in node order: bitwise independent of the thread count.
+fn remove_mean_velocity<const D: usize>(
+    velocity: &mut [Vector<D>],
+    nodal_mass: &[f64],
+    nodes: &[Vector<D>],
+    container: &super::container::Container<D>,
+) {
+    // The wall contact of `consistent_correction`: within a billionth of the container's size.
+    let contact = 1e-9 * container.bounding_radius();
+    let free: Vec<bool> = nodes
+        .par_iter()
+        .zip(nodal_mass)
+        .map(|(x, m)| {
+            let (distance, _) = container.distance_and_normal(x);
+            *m > 0.0 && !(distance.is_finite() && distance.abs() <= contact)
+        })
+        .collect();
+    let mut momentum = Vector::<D>::zeros();
+    let mut mass = 0.0;
+    for a in 0..nodes.len() {
+        if free[a] {
+            momentum += velocity[a] * nodal_mass[a];
+            mass += nodal_mass[a];
+        }
+    }
+    if mass > 0.0 {
+        let shift = momentum / mass;
+        for (v, f) in velocity.iter_mut().zip(&free) {
+            if *f {
+                *v -= shift;
+            }
+        }
     }
 }
 
@@ -1225,7 +1415,8 @@ fn velocities<const D: usize>(
 /// linearly reproducing, so the incremental update of the MP stays consistent; they are only
 /// smoother, over the few MPs that need them, for the steps that need them;
 /// (3) only then evaluate at `x* = c + s (x - c)`, with c the centroid of the neighbours and the
-/// largest s in [0, 1] for which Newton converges (bisection), and use those shape functions in
+/// largest s in [0, 1] for which Newton converges (bisection; at the MP's spacing, or where the
+/// centroid itself fails there, at the first widened spacing of (2) where it converges), and use those shape functions in
 /// the incremental update: an affine extrapolation of the step map that keeps consistency (an MP
 /// genuinely outside its nodes' hull).
 fn fallback<const D: usize>(
@@ -1255,12 +1446,18 @@ fn fallback<const D: usize>(
                 let h = h_mp[p];
                 let current = adjacency.of(p).len();
                 // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
+                // Last, the spacing of the neighbourhood itself (its median distance from the
+                // MP), for a support that a cluster of nodes made thousands of times too local
+                // (annulus_2d at kappa 0.05, t = 13 s: h_p = 1e-4 m from four nodes within 1e-4
+                // of the MP, the other 73 at 0.15-0.4 m).
+                let spread = median_distance(x, nodes, adjacency.of(p)).filter(|&r| r > 16.0 * h);
                 let tries = (1..=2)
                     .map(|g| (h, h * factor * f64::from(1u32 << g)))
                     .chain((1..=4).map(|g| {
                         let hw = h * f64::from(1u32 << g);
                         (hw, hw * factor)
-                    }));
+                    }))
+                    .chain(spread.map(|hw| (hw, hw * factor)));
                 for (hw, radius) in tries {
                     let list = tree.within_capped(x, radius, MAX_FALLBACK_NEIGHBORS);
                     if hw == h && list.len() <= current {
@@ -1342,7 +1539,7 @@ fn fallback<const D: usize>(
     interruption(s)?;
     // (3) The centroid bisection, one task per MP still failing.
     still_failed.retain(|&p| !shape.outcomes[p].converged);
-    let centred: Vec<Option<PointShape<D>>> = {
+    let centred: Vec<Option<(PointShape<D>, f64)>> = {
         let adjacency = &s.work.adjacency;
         let h_mp = &shape.h;
         still_failed
@@ -1361,7 +1558,7 @@ fn fallback<const D: usize>(
             .collect()
     };
     for (p, found) in still_failed.into_iter().zip(centred) {
-        let Some((n, gr, mu)) = found else {
+        let Some(((n, gr, mu), h)) = found else {
             return Err(SolverError::StepFailed {
                 step: s.report.step,
                 time: s.time,
@@ -1381,6 +1578,7 @@ fn fallback<const D: usize>(
         shape.n[off..off + k].copy_from_slice(&n);
         shape.grad[off..off + k].copy_from_slice(&gr);
         shape.mu[p] = mu;
+        shape.h[p] = h;
         shape.outcomes[p].converged = true;
         s.report.newton_fallbacks += 1;
     }
@@ -1412,34 +1610,60 @@ fn centroid_shape<const D: usize>(
     gamma: f64,
     newton: &max_ent::NewtonSettings,
     scratch: &mut Scratch<D>,
-) -> Option<PointShape<D>> {
+) -> Option<(PointShape<D>, f64)> {
     let c = nbrs
         .iter()
         .fold(Vector::<D>::zeros(), |acc, &a| acc + nodes[a as usize])
         / nbrs.len().max(1) as f64;
     let k = nbrs.len();
-    let mut best = None;
-    let (mut lo, mut hi) = (0.0f64, 1.0f64);
-    // s = 0 (the centroid) must work for a non-degenerate neighbourhood.
-    for it in 0..32 {
-        let sv = if it == 0 { 0.0 } else { 0.5 * (lo + hi) };
-        let xs = c + (x - c) * sv;
-        let mut n = vec![0.0; k];
-        let mut gr = vec![Vector::<D>::zeros(); k];
-        let mut mu = Vector::<D>::zeros();
-        let out = max_ent::evaluate(
-            &xs, nodes, nbrs, h, gamma, newton, &mut mu, &mut n, &mut gr, scratch,
-        );
-        if out.converged {
-            best = Some((n, gr, mu));
-            lo = sv;
-        } else if it == 0 {
-            break;
-        } else {
-            hi = sv;
+    // At the MP's spacing first; where even the centroid fails there (a cluster of nodes makes
+    // the support too local for the rest: see `fallback`), at the widened spacings of (2).
+    let spread = median_distance(&c, nodes, nbrs).filter(|&r| r > 16.0 * h);
+    for hw in (0..=4).map(|g| h * f64::from(1u32 << g)).chain(spread) {
+        let mut best = None;
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        // s = 0 (the centroid) must work for a non-degenerate neighbourhood.
+        for it in 0..32 {
+            let sv = if it == 0 { 0.0 } else { 0.5 * (lo + hi) };
+            let xs = c + (x - c) * sv;
+            let mut n = vec![0.0; k];
+            let mut gr = vec![Vector::<D>::zeros(); k];
+            let mut mu = Vector::<D>::zeros();
+            let out = max_ent::evaluate(
+                &xs, nodes, nbrs, hw, gamma, newton, &mut mu, &mut n, &mut gr, scratch,
+            );
+            if out.converged {
+                best = Some((n, gr, mu));
+                lo = sv;
+            } else if it == 0 {
+                break;
+            } else {
+                hi = sv;
+            }
+        }
+        if let Some(b) = best {
+            return Some((b, hw));
         }
     }
-    best
+    None
+}
+
+/// The median distance \[m\] from `x` to the nodes `nbrs` (None for an empty list).
+fn median_distance<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+) -> Option<f64> {
+    let mut r: Vec<f64> = nbrs
+        .iter()
+        .map(|&a| (nodes[a as usize] - x).norm())
+        .collect();
+    if r.is_empty() {
+        return None;
+    }
+    let mid = r.len() / 2;
+    let (_, m, _) = r.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(*m)
 }
 
 /// `Err(Interrupted)` once [`Solver::interrupt_handle`] has been set: the step in progress is

@@ -70,6 +70,32 @@
 //! spacing per step on the paper's scenes (module doc above), so the density is attached to a
 //! point close to where the map put it.
 //!
+//! # The volume bound
+//!
+//! `v_p` is a one-point quadrature weight of the region the material occupies
+//! (docs/numerics.md#volumes), and that region is inside the container, so `sum_p v_p` can
+//! never rightly exceed the container's volume `|C|`. The Jacobian update does not know this:
+//! `sum_p v_p det F_p` changes at first order by `sum_a dx_a . S_a` with
+//! `S_a = sum_p v_p grad N_a(x_p)`, and only the normal part of `S_a` at the walls is stopped
+//! (the nodes' projection, stage 6, makes `dx_a` tangential there, so the step map `F` is
+//! already that of the projected motion). With the paper's integration the interior and
+//! tangential parts are quadrature errors that the flux itself follows (`f_a = kappa rho S_a`
+//! at a uniform density), so the sum grows at `kappa rho sum_a |S_a|^2 / M_a >= 0` for ever
+//! (1.36 |C| in the filled bucket); the consistent integration removes that but keeps the
+//! free surface's (1.02-1.14 |C|). So after every step (`after_step`, [`cap_volumes`]) the
+//! volumes are scaled by one common factor when they sum to more than `|C|`: then
+//! `sum_p v_p <= |C|` after every step, to the rounding of the sum (a relative 1e-15), by
+//! construction. It changes nothing (bitwise) while `sum_p v_p <= |C|`, i.e. never in the
+//! expanding sphere's accuracy runs (kappa t <= 0.5); once it binds the sum is `|C|` and the
+//! volume-weighted mean density `M / sum_p v_p` is `M / |C|`. It can bind before the material
+//! fills the container (the front's over-expanded MPs make the excess: the bucket with the
+//! paper's integration at t < 2 s), so until the container is filled it is an upper bound, not
+//! the occupied volume. It is a global constraint, not a local one: the spread of the
+//! densities (std/mean) is that of the update.
+//! The MP projection below relocates an MP without touching `v_p` (at a concave wall or by
+//! rounding only: on the bucket and the disc it never happens), so it is not where volume is
+//! made.
+//!
 //! # What stopped long runs at kappa = 0.01 (and was not the wall)
 //!
 //! The hollow cylinder (t = 7.4-8.4 s) and the 2-D annulus (t = 2.2-2.5 s) used to stop with
@@ -231,11 +257,28 @@ pub(super) fn after_step<const D: usize>(s: &mut Solver<D>, h: Option<&[f64]>) {
             |a, b| (a.0 + b.0, a.1.max(b.1), a.2.max(b.2)),
         );
     let (nodes_moved, _) = project_points(&s.container, &mut s.nodes);
+    cap_volumes(s.container.volume(), &mut s.volumes);
     let r = &mut s.report;
     r.points_projected += moved;
     r.max_spill = far;
     r.spill_measured = ratio;
     r.nodes_projected += nodes_moved;
+}
+
+/// The volume bound of the module doc (`# The volume bound`): when the MP volumes sum to more
+/// than the container's volume `capacity` \[m^D\], every volume is scaled by the same factor so
+/// that they sum to it. Returns the factor (1 when nothing was scaled, and then the volumes are
+/// untouched bitwise). The sum is sequential in index order (thread-count independent).
+pub fn cap_volumes(capacity: f64, volumes: &mut [f64]) -> f64 {
+    let total: f64 = volumes.iter().sum();
+    if !(capacity.is_finite() && total > capacity) {
+        return 1.0;
+    }
+    let factor = capacity / total;
+    for v in volumes.iter_mut() {
+        *v *= factor;
+    }
+    factor
 }
 
 /// Fits an initial node set to the container: nodes outside by at most `tolerance` \[m\] are put
@@ -327,6 +370,21 @@ mod tests {
             spill_ratio(&b, &[x], &[x], &[0, 1], &[0], &[1.0], &[0.1]),
             0.0
         );
+    }
+
+    /// The volume bound: untouched (bitwise) at or below the capacity and without one; above,
+    /// one common factor brings the sum to the capacity (to the rounding of a sum of 3 terms).
+    #[test]
+    fn volumes_are_capped_at_the_container_by_one_factor() {
+        let mut v = vec![0.1, 0.2, 0.3];
+        assert_eq!(cap_volumes(0.6 + 1e-9, &mut v), 1.0);
+        assert_eq!(v, [0.1, 0.2, 0.3]);
+        assert_eq!(cap_volumes(f64::INFINITY, &mut v), 1.0);
+        assert_eq!(v, [0.1, 0.2, 0.3]);
+        let f = cap_volumes(0.3, &mut v);
+        assert!((f - 0.5).abs() < 1e-15, "{f}");
+        assert!((v.iter().sum::<f64>() - 0.3).abs() < 1e-15);
+        assert!((v[2] / v[0] - 3.0).abs() < 1e-14, "ratios kept: {v:?}");
     }
 
     #[test]

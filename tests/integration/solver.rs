@@ -310,12 +310,20 @@ fn long_run_reaches_the_uniform_state() {
     let mean = rho.iter().sum::<f64>() / rho.len() as f64;
     let std = (rho.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rho.len() as f64).sqrt();
     assert!(std / mean < 0.1, "density std/mean {}", std / mean);
-    // The MP densities approach the uniform limit M / V_container (0.88 of it measured: sum v_p
-    // is a quadrature of the occupied volume and exceeds the container's by 13 %).
-    let uniform = m0 / (4.0 / 3.0 * std::f64::consts::PI * 343.0);
+    // Issue 12: the MP densities reach the uniform limit M / V_container within 3 % (0.997 of
+    // it measured). Without the volume bound (walls.rs) sum v_p, a quadrature, exceeded the
+    // container's volume by 12 % and the mean was 0.88 of it; with it the sum is the
+    // container's volume to round-off once filled.
+    let capacity = 4.0 / 3.0 * std::f64::consts::PI * 343.0;
+    let uniform = m0 / capacity;
     assert!(
-        (mean / uniform - 1.0).abs() < 0.2,
+        (mean / uniform - 1.0).abs() < 0.03,
         "mean {mean} vs uniform {uniform}"
+    );
+    assert!(
+        (r.occupied_volume / capacity - 1.0).abs() < 1e-12,
+        "sum v = {} vs |C| = {capacity}",
+        r.occupied_volume
     );
 }
 
@@ -360,4 +368,160 @@ fn a_filled_container_at_uniform_density_stays_at_rest_with_consistent_integrati
     let (growth, spread) = run(Integration::Point);
     assert!(growth > 1e-3, "point: volume grew by only {growth:e}");
     assert!(spread > 1e-2, "point: densities moved by only {spread:e}");
+}
+
+/// Issue 12 item 1 (walls.rs, "The volume bound"): in a container that the material fills
+/// (the ball mesh in a ball through its outermost node), the paper's integration grows
+/// sum v_p past the container's volume; the bound keeps it at or below |C| after every step (to
+/// the rounding of one sum, 1e-12 relative leaves three orders of margin), and once it binds
+/// the sum equals |C| and the mean density is M / |C|, while masses stay bitwise what they
+/// were. Without the bound the sum passes |C| within the run (the first assertion fails).
+#[test]
+fn summed_volume_never_exceeds_a_filled_container() {
+    let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
+    let mut setup = sphere_setup(disc, 1.0, Settings::default());
+    setup.container = Container::Ball {
+        center: Vector::<3>::zeros(),
+        radius,
+    };
+    let capacity = setup.container.volume();
+    let mut s = Solver::new(setup).expect("valid setup");
+    let masses = s.masses().to_vec();
+    let m0 = s.report().total_mass;
+    assert!(s.report().occupied_volume < capacity);
+    let mut bound_reached = false;
+    // Until the bound has bound for a while (the growth passes |C| at t ~ 1-3 depending on the
+    // mesh), at most to t = 6.
+    let mut bound_steps = 0;
+    while s.time() < 6.0 && bound_steps < 5 {
+        let r = s.step_until(6.0).unwrap().clone();
+        assert!(
+            r.occupied_volume <= capacity * (1.0 + 1e-12),
+            "step {} at t = {}: sum v = {} > |C| = {capacity}",
+            r.step,
+            r.time,
+            r.occupied_volume
+        );
+        if r.occupied_volume >= capacity * (1.0 - 1e-12) {
+            bound_reached = true;
+            bound_steps += 1;
+        }
+    }
+    assert!(
+        bound_reached,
+        "the paper's integration never reached |C| in this run"
+    );
+    let r = s.report();
+    assert!((r.occupied_volume / capacity - 1.0).abs() < 1e-12);
+    assert!((r.mean_density * capacity / m0 - 1.0).abs() < 1e-12);
+    assert_eq!(s.masses(), &masses[..]);
+    assert_eq!(r.total_mass, m0);
+}
+
+/// Issue 12 item 3: in free space diffusion does not move the centre of mass, and the incremental
+/// update moves the MPs' by exactly the nodal momentum `dt sum_a M_a v_a`. The paper's lumped
+/// scheme keeps it zero by the partition of unity; the consistent integration keeps it zero by
+/// removing the mean velocity off the walls (`stepper::remove_mean_velocity`), with the mass
+/// floor as well; the width schedule changes the shape functions, not the identity. Tolerance:
+/// 1e-12 R over kappa t = 0.2 (~30 steps of round-off ~1e-16 each; the consistent correction
+/// without the removal drifts by 1e-6 R and more, docs/accuracy.md).
+#[test]
+fn the_centre_of_mass_stays_put_in_free_space() {
+    let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let com = |s: &Solver<3>| {
+        let m: f64 = s.masses().iter().sum();
+        s.points()
+            .iter()
+            .zip(s.masses())
+            .fold(Vector::<3>::zeros(), |acc, (x, mp)| acc + x * *mp)
+            / m
+    };
+    for (integration, scheme, beta_schedule) in [
+        (Integration::Point, Scheme::Lumped, BetaSchedule::Fixed),
+        (Integration::Point, Scheme::Lumped, BetaSchedule::DIFFUSION),
+        (Integration::Consistent, Scheme::Lumped, BetaSchedule::Fixed),
+        (
+            Integration::Consistent,
+            Scheme::LumpedFloor { floor: 0.1 },
+            BetaSchedule::DIFFUSION,
+        ),
+    ] {
+        let settings = Settings {
+            integration,
+            scheme,
+            beta_schedule,
+            ..Settings::default()
+        };
+        let mut s = Solver::new(sphere_setup(disc.clone(), 1.0, settings)).expect("valid setup");
+        let c0 = com(&s);
+        s.advance(0.2).unwrap();
+        let drift = (com(&s) - c0).norm();
+        eprintln!("{integration:?} {scheme:?} {beta_schedule:?}: centre of mass moved {drift:e} R");
+        assert!(
+            drift < 1e-12,
+            "{integration:?} {scheme:?} {beta_schedule:?}: centre of mass moved {drift:e} R"
+        );
+        assert_eq!(s.report().mass_drift, 0.0);
+    }
+}
+
+/// Issue 12 item 3: the width schedule starts sharp and short, returns to the paper's step once
+/// the diffusion length has passed the node spacing, and stays bitwise thread-independent.
+#[test]
+fn the_diffusion_width_schedule_starts_sharp_and_settles() {
+    let run = |threads: usize| {
+        let settings = Settings {
+            beta_schedule: BetaSchedule::DIFFUSION,
+            integration: Integration::Consistent,
+            threads,
+            ..Settings::default()
+        };
+        let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
+        let first = s.step_until(0.2).unwrap().clone();
+        while s.time() < 0.2 {
+            s.step_until(0.2).unwrap();
+        }
+        (
+            first,
+            s.report().clone(),
+            s.points().to_vec(),
+            s.volumes().to_vec(),
+        )
+    };
+    let (first, last, points, volumes) = run(1);
+    let mut fixed = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, Settings::default());
+    let paper_first = fixed.step_until(0.2).unwrap().clone();
+    // First step: dt_0 = 0.005 h^2 / kappa, far below the paper's c h^2 / kappa (c = 0.25), and
+    // limited by the schedule (reported as the diffusive limit).
+    assert!(
+        first.dt < 0.1 * paper_first.dt,
+        "first dt {} vs paper {}",
+        first.dt,
+        paper_first.dt
+    );
+    assert_eq!(first.dt_limited_by, DtLimit::Diffusive);
+    while fixed.time() < 0.2 {
+        fixed.step_until(0.2).unwrap();
+    }
+    // More steps than the paper's (the early ones), but not many more: the schedule lets dt grow
+    // by 1.25 per step and ends once every MP is back at gamma.
+    assert!(last.step > fixed.report().step, "{} steps", last.step);
+    assert!(
+        last.step < 3 * fixed.report().step,
+        "{} steps vs {}",
+        last.step,
+        fixed.report().step
+    );
+    // The last steps are the paper's again: as long as those of the fixed width.
+    assert!(
+        last.dt > 0.5 * fixed.report().dt,
+        "last dt {} vs {}",
+        last.dt,
+        fixed.report().dt
+    );
+    assert_eq!(last.mass_drift, 0.0);
+    let (_, _, p2, v2) = run(2);
+    assert_eq!(points, p2);
+    assert_eq!(volumes, v2);
 }

@@ -1,5 +1,5 @@
 //! What the headless runner records: the node's topics, built from the solver's state the same way
-//! (the cloud by the node's own [`crate::ros::messages::points_cloud`]), so studies and CI read results through the
+//! (the cloud by the node's own [`crate::ros::messages::points_cloud_subset`]), so studies and CI read results through the
 //! format users replay.
 
 use crate::msgs::{
@@ -87,11 +87,19 @@ pub struct HeadlessBag {
     diagnostics: Topic<DiagnosticArray>,
     epoch: u64,
     accuracy: String,
+    /// `publish.density_smoothed` (its neighbours; `None`: off).
+    density_smoothed: Option<usize>,
 }
 
 impl HeadlessBag {
-    /// Opens the bag directory (as `ros2 bag record -o DIR`).
-    pub fn open(dir: &std::path::Path, accuracy: &str) -> anyhow::Result<Self> {
+    /// Opens the bag directory (as `ros2 bag record -o DIR`). `density_smoothed`: the
+    /// neighbours of the cloud's `density_smoothed` field, `None` for none
+    /// ([`crate::ros::messages::density_smoothed`] of the run's parameters).
+    pub fn open(
+        dir: &std::path::Path,
+        accuracy: &str,
+        density_smoothed: Option<usize>,
+    ) -> anyhow::Result<Self> {
         let recorder = Recorder::start(BagConfig::new(dir));
         if let crate::recorder::RecorderState::Failed(reason) = recorder.status().state {
             anyhow::bail!("cannot record to {}: {reason}", dir.display());
@@ -104,6 +112,7 @@ impl HeadlessBag {
             recorder,
             epoch: Stamps::wall_now(),
             accuracy: accuracy.to_owned(),
+            density_smoothed,
         })
     }
 
@@ -130,8 +139,13 @@ impl HeadlessBag {
             status: vec![solver_diagnostic(r, "otm_sim")],
         };
         self.recorder.record(&self.diagnostics, &diag, stamps);
-        let cloud = crate::ros::messages::points_cloud(&solver.snapshot(), "world")
-            .map_err(|e| anyhow::anyhow!("{POINTS_TOPIC} at t = {} s: {e}", r.time))?;
+        let cloud = crate::ros::messages::points_cloud_subset(
+            &solver.snapshot(),
+            "world",
+            1,
+            self.density_smoothed,
+        )
+        .map_err(|e| anyhow::anyhow!("{POINTS_TOPIC} at t = {} s: {e}", r.time))?;
         self.recorder.record(&self.points, &cloud, stamps);
         Ok(())
     }

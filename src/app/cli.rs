@@ -48,7 +48,7 @@ pub struct StudyArgs {
     #[arg(long)]
     pub no_fipy: bool,
     /// Only these knobs (comma-separated: mesh,c,gamma,neighbor_tolerance,rebuild_tolerance,
-    /// scheme,preset,baselines,stability,peclet). The other sections keep their CSVs in --out.
+    /// scheme,preset,baselines,stability,peclet,matrix,tuning). The other sections keep their CSVs in --out.
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
     /// Threads per solver run.

@@ -271,6 +271,7 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         Some(dir) => Some(super::bag_output::HeadlessBag::open(
             dir,
             &physics.accuracy,
+            crate::ros::messages::density_smoothed(&params),
         )?),
         None => None,
     };

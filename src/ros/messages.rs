@@ -70,7 +70,7 @@ pub fn solver_status(
 /// for a snapshot whose columns differ in length (never one of the solver's: its columns come
 /// from one state) or too large for the message's `uint32` fields; the caller reports it.
 pub fn points_cloud(snapshot: &Snapshot, frame_id: &str) -> Result<PointCloud2, CloudError> {
-    points_cloud_subset(snapshot, frame_id, 1)
+    points_cloud_subset(snapshot, frame_id, 1, None)
 }
 
 /// The decimation stride for `publish.max_points`: every `k`-th material point, `k = ceil(n /
@@ -94,12 +94,35 @@ pub fn subset_indices(n: usize, stride: usize) -> impl Iterator<Item = usize> {
 }
 
 /// The PointCloud2 of every `stride`-th material point of a snapshot (see [`subset_indices`];
-/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values. `Err` as
-/// [`points_cloud`].
+/// 1: all): x y z density volume mass, FLOAT32, each row the MP's own values, and with
+/// `smoothed = Some(k)` (`publish.density_smoothed`) a seventh field `density_smoothed` after
+/// them: [`smoothed_densities`] with `k` neighbours, fitted over all MPs and evaluated at the
+/// published ones. `Err` as [`points_cloud`].
 pub fn points_cloud_subset(
     snapshot: &Snapshot,
     frame_id: &str,
     stride: usize,
+    smoothed: Option<usize>,
+) -> Result<PointCloud2, CloudError> {
+    points_cloud_with(snapshot, frame_id, stride, smoothed.map(Smoothed::Fit))
+}
+
+/// Where a cloud's `density_smoothed` field comes from.
+#[derive(Clone, Copy, Debug)]
+pub enum Smoothed<'a> {
+    /// Fit with this many neighbours, at the published MPs.
+    Fit(usize),
+    /// Already fitted, one value per MP of the snapshot (the node's: the simulation thread
+    /// computes it with the snapshot); the published MPs' are taken.
+    Given(&'a [f64]),
+}
+
+/// [`points_cloud_subset`] with the smoothed density fitted here or given.
+pub fn points_cloud_with(
+    snapshot: &Snapshot,
+    frame_id: &str,
+    stride: usize,
+    smoothed: Option<Smoothed<'_>>,
 ) -> Result<PointCloud2, CloudError> {
     let n = snapshot.points.len();
     // All MPs: the snapshot's own columns, no copy (a column of another length is passed as it
@@ -117,20 +140,69 @@ pub fn points_cloud_subset(
             .collect::<Vec<f64>>()
     };
     let (x, y, z) = (col(0), col(1), col(2));
+    let density = pick(&snapshot.densities, n, stride);
+    let volume = pick(&snapshot.volumes, n, stride);
+    let mass = pick(&snapshot.masses, n, stride);
+    let mut columns: Vec<(&str, &[f64])> = vec![
+        ("x", &x),
+        ("y", &y),
+        ("z", &z),
+        ("density", &density),
+        ("volume", &volume),
+        ("mass", &mass),
+    ];
+    // Columns of unequal length: no fit (from_columns names the short column, which comes
+    // before this one).
+    let smooth = match smoothed {
+        Some(Smoothed::Fit(k)) if snapshot.masses.len() == n && snapshot.volumes.len() == n => {
+            let at: Vec<usize> = subset_indices(n, stride).collect();
+            smoothed_densities(snapshot, k, &at).into()
+        }
+        Some(Smoothed::Given(v)) => pick(v, n, stride),
+        _ => Vec::new().into(),
+    };
+    if smoothed.is_some() {
+        columns.push((DENSITY_SMOOTHED, &smooth));
+    }
     PointCloud2::from_columns(
         Header {
             stamp: Time::from_seconds(snapshot.time),
             frame_id: frame_id.to_owned(),
         },
-        &[
-            ("x", &x),
-            ("y", &y),
-            ("z", &z),
-            ("density", &pick(&snapshot.densities, n, stride)),
-            ("volume", &pick(&snapshot.volumes, n, stride)),
-            ("mass", &pick(&snapshot.masses, n, stride)),
-        ],
+        &columns,
     )
+}
+
+/// `publish.density_smoothed`: the neighbours of the cloud's `density_smoothed` fit
+/// (`publish.density_smoothed_neighbors`), `None` when off. The node reads it at every cloud (a
+/// change applies at the next one); the headless runner once, for its bag.
+pub fn density_smoothed(params: &crate::config::model::ParamStore) -> Option<usize> {
+    params.boolean("publish.density_smoothed").then(|| {
+        usize::try_from(params.integer("publish.density_smoothed_neighbors"))
+            .unwrap_or(crate::solver::smoothing::DEFAULT_NEIGHBORS)
+    })
+}
+
+/// The name of the cloud's optional smoothed-density field.
+pub const DENSITY_SMOOTHED: &str = "density_smoothed";
+
+/// The smoothed density ([`crate::solver::smoothing`]: a quadratic weighted least-squares fit of
+/// `m_q / v_q` over the `k` nearest MPs) at the snapshot's MPs `at`, fitted over all its MPs.
+/// A snapshot carries 3-D positions with z = 0 in 2-D: one whose z are all 0 is fitted in the
+/// plane (6 coefficients), any other in space (10). (A 3-D scene with every MP at z = 0 is
+/// planar, and the fit in its plane is the only one it has.)
+///
+/// # Panics
+/// If the masses or volumes are not one per point.
+pub fn smoothed_densities(snapshot: &Snapshot, k: usize, at: &[usize]) -> Vec<f64> {
+    use crate::solver::smoothing::smoothed_density;
+    let (m, v) = (&snapshot.masses, &snapshot.volumes);
+    if snapshot.points.iter().all(|p| p[2] == 0.0) {
+        let xy: Vec<[f64; 2]> = snapshot.points.iter().map(|p| [p[0], p[1]]).collect();
+        smoothed_density(&xy, m, v, k, at)
+    } else {
+        smoothed_density(&snapshot.points, m, v, k, at)
+    }
 }
 
 /// The PointCloud2 of a snapshot's nodes: x y z, FLOAT32. `Err` only for more nodes than the

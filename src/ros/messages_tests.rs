@@ -187,7 +187,7 @@ fn subset_rows_are_the_mps_own_values() {
     assert_eq!(full.width, 1000);
     let k = decimation_stride(1000, 64);
     assert_eq!(k, 16);
-    let sub = points_cloud_subset(&snap, "world", k).unwrap();
+    let sub = points_cloud_subset(&snap, "world", k, None).unwrap();
     assert_eq!(sub.width, 63);
     assert_eq!(sub.height, 1);
     assert_eq!(sub.fields.len(), 6);
@@ -208,7 +208,7 @@ fn a_cloud_of_unequal_columns_is_an_error_naming_the_column() {
     let mut snap = line(100);
     snap.volumes.pop();
     for stride in [1, 7] {
-        let e = points_cloud_subset(&snap, "world", stride).unwrap_err();
+        let e = points_cloud_subset(&snap, "world", stride, None).unwrap_err();
         assert_eq!(
             e,
             crate::msgs::CloudError::Length {
@@ -234,4 +234,152 @@ fn a_cloud_of_unequal_columns_is_an_error_naming_the_column() {
         points_cloud(&Snapshot::default(), "world").unwrap().width,
         0
     );
+}
+
+/// A 3-D snapshot: a jittered 9x9x9 lattice in the unit cube, density `f(x)` (mass f v).
+fn cube(f: impl Fn(&[f64; 3]) -> f64) -> Snapshot {
+    let mut rng = fastrand::Rng::with_seed(11);
+    let n = 9;
+    let h = 1.0 / n as f64;
+    let points: Vec<[f64; 3]> = (0..n * n * n)
+        .map(|c| {
+            let g = [c % n, (c / n) % n, c / (n * n)];
+            std::array::from_fn(|i| (g[i] as f64 + 0.5 + 0.3 * (rng.f64() - 0.5)) * h)
+        })
+        .collect();
+    let volumes: Vec<f64> = points
+        .iter()
+        .map(|_| h * h * h * (0.8 + 0.4 * rng.f64()))
+        .collect();
+    let densities: Vec<f64> = points.iter().map(&f).collect();
+    let masses = densities.iter().zip(&volumes).map(|(r, v)| r * v).collect();
+    Snapshot {
+        time: 0.25,
+        points,
+        densities,
+        volumes,
+        masses,
+        nodes: vec![],
+    }
+}
+
+fn column(c: &PointCloud2, name: &str) -> Option<Vec<f32>> {
+    let f = c.fields.iter().find(|f| f.name == name)?;
+    let step = c.point_step as usize;
+    Some(
+        c.data
+            .chunks_exact(step)
+            .map(|r| {
+                let o = f.offset as usize;
+                f32::from_le_bytes(r[o..o + 4].try_into().unwrap())
+            })
+            .collect(),
+    )
+}
+
+/// `density_smoothed` is the seventh FLOAT32 field, after `mass`, only when asked for; its
+/// values are the estimator's (fitted over all MPs, evaluated at the published ones), as f32;
+/// the six fields before it are unchanged.
+#[test]
+fn density_smoothed_field_appears_after_mass_with_the_estimators_values() {
+    let snap = cube(|x| 1.0 + x[0] - 0.5 * x[1] * x[2] + 0.3 * x[2] * x[2]);
+    let off = points_cloud(&snap, "world").unwrap();
+    let names = |c: &PointCloud2| c.fields.iter().map(|f| f.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&off), ["x", "y", "z", "density", "volume", "mass"]);
+    assert!(column(&off, DENSITY_SMOOTHED).is_none());
+    for stride in [1, 5] {
+        let on = points_cloud_subset(&snap, "world", stride, Some(40)).unwrap();
+        assert_eq!(
+            names(&on),
+            [
+                "x",
+                "y",
+                "z",
+                "density",
+                "volume",
+                "mass",
+                "density_smoothed"
+            ]
+        );
+        let f = &on.fields[6];
+        assert_eq!(
+            (f.offset, f.datatype, f.count),
+            (24, crate::msgs::point_field::FLOAT32, 1)
+        );
+        assert_eq!(on.point_step, 28);
+        assert_eq!(on.row_step, 28 * on.width);
+        let at: Vec<usize> = subset_indices(snap.points.len(), stride).collect();
+        let expected = crate::solver::smoothing::smoothed_density(
+            &snap.points,
+            &snap.masses,
+            &snap.volumes,
+            40,
+            &at,
+        );
+        let got = column(&on, DENSITY_SMOOTHED).unwrap();
+        assert_eq!(got.len(), at.len());
+        for (j, &p) in at.iter().enumerate() {
+            assert_eq!(got[j], expected[j] as f32, "row {j}");
+            // The field is quadratic: the fit reproduces it (to f32 here).
+            let d = snap.densities[p] as f32;
+            assert!(
+                (got[j] - d).abs() <= 4.0 * f32::EPSILON * d,
+                "row {j}: {} vs {d}",
+                got[j]
+            );
+        }
+        // The other fields are the cloud without it, row by row.
+        let plain = points_cloud_subset(&snap, "world", stride, None).unwrap();
+        for name in ["x", "y", "z", "density", "volume", "mass"] {
+            assert_eq!(column(&on, name), column(&plain, name), "{name}");
+        }
+    }
+}
+
+/// A 2-D snapshot (z = 0 everywhere) is fitted in the plane: a quadratic in x, y comes back,
+/// which a 3-D fit of coplanar points could not do (it falls back to m / v).
+#[test]
+fn density_smoothed_of_a_planar_snapshot_is_the_2d_fit() {
+    let mut rng = fastrand::Rng::with_seed(12);
+    let n = 30;
+    let f = |x: f64, y: f64| 2.0 + x - y + 0.7 * x * y - 0.4 * y * y;
+    let points: Vec<[f64; 3]> = (0..n * n)
+        .map(|c| {
+            let (i, j) = (c % n, c / n);
+            [
+                (i as f64 + 0.3 * rng.f64()) / n as f64,
+                (j as f64 + 0.3 * rng.f64()) / n as f64,
+                0.0,
+            ]
+        })
+        .collect();
+    let volumes = vec![1.0 / (n * n) as f64; n * n];
+    // Noisy m / v: +-5 % per MP about the quadratic field, so the raw density is not the fit.
+    let densities: Vec<f64> = points
+        .iter()
+        .map(|p| f(p[0], p[1]) * (1.0 + 0.05 * (rng.f64() - 0.5)))
+        .collect();
+    let masses = densities.iter().zip(&volumes).map(|(r, v)| r * v).collect();
+    let snap = Snapshot {
+        time: 0.0,
+        points,
+        densities,
+        volumes,
+        masses,
+        nodes: vec![],
+    };
+    let at: Vec<usize> = (0..n * n).collect();
+    let s = smoothed_densities(&snap, 40, &at);
+    let rms = |v: &[f64]| {
+        (v.iter()
+            .zip(&snap.points)
+            .map(|(r, p)| (r / f(p[0], p[1]) - 1.0).powi(2))
+            .sum::<f64>()
+            / v.len() as f64)
+            .sqrt()
+    };
+    // The raw noise is uniform in +-2.5 %: rms 1.44 %. The fit averages it down.
+    let (raw, fit) = (rms(&snap.densities), rms(&s));
+    assert!((raw - 0.0144).abs() < 0.002, "raw {raw}");
+    assert!(fit < 0.5 * raw, "fit {fit} vs raw {raw}");
 }

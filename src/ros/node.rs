@@ -30,7 +30,9 @@ use rustdds::TopicDescription as _;
 use super::control::ControlServices;
 use super::delivery::{CloudWriter, Recent};
 use super::diagnostics::{self, DiagnosticsInput, PublisherStats, RecorderState};
-use super::messages::{decimation_stride, node_status, nodes_cloud, points_cloud_subset};
+use super::messages::{
+    Smoothed, decimation_stride, density_smoothed, node_status, nodes_cloud, points_cloud_with,
+};
 use super::param_services::{ParamServices, to_wire};
 use super::params::{Change, ParamStore};
 use super::sim::{
@@ -175,6 +177,7 @@ pub fn loop_params(p: &ParamStore) -> LoopParams {
         rate_hz: p.double("rate_hz"),
         real_time_factor: p.double("real_time_factor"),
         publish_every: p.integer("publish.every_n_ticks").max(1) as u64,
+        density_smoothed: density_smoothed(p),
     }
 }
 
@@ -605,7 +608,9 @@ fn publish_tick(
         // change applies at the next one).
         let max_points = usize::try_from(params.integer("publish.max_points")).unwrap_or(0);
         let stride = decimation_stride(snap.points.len(), max_points);
-        let cloud = match points_cloud_subset(snap, frame, stride) {
+        // The smoothed density comes with the snapshot (computed on the simulation thread).
+        let smoothed = out.density_smoothed.as_deref().map(Smoothed::Given);
+        let cloud = match points_cloud_with(snap, frame, stride, smoothed) {
             Ok(c) => c,
             Err(e) => {
                 warnings.push(format!("{fqn}/material_points not published: {e}"));

@@ -1,18 +1,24 @@
 //! The simulation thread: drives a [`Simulation`] at a fixed tick rate on its own thread (with
 //! its own rayon pool), takes [`Command`]s over a channel and sends [`TickOutput`]s back.
 //!
-//! Ticks are scheduled every `1 / rate_hz` of wall time. Each tick asks for `real_time_factor /
-//! rate_hz` of simulated time, taken in whole solver steps of the size stability allows (the last
-//! one cut to land exactly on the target). The solver work of a tick has a wall-clock budget of
+//! Ticks are scheduled every `1 / rate_hz` of wall time. Each tick moves the node's simulated
+//! clock on by `real_time_factor / rate_hz` and steps the simulation until its time has reached
+//! the clock. The solver ([`crate::ros::solver_sim::SolverSim`], through [`Pacer`]) takes steps of
+//! the size stability allows and does not cut the last one to land on the tick: a step may end up
+//! to one step past the clock, and the next tick starts from there. The steps are then the
+//! solver's own, the same as headless and at any tick rate (only a solver whose steps are longer
+//! than a tick, e.g. pure advection, has them cut at the clock, one step per tick). The solver work
+//! of a tick has a wall-clock budget of
 //! [`TICK_BUDGET_FRACTION`] of the period: once a further step would not fit in it, the tick stops
 //! stepping and advances less than it asked for (always at least one step, so time progresses).
 //! The tick rate holds; the achieved real-time factor drops and is reported
-//! ([`TickOutput::achieved_rtf`], [`TickOutput::short_ticks`]). The next tick asks for its own
-//! `real_time_factor / rate_hz` from where the simulation is: the shortfall is not caught up
+//! ([`TickOutput::achieved_rtf`], [`TickOutput::short_ticks`]). The clock then restarts from where
+//! the simulation is: the shortfall is not caught up
 //! (a solver that is behind would never catch up). Only a single step longer than the period makes
 //! a tick late ([`TickOutput::late_ticks`]); the next tick then starts at once and the schedule
 //! restarts from there (no burst). Ticks of `StepSimulation` (while paused) have no budget: each
-//! advances exactly `real_time_factor / rate_hz`, a deterministic control.
+//! moves the clock by exactly `real_time_factor / rate_hz` and steps up to it, a deterministic
+//! control.
 //! Commands (parameter changes, shutdown) are taken between ticks, i.e. at the next step; with the
 //! budget a tick ends within about one step of its budget. A due tick first takes the commands
 //! already sent, so they are taken even when every tick is late (steps longer than the period).
@@ -53,6 +59,10 @@ pub struct LoopParams {
     pub real_time_factor: f64,
     /// Snapshot every N ticks \[ticks\].
     pub publish_every: u64,
+    /// `publish.density_smoothed`: the neighbours of the smoothed-density fit computed with each
+    /// snapshot, here on the simulation thread (at 1e5 MPs it takes about a second; on the node's
+    /// thread it would hold up every service for that long). None: off.
+    pub density_smoothed: Option<usize>,
 }
 
 /// A copy of the state for publishing: the solver's own snapshot (one array per field).
@@ -71,42 +81,92 @@ pub const MAX_STEP_TICKS: u64 = 100_000;
 /// the same cores.
 pub const TICK_BUDGET_FRACTION: f64 = 0.75;
 
-/// Steps from simulation time `time` toward `time + duration` \[s\] with `step(target)` (one
-/// solver step not past `target`, returning the new time), until the target is reached or the
-/// next step would end after `deadline`, predicted from the wall time of the step before it. At
-/// least one step is taken (unless `duration` is 0). Returns the steps taken and the simulated
-/// seconds advanced.
-pub fn step_within<E>(
-    time: f64,
-    duration: f64,
-    deadline: Instant,
-    mut step: impl FnMut(f64) -> Result<f64, E>,
-) -> Result<(u32, f64), E> {
-    let target = time + duration;
-    let mut t = time;
-    let mut steps = 0u32;
-    let mut last = Duration::ZERO;
-    while t < target {
-        let now = Instant::now();
-        if steps > 0 && now + last > deadline {
-            break;
-        }
-        t = step(target)?;
-        steps += 1;
-        last = now.elapsed();
+/// The node's simulated clock, for a simulation that takes steps of its own size: each tick
+/// moves the clock on by the tick's duration and steps while the simulation is behind it.
+///
+/// A step is not cut to land on the clock when the steps are shorter than a tick: it may end
+/// anywhere before `clock + duration`, so the simulation runs at most one step ahead of the
+/// clock and takes the same steps at any tick rate. Steps predicted to be at least a tick long
+/// (no diffusion: pure advection is exact at any dt) are cut at the clock, one per tick.
+/// A tick cut short by its deadline moves the clock back to the simulation's time: the
+/// shortfall is dropped, not caught up later.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Pacer {
+    clock: f64,
+}
+
+impl Pacer {
+    /// A clock at simulation time `time` \[s\].
+    pub fn new(time: f64) -> Self {
+        Self { clock: time }
     }
-    // Reaching the target reports `duration` itself (not `t - time`, which may differ from it by
-    // round-off): a tick that was not cut short advanced exactly what it asked for.
-    Ok((steps, if t >= target { duration } else { t - time }))
+
+    /// The clock \[s\]: the simulated time the ticks so far have asked for.
+    pub fn clock(&self) -> f64 {
+        self.clock
+    }
+
+    /// One tick of `duration` \[s\] from simulation time `time`. `predicted` is the length of
+    /// the next step if known (0 if not: the step is then not cut); `step(t_max)` takes one step
+    /// ending at or before `t_max` and returns the new time and the length the step after it
+    /// is predicted to take. Without a `deadline` the tick steps until the clock is reached;
+    /// with one it takes no step that would end after it (predicted from the wall time of the
+    /// step before), but at least one. Returns the steps taken and the simulated seconds the
+    /// clock advanced (`duration`, or less when the deadline cut the tick short).
+    pub fn tick<E>(
+        &mut self,
+        mut time: f64,
+        duration: f64,
+        mut predicted: f64,
+        deadline: Option<Instant>,
+        mut step: impl FnMut(f64) -> Result<(f64, f64), E>,
+    ) -> Result<(u32, f64), E> {
+        let start_clock = self.clock;
+        self.clock += duration;
+        let mut steps = 0u32;
+        let mut cut = false;
+        let mut last = Duration::ZERO;
+        while time < self.clock {
+            let now = Instant::now();
+            if steps > 0 && deadline.is_some_and(|d| now + last > d) {
+                cut = true;
+                break;
+            }
+            let t_max = if predicted < duration {
+                self.clock + duration
+            } else {
+                self.clock
+            };
+            match step(t_max) {
+                Ok(next) => (time, predicted) = next,
+                Err(e) => {
+                    // A failed step leaves the state of the step before: so does the clock.
+                    self.clock = start_clock;
+                    return Err(e);
+                }
+            }
+            steps += 1;
+            last = now.elapsed();
+        }
+        if !cut {
+            // The clock was reached: the tick advanced exactly what it asked for (not
+            // `clock - start_clock`, which may differ from it by round-off).
+            return Ok((steps, duration));
+        }
+        self.clock = time.max(start_clock);
+        Ok((steps, self.clock - start_clock))
+    }
 }
 
 /// What the node drives: the solver (see `solver_sim.rs`) or a test double.
 pub trait Simulation: Send {
-    /// Advances simulated time by exactly `duration` \[s\]; returns the substeps taken.
+    /// Advances the node's clock by exactly `duration` \[s\] and the simulation up to it (a
+    /// simulation in steps of its own size, as [`Pacer`], may end up to one step past it);
+    /// returns the substeps taken.
     fn advance(&mut self, duration: f64) -> Result<u32, SimError>;
-    /// Advances simulated time toward `duration` \[s\] in whole steps, taking no step that would
+    /// Advances the node's clock toward `duration` \[s\] in whole steps, taking no step that would
     /// end after `deadline` (but at least one); returns the substeps taken and the simulated
-    /// seconds advanced (`<= duration`). The default has no steps to cut: it advances exactly
+    /// seconds the clock advanced (`<= duration`). The default has no steps to cut: it advances exactly
     /// `duration` with [`Simulation::advance`].
     fn advance_within(&mut self, duration: f64, deadline: Instant) -> Result<(u32, f64), SimError> {
         let _ = deadline;
@@ -183,6 +243,9 @@ pub struct TickOutput {
     pub warnings: Vec<String>,
     /// The state, every `publish_every` ticks.
     pub snapshot: Option<Snapshot>,
+    /// The smoothed density at every MP of `snapshot` when [`LoopParams::density_smoothed`] is
+    /// on ([`crate::ros::messages::smoothed_densities`]).
+    pub density_smoothed: Option<Vec<f64>>,
 }
 
 /// The running simulation thread.
@@ -667,7 +730,13 @@ impl LoopState {
             error,
             warnings: std::mem::take(&mut self.warnings),
             snapshot: with_snapshot.then(|| self.sim.snapshot()),
+            density_smoothed: None,
         };
+        let mut out = out;
+        if let (Some(k), Some(snap)) = (self.looping.density_smoothed, &out.snapshot) {
+            let all: Vec<usize> = (0..snap.points.len()).collect();
+            out.density_smoothed = Some(crate::ros::messages::smoothed_densities(snap, k, &all));
+        }
         match self.out.try_send(out) {
             Ok(()) => {}
             Err(TrySendError::Full(out)) => {

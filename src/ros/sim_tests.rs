@@ -77,6 +77,7 @@ fn spawn_loop(sim: impl Simulation + 'static, rate_hz: f64, real_time_factor: f6
         rate_hz,
         real_time_factor,
         publish_every: 1,
+        density_smoothed: None,
     };
     SimThread::spawn(Box::new(sim), physics(), looping, 1).unwrap()
 }
@@ -147,9 +148,37 @@ fn ticks_advance_rtf_over_rate_and_commands_apply() {
     t.shutdown();
 }
 
+/// Steps from simulation time `time` toward `time + duration` with `step(target)` (one step
+/// not past `target`, returning the new time), until the target is reached or the next step
+/// would end after `deadline`, predicted from the wall time of the step before it; at least one
+/// step. A simulation whose steps are cut to land on every tick (the node's solver cuts them
+/// only when they are longer than a tick: [`Pacer`]). Returns the steps taken and the simulated
+/// seconds advanced.
+fn step_within<E>(
+    time: f64,
+    duration: f64,
+    deadline: Instant,
+    mut step: impl FnMut(f64) -> Result<f64, E>,
+) -> Result<(u32, f64), E> {
+    let target = time + duration;
+    let mut t = time;
+    let mut steps = 0u32;
+    let mut last = Duration::ZERO;
+    while t < target {
+        let now = Instant::now();
+        if steps > 0 && now + last > deadline {
+            break;
+        }
+        t = step(target)?;
+        steps += 1;
+        last = now.elapsed();
+    }
+    Ok((steps, if t >= target { duration } else { t - time }))
+}
+
 /// A test double whose steps cost wall time: each step sleeps `cost` (a model of the solver's
-/// CPU work, not synchronisation) and advances `dt` \[s\], through [`step_within`] as the
-/// solver does.
+/// CPU work, not synchronisation) and advances `dt` \[s\], the last one of a tick cut to land on
+/// it ([`step_within`]).
 struct Costly {
     t: f64,
     dt: f64,
@@ -213,6 +242,86 @@ impl Simulation for Costly {
         self.t = 0.0;
         self.steps = 0;
     }
+}
+
+/// Steps of a fixed length `dt` through a [`Pacer`] at tick length `tick`: the times at which
+/// the steps end and the state after each tick.
+fn paced(dt: f64, tick: f64, ticks: usize) -> (Vec<f64>, Vec<(f64, f64, u32)>) {
+    let mut pacer = Pacer::new(0.0);
+    let mut ends = Vec::new();
+    let mut after = Vec::new();
+    let mut t = 0.0;
+    for _ in 0..ticks {
+        let (n, advanced) = pacer
+            .tick(t, tick, dt, None, |t_max| {
+                t = (t + dt).min(t_max);
+                ends.push(t);
+                Ok::<_, SimError>((t, dt))
+            })
+            .unwrap();
+        assert_eq!(advanced, tick);
+        after.push((t, pacer.clock(), n));
+    }
+    (ends, after)
+}
+
+/// Steps shorter than a tick are the simulation's own at any tick rate: none is cut to land on
+/// a tick, the time after a tick is at or past the clock by less than one step, and the clock
+/// is the sum of the ticks.
+#[test]
+fn a_pacer_takes_the_simulations_own_steps_at_any_rate() {
+    let dt = 0.0216;
+    let (a, after_a) = paced(dt, 1.0 / 30.0, 60);
+    let (b, after_b) = paced(dt, 1.0 / 20.0, 40);
+    let own: Vec<f64> = (1..=a.len()).fold(Vec::new(), |mut v, _| {
+        v.push(v.last().copied().unwrap_or(0.0) + dt);
+        v
+    });
+    let n = a.len().min(b.len());
+    assert!(n > 80, "{n} steps");
+    assert_eq!(a[..n], own[..n], "30 Hz: steps cut");
+    assert_eq!(b[..n], own[..n], "20 Hz: steps cut");
+    for (ticks, after) in [(1.0 / 30.0, &after_a), (1.0 / 20.0, &after_b)] {
+        let mut clock = 0.0;
+        for &(t, c, steps) in after {
+            clock += ticks;
+            assert_eq!(c, clock);
+            assert!(t >= c && t < c + dt, "time {t} against clock {c}");
+            assert!(steps >= 1 && steps <= (ticks / dt).ceil() as u32 + 1);
+        }
+    }
+}
+
+/// Steps predicted to be a tick or longer (no diffusion) are cut at the clock: one per tick,
+/// landing on it; a tick cut short by its deadline moves the clock back to the simulation's
+/// time; a failed step leaves the clock where it was.
+#[test]
+fn a_pacer_cuts_long_steps_at_the_clock_and_drops_a_shortfall() {
+    let (ends, after) = paced(f64::INFINITY, 0.05, 10);
+    assert_eq!(ends.len(), 10);
+    for (k, &(t, c, n)) in after.iter().enumerate() {
+        assert_eq!((t, n), (c, 1), "tick {k}");
+    }
+    // A deadline already passed: one step, then the tick stops short.
+    let mut pacer = Pacer::new(1.0);
+    let mut t = 1.0;
+    let past = Instant::now();
+    let (n, advanced) = pacer
+        .tick(t, 0.1, 0.01, Some(past), |t_max| {
+            t = (t + 0.01).min(t_max);
+            Ok::<_, SimError>((t, 0.01))
+        })
+        .unwrap();
+    assert_eq!(n, 1);
+    assert_eq!(pacer.clock(), t);
+    assert_eq!(advanced, t - 1.0);
+    // A failed step: the clock stays.
+    let before = pacer.clock();
+    let r = pacer.tick(t, 0.1, 0.01, None, |_| {
+        Err::<(f64, f64), _>(SimError::Unavailable("failed".into()))
+    });
+    assert!(r.is_err());
+    assert_eq!(pacer.clock(), before);
 }
 
 /// Issue 4 (the node at 1e5 MPs): when every step is longer than the period, every tick is

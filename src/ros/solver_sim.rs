@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::sim::{Physics, SimError, Simulation, Snapshot, Summary, step_within};
+use super::sim::{Pacer, Physics, SimError, Simulation, Snapshot, Summary};
 use crate::config::scene::Scene;
 use crate::solver::any::AnySolver;
 
@@ -14,6 +14,8 @@ pub struct SolverSim {
     /// The physics in force (the advection field is compared here: the solver's own is in `D`
     /// dimensions).
     physics: Physics,
+    /// The node's clock against the solver's own steps.
+    pacer: Pacer,
 }
 
 impl SolverSim {
@@ -34,7 +36,33 @@ impl SolverSim {
 
     /// A solver built with `physics`.
     pub fn new(solver: AnySolver, physics: Physics) -> Self {
-        Self { solver, physics }
+        let pacer = Pacer::new(solver.time());
+        Self {
+            solver,
+            physics,
+            pacer,
+        }
+    }
+
+    /// One tick of the node's clock ([`Pacer::tick`]) in the solver's own steps.
+    fn tick(
+        &mut self,
+        duration: f64,
+        deadline: Option<std::time::Instant>,
+    ) -> Result<(u32, f64), SimError> {
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(SimError::Parameter(format!(
+                "tick duration {duration} s must be finite and >= 0"
+            )));
+        }
+        let solver = &mut self.solver;
+        let predicted = next_step_length(solver);
+        Ok(self
+            .pacer
+            .tick(solver.time(), duration, predicted, deadline, |t_max| {
+                solver.step_until(t_max)?;
+                Ok::<_, crate::solver::SolverError>((solver.time(), next_step_length(solver)))
+            })?)
     }
 
     /// The solver (for the headless runner and tests).
@@ -43,9 +71,26 @@ impl SolverSim {
     }
 }
 
+/// The length \[s\] the solver's next step is expected to take: infinite without diffusion
+/// (no bound applies), else the smallest of the last step's stability bounds (0, i.e. unknown,
+/// before the first step).
+fn next_step_length(solver: &AnySolver) -> f64 {
+    if solver.kappa() == 0.0 {
+        return f64::INFINITY;
+    }
+    let r = solver.report();
+    if r.step == 0 {
+        return 0.0;
+    }
+    r.dt_limit_diffusive
+        .min(r.dt_limit_advective)
+        .min(r.dt_limit_displacement)
+        .min(r.dt_limit_wall)
+}
+
 impl Simulation for SolverSim {
     fn advance(&mut self, duration: f64) -> Result<u32, SimError> {
-        Ok(self.solver.advance(duration).map(|t| t.substeps)?)
+        self.tick(duration, None).map(|(n, _)| n)
     }
 
     fn advance_within(
@@ -53,15 +98,7 @@ impl Simulation for SolverSim {
         duration: f64,
         deadline: std::time::Instant,
     ) -> Result<(u32, f64), SimError> {
-        if !(duration.is_finite() && duration >= 0.0) {
-            return Err(SimError::Parameter(format!(
-                "tick duration {duration} s must be finite and >= 0"
-            )));
-        }
-        let solver = &mut self.solver;
-        Ok(step_within(solver.time(), duration, deadline, |target| {
-            solver.step_until(target).map(|r| r.time)
-        })?)
+        self.tick(duration, Some(deadline))
     }
 
     fn summary(&self) -> Summary {
@@ -104,9 +141,61 @@ impl Simulation for SolverSim {
 
     fn reset(&mut self) {
         self.solver.reset();
+        self.pacer = Pacer::new(self.solver.time());
     }
 
     fn set_interrupt(&mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
         self.solver.set_interrupt_handle(flag);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solver::Snapshot;
+
+    fn bucket() -> SolverSim {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/bucket.yaml");
+        SolverSim::from_scene(&path).expect("bucket scene").0
+    }
+
+    /// The node's ticks take the solver's own steps (the bucket: diffusion, rotation, walls),
+    /// at 30 Hz, at 20 Hz and with a deadline, exactly as a headless run's `step()`: every state
+    /// seen after a tick is, bit for bit, the plain run's state at the same step. Before, every
+    /// tick cut its last step to land on the tick, so the node took ~1.3x the steps of the
+    /// headless run and its results depended on `rate_hz`.
+    #[test]
+    fn the_nodes_ticks_take_the_solvers_own_steps_at_any_rate() {
+        let mut plain = bucket();
+        let mut states: Vec<Snapshot> = vec![plain.snapshot()];
+        for _ in 0..30 {
+            plain.solver.step().expect("step");
+            states.push(plain.snapshot());
+        }
+        let far = std::time::Instant::now() + std::time::Duration::from_secs(3600);
+        for (rate, deadline) in [(30.0, None), (20.0, None), (30.0, Some(far))] {
+            let mut node = bucket();
+            let mut ticks = 0;
+            loop {
+                let (steps, advanced) = match deadline {
+                    None => (node.advance(1.0 / rate).expect("tick"), 1.0 / rate),
+                    Some(d) => node.advance_within(1.0 / rate, d).expect("tick"),
+                };
+                assert!(steps >= 1 && advanced == 1.0 / rate);
+                ticks += 1;
+                let step = node.summary().step as usize;
+                if step >= states.len() {
+                    break;
+                }
+                let s = node.snapshot();
+                assert!(
+                    s == states[step],
+                    "{rate} Hz: state after step {step} differs"
+                );
+                let clock = node.pacer.clock();
+                assert!(s.time >= clock && s.time < clock + node.summary().dt + 1e-12);
+            }
+            assert!(ticks >= 5, "{ticks} ticks");
+        }
     }
 }

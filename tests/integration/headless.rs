@@ -98,6 +98,9 @@ fn headless_bag_reads_back_and_matches_the_final_state() {
             serde_json::json!([0, 100_000_000]),
             "{script}"
         );
+        // publish.density_smoothed is off by default: the six fields only.
+        assert_eq!(last["columns"].as_object().unwrap().len(), 6, "{script}");
+        assert_eq!(last["point_step"], 24, "{script}");
         for (k, name) in ["x", "y", "z", "density", "volume", "mass"]
             .iter()
             .enumerate()
@@ -128,6 +131,79 @@ fn headless_bag_reads_back_and_matches_the_final_state() {
             20,
             "{script}: clock, status, diagnostics and cloud x 5"
         );
+    }
+}
+
+/// `-p publish.density_smoothed:=true` puts the seventh field `density_smoothed` (after `mass`,
+/// offset 24) into every recorded cloud, read back by both readers; the last cloud's values are
+/// the estimator's on the final state (`--final-csv`, printed exactly), as FLOAT32.
+#[test]
+fn headless_bag_carries_density_smoothed_when_asked() {
+    let dir = scratch("smoothed");
+    let bag = dir.join("run");
+    let csv = dir.join("final.csv");
+    let out = support::run_bounded(
+        Command::new(support::otm_sim_bin())
+            .current_dir(support::root())
+            .args([
+                "headless",
+                "--scene",
+                "config/scenes/expanding_sphere_coarse.yaml",
+            ])
+            .args(["--until", "0.05", "--snapshot-every", "0.05", "--quiet"])
+            .arg("--bag")
+            .arg(&bag)
+            .arg("--final-csv")
+            .arg(&csv)
+            .args([
+                "--ros-args",
+                "-p",
+                "publish.density_smoothed:=true",
+                "-p",
+                "publish.density_smoothed_neighbors:=30",
+            ]),
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let state: Vec<Vec<f64>> = csv::Reader::from_path(&csv)
+        .unwrap()
+        .records()
+        .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let points: Vec<[f64; 3]> = state.iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let col = |k: usize| state.iter().map(|r| r[k]).collect::<Vec<f64>>();
+    let expected = otm_sim::solver::smoothing::smoothed_density_all(&points, &col(5), &col(4), 30);
+    // The fit differs from m / v (else the field would say nothing).
+    assert!(
+        expected
+            .iter()
+            .zip(col(3))
+            .any(|(s, r)| (s - r).abs() > 1e-3 * r)
+    );
+    for script in ["bag_rosbags.py", "bag_mcap.py"] {
+        let v = read_bag(script, &bag, &dir);
+        let clouds: Vec<&Value> = v["messages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| m["topic"] == "/otm_sim/material_points")
+            .collect();
+        assert_eq!(clouds.len(), 2, "{script}: initial and final");
+        for c in &clouds {
+            assert_eq!(c["value"]["point_step"], 28, "{script}");
+            assert_eq!(c["value"]["columns"].as_object().unwrap().len(), 7);
+        }
+        let got = clouds[1]["value"]["columns"]["density_smoothed"]
+            .as_array()
+            .expect("density_smoothed");
+        assert_eq!(got.len(), expected.len());
+        for (p, (g, e)) in got.iter().zip(&expected).enumerate() {
+            assert_eq!(g.as_f64().unwrap(), f64::from(*e as f32), "{script} MP {p}");
+        }
     }
 }
 

@@ -1175,8 +1175,19 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
     assert_eq!(r[1], serde_json::json!([1.2, "lumped_floor", 0.25, 0.1]));
     let last = status(domain, "/otm_sim/status", 1);
     assert_eq!(last[0]["accuracy"], "precise");
+    // precise's width schedule (solver.beta_schedule: diffusion) bounds dt early in a run below
+    // the dt_factor limit (its bound is reported in dt_limit_diffusive); back at balanced the
+    // limit is dt_factor 0.25's again (1e-2: four ticks of node motion since d0, 2e-3 per two).
+    let r = params(
+        domain,
+        "/otm_sim",
+        serde_json::json!([["set", [["accuracy", "balanced"]]], ["step", 1]]),
+    );
+    assert_eq!(r[0][0]["successful"], true, "{r:?}");
+    let last = status(domain, "/otm_sim/status", 1);
+    assert_eq!(last[0]["accuracy"], "balanced");
     let d2 = f(&last[0]["dt_limit_diffusive"]);
-    assert!((d2 / d0 - 1.0).abs() < 5e-3, "{d0} -> {d2} back at 0.25");
+    assert!((d2 / d0 - 1.0).abs() < 1e-2, "{d0} -> {d2} back at 0.25");
 }
 
 /// otm_msgs/srv/LoadScene from the Cyclone peer: a good scene replaces the running one (cloud
@@ -1600,11 +1611,14 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
             Some("precise") => {
                 assert_eq!(e["solver.gamma"], 1.2, "{e}");
                 assert_eq!(e["solver.scheme"], "lumped_floor", "{e}");
+                assert_eq!(e["solver.integration"], "consistent", "{e}");
+                assert_eq!(e["solver.beta_schedule"], "diffusion", "{e}");
             }
             Some("draft") => {
                 assert_eq!(e["solver.gamma"], 1.8, "{e}");
                 assert_eq!(e["solver.max_displacement"], 1.0, "{e}");
                 assert_eq!(e["solver.scheme"], "lumped", "{e}");
+                assert_eq!(e["solver.beta_schedule"], "fixed", "{e}");
             }
             _ => panic!("an event without accuracy: {e}"),
         }
@@ -2030,6 +2044,17 @@ impl Wire {
             .collect()
     }
 
+    /// The material-point clouds that arrived after `t`.
+    fn point_clouds_after(&self, t: Instant) -> Vec<otm_sim::msgs::PointCloud2> {
+        self.seen()
+            .into_iter()
+            .filter_map(|(at, m)| match m {
+                Seen::Cloud(c) if at > t => Some(c),
+                _ => None,
+            })
+            .collect()
+    }
+
     /// Arrival instants of `/diagnostics` messages after `t`.
     fn diagnostics_after(&self, t: Instant) -> Vec<Instant> {
         self.seen()
@@ -2068,6 +2093,8 @@ fn wait_for(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
 /// - `publish.every_n_ticks` 1 -> 3: the clouds' stamps go from one tick apart to three;
 /// - `publish.nodes` false -> true -> false: `~/nodes` appears (8 points, one per node) and
 ///   then stops while `~/material_points` goes on;
+/// - `publish.density_smoothed` false -> true -> false: `~/material_points` gains the field
+///   `density_smoothed` after `mass` (the estimator's values) and then loses it;
 /// - `diagnostic_updater.period` 0.2 -> 30 -> 0.2 s: no `/diagnostics` for seconds, then one at
 ///   once (main counted a new period only from the message after next: the 0.2 s set waited
 ///   for the 30 s one to run out).
@@ -2257,6 +2284,80 @@ fn node_parameters_are_in_force_at_the_next_tick() {
         wire.clouds_after(answered, false)
             .iter()
             .any(|(t, _)| *t >= from)
+    );
+
+    // publish.density_smoothed: the clouds gain the seventh field after mass, with the
+    // estimator's values on the cloud's own columns (f32 positions: to 1e-4), then lose it.
+    let names = |c: &otm_sim::msgs::PointCloud2| {
+        c.fields.iter().map(|f| f.name.clone()).collect::<Vec<_>>()
+    };
+    assert!(
+        wire.point_clouds_after(start)
+            .iter()
+            .all(|c| c.fields.len() == 6),
+        "density_smoothed before it was asked for"
+    );
+    let answered = set("publish.density_smoothed", ParameterValue::Boolean(true));
+    wait_for(
+        "clouds with density_smoothed",
+        Duration::from_secs(20),
+        || {
+            wire.point_clouds_after(answered)
+                .iter()
+                .filter(|c| c.fields.len() == 7)
+                .count()
+                >= 3
+        },
+    );
+    let with: Vec<_> = wire
+        .point_clouds_after(answered)
+        .into_iter()
+        .filter(|c| c.fields.len() == 7)
+        .collect();
+    for c in &with {
+        assert_eq!(
+            names(c),
+            [
+                "x",
+                "y",
+                "z",
+                "density",
+                "volume",
+                "mass",
+                "density_smoothed"
+            ]
+        );
+        assert_eq!((c.fields[6].offset, c.point_step), (24, 28));
+        let col = |k: usize| -> Vec<f64> {
+            c.data
+                .chunks_exact(28)
+                .map(|r| f64::from(f32::from_le_bytes(r[4 * k..4 * k + 4].try_into().unwrap())))
+                .collect()
+        };
+        let pts: Vec<[f64; 3]> = (0..c.width as usize)
+            .map(|i| [col(0)[i], col(1)[i], col(2)[i]])
+            .collect();
+        let expected = otm_sim::solver::smoothing::smoothed_density_all(&pts, &col(5), &col(4), 40);
+        for (g, e) in col(6).iter().zip(&expected) {
+            assert!((g - e).abs() <= 1e-4 * e.abs().max(1.0), "{g} vs {e}");
+        }
+    }
+    let answered = set("publish.density_smoothed", ParameterValue::Boolean(false));
+    wait_for(
+        "statuses after publish.density_smoothed := false",
+        Duration::from_secs(20),
+        || wire.statuses_after(answered).len() >= 15,
+    );
+    let from = wire.statuses_after(answered)[2].1.header.stamp.as_seconds();
+    let late: Vec<_> = wire
+        .point_clouds_after(answered)
+        .into_iter()
+        .filter(|c| c.header.stamp.as_seconds() >= from)
+        .collect();
+    assert!(!late.is_empty(), "clouds go on");
+    assert!(
+        late.iter().all(|c| c.fields.len() == 6),
+        "density_smoothed after it was turned off"
     );
 
     // diagnostic_updater.period: 0.2 s (the harness's), 30 s, back to 0.2 s.

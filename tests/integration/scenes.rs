@@ -268,6 +268,14 @@ fn run_with_invariants<const D: usize>(s: &mut Solver<D>, t_end: f64, label: &st
             r.min_det_f
         );
         assert_eq!(r.total_mass, m0, "{at}: total mass changed");
+        // Issue 12: the MP volumes never sum to more than the container (walls.rs, "The volume
+        // bound"; to the rounding of the sum).
+        let capacity = s.container().volume();
+        assert!(
+            r.occupied_volume <= capacity * (1.0 + 1e-12),
+            "{at}: sum v = {} > |C| = {capacity}",
+            r.occupied_volume
+        );
         let finite = s
             .nodes()
             .iter()

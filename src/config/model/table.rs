@@ -6,7 +6,7 @@
 use super::spec::{ParamSpec, ParamType};
 use super::store::ParamStore;
 use crate::config::params_file::ParamValue;
-use crate::solver::{Integration, PRESETS, Scheme, Settings, VolumeUpdate};
+use crate::solver::{BetaSchedule, Integration, PRESETS, Scheme, Settings, VolumeUpdate};
 
 /// The advection fields the swirl parameters apply to.
 const SWIRL: &[&str] = &["swirl"];
@@ -21,6 +21,15 @@ const CENTERED: &[&str] = &["rigid", "swirl"];
 /// from the scene before they apply parameter files and `-p` (see [`super::resolve`]).
 pub fn declarations() -> Vec<ParamSpec> {
     let base = Settings::default();
+    // The schedule's values when 'diffusion' is chosen (the default schedule is 'fixed').
+    let diffusion = match BetaSchedule::DIFFUSION {
+        BetaSchedule::Diffusion {
+            width,
+            gamma_max,
+            first_dt,
+        } => (width, gamma_max, first_dt),
+        BetaSchedule::Fixed => unreachable!("DIFFUSION is a diffusion schedule"),
+    };
     vec![
         ParamSpec::double(
             "kappa",
@@ -190,6 +199,37 @@ pub fn declarations() -> Vec<ParamSpec> {
         )
         .choices(&["point", "consistent"])
         .physics(),
+        ParamSpec::string(
+            "solver.beta_schedule",
+            "fixed",
+            "Max-ent width: 'fixed' (the paper's beta = gamma / h^2) or 'diffusion' (beta follows the diffusion length early, 1 / (2 c^2 kappa t) clipped to [gamma, solver.beta_gamma_max] / h^2, with short first steps; docs/accuracy.md).",
+        )
+        .choices(&["fixed", "diffusion"])
+        .physics(),
+        ParamSpec::double(
+            "solver.beta_width",
+            diffusion.0,
+            "c of the 'diffusion' width schedule: the max-ent width as a multiple of the diffusion length sqrt(2 kappa t) [1]; unused with 'fixed'.",
+        )
+        .float_range(0.1, 10.0)
+        .unit("1")
+        .physics(),
+        ParamSpec::double(
+            "solver.beta_gamma_max",
+            diffusion.1,
+            "Sharpest locality of the 'diffusion' width schedule, beta <= gamma_max / h^2 [1]; at least solver.gamma; unused with 'fixed'.",
+        )
+        .float_range(0.1, 50.0)
+        .unit("1")
+        .physics(),
+        ParamSpec::double(
+            "solver.beta_first_dt",
+            diffusion.2,
+            "First step of the 'diffusion' width schedule as a fraction of h_min^2 / kappa [1] (later steps grow as 0.25 t); unused with 'fixed'.",
+        )
+        .float_range(1.0e-6, 1.0)
+        .unit("1")
+        .physics(),
         ParamSpec::integer(
             "solver.threads",
             0,
@@ -227,6 +267,22 @@ pub fn declarations() -> Vec<ParamSpec> {
             false,
             "Also publish the nodes as a PointCloud2 on ~/nodes.",
         ),
+        ParamSpec::boolean(
+            "publish.density_smoothed",
+            false,
+            "Add a FLOAT32 field density_smoothed after mass to ~/material_points (and the \
+             headless runner's bag): at each MP a quadratic weighted least-squares fit of m/v over \
+             its publish.density_smoothed_neighbors nearest MPs. Applies at the next cloud.",
+        ),
+        ParamSpec::integer(
+            "publish.density_smoothed_neighbors",
+            crate::solver::smoothing::DEFAULT_NEIGHBORS as i64,
+            "Nearest MPs of each density_smoothed fit (the MP itself included); a quadratic fit \
+             needs 20 in 3-D, 12 in 2-D, fewer give the linear fit. Applies at the next cloud \
+             [points].",
+        )
+        .int_range(12, 256)
+        .unit("points"),
         ParamSpec::double(
             "diagnostic_updater.period",
             1.0,
@@ -304,9 +360,23 @@ pub fn solver_values(s: &Settings) -> Vec<(String, ParamValue)> {
             },
         ),
     ];
-    // The floor of a 'lumped' preset is left as it is (it only matters with 'lumped_floor').
+    // The floor of a 'lumped' preset is left as it is (it only matters with 'lumped_floor'),
+    // and so are the schedule's values of a 'fixed' one.
     if let Some(f) = floor {
         out.push(d("mass_floor", f));
+    }
+    match s.beta_schedule {
+        BetaSchedule::Fixed => out.push(t("beta_schedule", "fixed")),
+        BetaSchedule::Diffusion {
+            width,
+            gamma_max,
+            first_dt,
+        } => {
+            out.push(t("beta_schedule", "diffusion"));
+            out.push(d("beta_width", width));
+            out.push(d("beta_gamma_max", gamma_max));
+            out.push(d("beta_first_dt", first_dt));
+        }
     }
     out
 }
@@ -345,6 +415,14 @@ pub fn solver_settings(p: &ParamStore) -> Settings {
     s.integration = match p.string("solver.integration") {
         "consistent" => Integration::Consistent,
         _ => Integration::Point,
+    };
+    s.beta_schedule = match p.string("solver.beta_schedule") {
+        "diffusion" => BetaSchedule::Diffusion {
+            width: p.double("solver.beta_width"),
+            gamma_max: p.double("solver.beta_gamma_max"),
+            first_dt: p.double("solver.beta_first_dt"),
+        },
+        _ => BetaSchedule::Fixed,
     };
     s.threads = p.integer("solver.threads").max(0) as usize;
     s

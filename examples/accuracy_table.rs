@@ -26,6 +26,9 @@ fn main() {
         .iter()
         .find_map(|a| a.strip_prefix("tol=").map(|v| v.parse().unwrap()))
         .unwrap_or(1e-6);
+    let newton_tol: Option<f64> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("nt=").map(|v| v.parse().unwrap()));
     let meshes: Vec<(&str, BallMesh)> = vec![
         ("coarse", BallMesh::Paper(PaperSize::Coarse)),
         ("medium", BallMesh::Paper(PaperSize::Medium)),
@@ -56,7 +59,7 @@ fn main() {
         } else {
             Integration::Point
         };
-        let settings = Settings {
+        let mut settings = Settings {
             integration,
             scheme,
             volume_update,
@@ -66,6 +69,9 @@ fn main() {
             neighbor_tolerance: tol,
             ..Settings::default()
         };
+        if let Some(t) = newton_tol {
+            settings.newton.tolerance = t;
+        }
         let mut s = Solver::new(Setup {
             discretisation: disc,
             density: 1.0,

@@ -6,7 +6,7 @@
 //!
 //! Steps the scene to the end time with the solver's own dt (no snapshot intervals) and prints
 //! the wall time of each stage, the mean neighbourhood size, Newton iterations, growths and
-//! rebuilds.
+//! rebuilds. `OTM_NEWTON_TOL=1e-10` sets the shape functions' Newton tolerance (an experiment).
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
@@ -21,6 +21,12 @@ fn main() -> anyhow::Result<()> {
     if let Some(t) = args.get(3) {
         let mut s = solver.settings().clone();
         s.threads = t.parse()?;
+        solver.set_settings(s)?;
+    }
+    // Experiments: the Newton tolerance of the shape functions (not a user parameter).
+    if let Ok(t) = std::env::var("OTM_NEWTON_TOL") {
+        let mut s = solver.settings().clone();
+        s.newton.tolerance = t.parse()?;
         solver.set_settings(s)?;
     }
     let start = std::time::Instant::now();

@@ -5,8 +5,12 @@
 //! ```
 //!
 //! Prints, at `samples` times, the summed MP volume `sum v_p`, the volume enclosed by the
-//! initial mesh's boundary through the moved nodes, the container's volume, and the density
-//! spread (std/mean of m_p / v_p).
+//! initial mesh's boundary through the moved nodes, both over the container's volume, the largest
+//! sum over |C| after any step so far, the mean MP density over M / |C|, the density spread
+//! (std/mean of m_p / v_p), the largest MP volume over the median and the MPs put back onto a
+//! wall so far (`StepReport::points_projected`). Environment: OTM_INTEGRATION=consistent,
+//! OTM_KAPPA, OTM_FLOOR (lumped_floor), OTM_NODAL_AVERAGE=1; OTM_DIAG=T0 prints the largest MP
+//! of every step from T0 on (3-D).
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
@@ -40,16 +44,33 @@ fn main() -> anyhow::Result<()> {
         }
         solver.set_settings(s)?;
     }
+    if let Ok(t0) = std::env::var("OTM_DIAG") {
+        return diag(&mut solver, t0.parse()?, until);
+    }
     let cv = solver.container_volume();
+    let started = std::time::Instant::now();
     println!("# {path}: container volume {cv:.6}");
     println!(
-        "{:>8} {:>7} {:>10} {:>10} {:>8} {:>8} {:>9}",
-        "t", "steps", "sum_v", "enclosed", "sum/C", "encl/C", "std/mean"
+        "{:>8} {:>7} {:>10} {:>10} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}",
+        "t",
+        "steps",
+        "sum_v",
+        "enclosed",
+        "sum/C",
+        "max_sum/C",
+        "encl/C",
+        "mean/M/C",
+        "std/mean",
+        "vmax/med",
+        "mp_proj"
     );
+    // The largest sum v_p / |C| over every step so far (the bound of issue 12 holds after each).
+    let mut max_ratio = 0.0f64;
     for k in 1..=samples {
         let t = until * k as f64 / samples as f64;
         while solver.time() < t {
-            solver.step_until(t)?;
+            let r = solver.step_until(t)?;
+            max_ratio = max_ratio.max(r.occupied_volume / cv);
         }
         let r = solver.report();
         let snap = solver.snapshot();
@@ -61,16 +82,89 @@ fn main() -> anyhow::Result<()> {
             .map(|d| (d - mean).powi(2))
             .sum::<f64>()
             / n;
+        let mut v = snap.volumes.clone();
+        v.sort_by(f64::total_cmp);
+        let vmax = v.last().copied().unwrap_or(0.0) / v[v.len() / 2];
         println!(
-            "{:8.3} {:7} {:10.6} {:10.6} {:8.4} {:8.4} {:9.4}",
+            "{:8.3} {:7} {:10.6} {:10.6} {:8.4} {:9.4} {:8.4} {:8.4} {:9.4} {:8.1} {:7}",
             t,
             r.step,
             r.occupied_volume,
             r.enclosed_volume,
             r.occupied_volume / cv,
+            max_ratio,
             r.enclosed_volume / cv,
-            var.sqrt() / mean
+            mean / (r.total_mass / cv),
+            var.sqrt() / mean,
+            vmax,
+            r.points_projected
         );
+    }
+    println!("# wall {:.1} s", started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// OTM_DIAG=T0: from t = T0 on, one line per step about the MP with the largest volume over the
+/// median (3-D scenes): where it is and what its nodes are (wall distance, V_a, |xi_a|).
+fn diag(solver: &mut otm_sim::solver::AnySolver, t0: f64, until: f64) -> anyhow::Result<()> {
+    let otm_sim::solver::AnySolver::D3(s) = solver else {
+        anyhow::bail!("OTM_DIAG: 3-D scenes only");
+    };
+    while s.time() < t0 {
+        s.step_until(t0)?;
+    }
+    while s.time() < until {
+        s.step_until(until)?;
+        let v = s.volumes();
+        let mut sorted: Vec<f64> = v.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let med = sorted[sorted.len() / 2];
+        let nn = s.nodes().len();
+        let mut va = vec![0.0; nn];
+        let mut sa = vec![otm_sim::solver::Vector::<3>::zeros(); nn];
+        for (p, vp) in v.iter().enumerate() {
+            let (idx, n, g) = s.shape_functions(p);
+            for ((a, w), gr) in idx.iter().zip(n).zip(g) {
+                va[*a as usize] += vp * w;
+                sa[*a as usize] += gr * *vp;
+            }
+        }
+        let mut vs: Vec<f64> = va.iter().copied().filter(|x| *x > 0.0).collect();
+        vs.sort_by(f64::total_cmp);
+        let vmed = vs[vs.len() / 2];
+        let (p, vmax) = v
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(p, x)| (p, *x))
+            .unwrap();
+        let x = s.points()[p];
+        let r = s.report();
+        print!(
+            "t {:.4} dt {:.2e} sum/C {:.4} vmax/med {:.1} p {} r {:.4} z {:.4} |",
+            s.time(),
+            r.dt,
+            r.occupied_volume / s.container().volume(),
+            vmax / med,
+            p,
+            x[0].hypot(x[1]),
+            x[2]
+        );
+        let (idx, n, _) = s.shape_functions(p);
+        let mut list: Vec<(f64, usize)> =
+            idx.iter().zip(n).map(|(a, w)| (*w, *a as usize)).collect();
+        list.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (w, a) in list.iter().take(6) {
+            let (d, _) = s.container().distance_and_normal(&s.nodes()[*a]);
+            print!(
+                " [N {:.2} d {:.1e} V/med {:.2} |S|/V {:.1}]",
+                w,
+                d,
+                va[*a] / vmed,
+                sa[*a].norm() / va[*a].max(0.1 * vmed)
+            );
+        }
+        println!();
     }
     Ok(())
 }

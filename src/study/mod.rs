@@ -23,6 +23,7 @@
 //! ([`plot`]). Everything runs on one thread per solver (`--threads`), so that wall times of
 //! all methods compare as ratios on the same core.
 
+pub mod combo;
 pub mod fipy;
 pub mod peclet;
 pub mod plot;
@@ -144,6 +145,13 @@ pub struct Row {
     /// Density RMS / peak of the node-smoothed MP density (a post-processing diagnostic, see
     /// [`smoothed_densities`]).
     pub density_rms_smoothed: f64,
+    /// Density RMS / peak of the cloud's `density_smoothed` (the quadratic weighted least-squares
+    /// fit of `crate::solver::smoothing`, 40 neighbours). NaN in a CSV written before it existed.
+    #[serde(default = "nan")]
+    pub density_rms_wls: f64,
+    /// Density max error / peak of the same.
+    #[serde(default = "nan")]
+    pub density_max_wls: f64,
     /// Position RMS / sqrt(6 kappa t).
     pub position_rms: f64,
     /// Second-moment growth error (information only).
@@ -169,7 +177,7 @@ pub struct Row {
 }
 
 /// Column names of `accuracy.csv` (the tests check them).
-pub const ACCURACY_COLUMNS: [&str; 30] = [
+pub const ACCURACY_COLUMNS: [&str; 32] = [
     "knob",
     "value",
     "mesh",
@@ -189,6 +197,8 @@ pub const ACCURACY_COLUMNS: [&str; 30] = [
     "density_rms_bulk",
     "density_rms_edge",
     "density_rms_smoothed",
+    "density_rms_wls",
+    "density_max_wls",
     "position_rms",
     "second_moment_error",
     "volume_ratio",
@@ -305,6 +315,31 @@ pub fn smoothed_densities<const D: usize>(s: &Solver<D>) -> Vec<f64> {
         .collect()
 }
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// The ball errors of the cloud's `density_smoothed` (`solver::smoothing` with its default 40
+/// neighbours, the node's and the headless bag's default) in place of `m_p / v_p`: the density
+/// columns of the result are the fit's (its volumes are `m_p / fit_p`; only the density errors
+/// mean anything).
+pub fn wls_errors(
+    exact: &DiffusingBall<3>,
+    t: f64,
+    initial: &[Vector<3>],
+    s: &Solver<3>,
+) -> metrics::BallErrors {
+    let pts: Vec<[f64; 3]> = s.points().iter().map(|x| (*x).into()).collect();
+    let fit = crate::solver::smoothing::smoothed_density_all(
+        &pts,
+        s.masses(),
+        s.volumes(),
+        crate::solver::smoothing::DEFAULT_NEIGHBORS,
+    );
+    let vols: Vec<f64> = s.masses().iter().zip(&fit).map(|(m, r)| m / r).collect();
+    metrics::ball_errors(exact, t, initial, s.points(), s.masses(), &vols)
+}
+
 /// Density RMS / peak split by initial radius: (r0 < 0.9 R, r0 >= 0.9 R).
 fn split_density_rms(
     exact: &DiffusingBall<3>,
@@ -368,6 +403,12 @@ pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
                 second_moment_error: f64::NAN,
             }
         };
+        let (wls_rms, wls_max) = if failed.is_none() {
+            let e = wls_errors(&exact, t, &initial, &s);
+            (e.density_rms, e.density_max)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
         let (bulk, edge, smooth) = if failed.is_none() {
             let (b, e) =
                 split_density_rms(&exact, t, &initial, s.points(), s.masses(), s.volumes());
@@ -410,6 +451,8 @@ pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
             density_rms_bulk: bulk,
             density_rms_edge: edge,
             density_rms_smoothed: smooth,
+            density_rms_wls: wls_rms,
+            density_max_wls: wls_max,
             position_rms: e.position_rms,
             second_moment_error: e.second_moment_error,
             volume_ratio: e.volume_ratio,
@@ -983,6 +1026,10 @@ pub struct Results {
     pub advection: Vec<AdvectionRow>,
     /// peclet.csv rows (the high-Peclet study, [`peclet`]).
     pub peclet: Vec<peclet::PecletRow>,
+    /// matrix.csv rows (the combinations of issue 12 item 3, [`combo`]).
+    pub matrix: Vec<combo::MatrixRow>,
+    /// tuning.csv rows (the width schedule's values, [`combo::tuning_rows`]).
+    pub tuning: Vec<combo::MatrixRow>,
 }
 
 fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
@@ -1004,6 +1051,8 @@ pub fn replot(out: &Path) -> Result<Results> {
         stability: read_csv(&out.join("stability.csv"))?,
         advection: read_csv(&out.join("advection.csv"))?,
         peclet: read_csv(&out.join("peclet.csv"))?,
+        matrix: read_csv(&out.join("matrix.csv"))?,
+        tuning: read_csv(&out.join("tuning.csv"))?,
     };
     std::fs::write(out.join("study_tables.md"), tables(&res))?;
     plot::all(&res, out)?;
@@ -1096,6 +1145,20 @@ pub fn run(opts: &Options) -> Result<Results> {
     } else {
         res.peclet = read_csv(&opts.out.join("peclet.csv"))?;
     }
+    if wanted("matrix") {
+        eprintln!("combination matrix (issue 12 item 3)");
+        let path = opts.out.join("matrix.csv");
+        res.matrix = combo::rows(opts.quick, opts.threads, |rows| write_csv(&path, rows))?;
+    } else {
+        res.matrix = read_csv(&opts.out.join("matrix.csv"))?;
+    }
+    if wanted("tuning") {
+        eprintln!("width schedule values");
+        res.tuning = combo::tuning_rows(opts.quick, opts.threads)?;
+        write_csv(&opts.out.join("tuning.csv"), &res.tuning)?;
+    } else {
+        res.tuning = read_csv(&opts.out.join("tuning.csv"))?;
+    }
     let md = tables(&res);
     std::fs::write(opts.out.join("study_tables.md"), md)?;
     plot::all(&res, &opts.out)?;
@@ -1117,18 +1180,18 @@ pub fn tables(res: &Results) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "# Study tables (generated by `otm_sim study`; do not edit)\n\nExpanding sphere, kappa = 1, R = 1, container radius 7. Errors: density RMS / max over the peak, position RMS over sqrt(6 kappa t), I2 = second-moment growth error (information), rot = RMS position error after a 2 rad rigid rotation / R. Wall: stepping only, one thread.\n"
+        "# Study tables (generated by `otm_sim study`; do not edit)\n\nExpanding sphere, kappa = 1, R = 1, container radius 7. Errors: density RMS / max over the peak, position RMS over sqrt(6 kappa t), I2 = second-moment growth error (information), rot = RMS position error after a 2 rad rigid rotation / R; rms smoothed = the nodal projection M_a / V_a back at the MPs (a diagnostic, not shown to users), rms / max wls = the cloud's density_smoothed (quadratic weighted least squares over the 40 nearest MPs). Wall: stepping only, one thread.\n"
     );
     for &t in &TIMES {
         let _ = writeln!(s, "## Accuracy vs cost at kappa t = {t}\n");
         let _ = writeln!(
             s,
-            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | rms r0<0.9 | rms r0>=0.9 | rms smoothed | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | rms r0<0.9 | rms r0>=0.9 | rms smoothed | rms wls | max wls | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for r in res.accuracy.iter().filter(|r| r.t == t) {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
                 r.knob,
                 r.value,
                 r.mesh,
@@ -1142,6 +1205,8 @@ pub fn tables(res: &Results) -> String {
                 fmt_g(r.density_rms_bulk),
                 fmt_g(r.density_rms_edge),
                 fmt_g(r.density_rms_smoothed),
+                fmt_g(r.density_rms_wls),
+                fmt_g(r.density_max_wls),
                 fmt_g(r.position_rms),
                 r.second_moment_error,
                 fmt_g(r.volume_ratio),
@@ -1345,6 +1410,8 @@ pub fn tables(res: &Results) -> String {
     if !res.peclet.is_empty() {
         peclet_tables(&mut s, &res.peclet);
     }
+    combo::table(&mut s, &res.matrix);
+    combo::tuning_table(&mut s, &res.tuning);
     s
 }
 

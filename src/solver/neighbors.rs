@@ -442,13 +442,42 @@ pub fn kth_distance<const D: usize>(
     if !clustered {
         return kth.sqrt();
     }
-    let mut sorted: Vec<(f64, u32)> = nbrs
-        .iter()
-        .map(|&a| ((x - nodes[a as usize]).norm_squared(), a))
-        .collect();
-    sorted.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
-    match kth_distinct(nodes, &sorted, k) {
-        Ok(d2) | Err(d2) => d2.sqrt(),
+    CANDIDATES.with_borrow_mut(|sorted| {
+        sorted.clear();
+        sorted.extend(nbrs.iter().zip(buf.iter()).map(|(&a, &d2)| (d2, a)));
+        nearest_distinct(nodes, sorted, k).sqrt()
+    })
+}
+
+thread_local! {
+    /// Scratch of [`kth_distance`]'s clustered path (one per worker thread).
+    static CANDIDATES: std::cell::RefCell<Vec<(f64, u32)>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// [`kth_distinct`] over `candidates` in the order (squared distance, index), without sorting
+/// all of them: the greedy count only reads the sorted prefix up to its `k`-th distinct node, so
+/// it runs on the `m` smallest (selected, then sorted), `m = 4 k` doubling until the prefix holds
+/// `k` distinct nodes or is everything. Bitwise the greedy count over the fully sorted list (the
+/// order is total, so the `m` smallest are one set and sort to that list's prefix). Returns the
+/// squared distance of the `k`-th distinct node, or of the farthest distinct one.
+fn nearest_distinct<const D: usize>(
+    nodes: &[Vector<D>],
+    candidates: &mut [(f64, u32)],
+    k: usize,
+) -> f64 {
+    let order = |p: &(f64, u32), q: &(f64, u32)| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1));
+    let mut m = (4 * k.max(1)).min(candidates.len());
+    loop {
+        if m < candidates.len() {
+            candidates.select_nth_unstable_by(m - 1, order);
+        }
+        let prefix = &mut candidates[..m];
+        prefix.sort_unstable_by(order);
+        match kth_distinct(nodes, prefix, k) {
+            Ok(d2) => return d2,
+            Err(d2) if m == candidates.len() => return d2,
+            Err(_) => m = (2 * m).min(candidates.len()),
+        }
     }
 }
 
@@ -822,5 +851,53 @@ mod tests {
             NodeTree::new(&spread).kth_distinct_distance(&x, 3),
             d[2].sqrt()
         );
+    }
+
+    /// The clustered path's partial sort gives the greedy count of the full sort, bitwise: on
+    /// wall-like clusters (many nodes within 1e-9 of a few sites, plus spread ones, ties in
+    /// distance included) for every k up to 8, where the prefix of 4k is and is not enough.
+    #[test]
+    fn the_partial_sort_gives_the_full_sorts_distinct_count() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..200 {
+            let sites = 1 + case % 5;
+            let n = 10 + case % 90;
+            let centres: Vec<Vector<3>> = (0..sites)
+                .map(|_| Vector::<3>::new(next(), next(), next()))
+                .collect();
+            let nodes: Vec<Vector<3>> = (0..n)
+                .map(|i| {
+                    if i % 3 == 0 {
+                        Vector::<3>::new(next(), next(), next()) * 2.0
+                    } else {
+                        let c = centres[i % sites];
+                        // Every fifth clustered node sits exactly on its site (distance ties).
+                        let e = if i % 5 == 0 { 0.0 } else { 1e-10 };
+                        c + Vector::<3>::new(next(), next(), next()) * e
+                    }
+                })
+                .collect();
+            let x = Vector::<3>::new(next(), next(), next());
+            let mut full: Vec<(f64, u32)> = nodes
+                .iter()
+                .enumerate()
+                .map(|(a, y)| ((x - y).norm_squared(), a as u32))
+                .collect();
+            full.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            for k in 1..=8 {
+                let want = match kth_distinct(&nodes, &full, k) {
+                    Ok(d) | Err(d) => d,
+                };
+                let mut candidates: Vec<(f64, u32)> = full.iter().rev().copied().collect();
+                let got = nearest_distinct(&nodes, &mut candidates, k);
+                assert_eq!(got.to_bits(), want.to_bits(), "case {case} k {k}");
+            }
+        }
     }
 }

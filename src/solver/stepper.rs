@@ -42,6 +42,10 @@ use super::{BetaSchedule, DtLimit, Integration, Scheme, Solver, VolumeUpdate};
 /// (docs/numerics.md#the-front), which no MP sees, and whose spacing says nothing about the material.
 const CARRYING_FRACTION: f64 = 1e-3;
 
+/// A node counts as on the wall within this fraction of the container's bounding radius
+/// (stage 6 puts nodes on it to round-off).
+const WALL_CONTACT: f64 = 1e-9;
+
 /// Fraction of `rebuild_tolerance` past which an MP's list is rebuilt together with one that
 /// passed the tolerance (`rebuild_distorted`).
 const REBUILD_ALONG: f64 = 0.5;
@@ -655,10 +659,15 @@ fn diffusion<const D: usize>(
         }
         None => f64::INFINITY,
     };
+    // A node on the wall moves only along it: stage 6 projects the outward normal part of its
+    // velocity away, so that part displaces nothing and must not shorten the step (it is large
+    // there: a wall node has all its MPs on one side, so its flux points outward for as long as
+    // the wall holds it, FINDINGS trap 9).
+    let contact = WALL_CONTACT * s.container.bounding_radius();
     let dt_disp = (0..nodes.len())
         .filter(|&a| carrying(a))
         .map(|a| {
-            let v = velocity[a].norm();
+            let v = sliding_velocity(&s.container, &nodes[a], &velocity[a], contact).norm();
             if v > 0.0 {
                 s.settings.max_displacement * h_node[a] / v
             } else {
@@ -679,6 +688,28 @@ fn diffusion<const D: usize>(
         dt_disp,
         dt_beta,
     })
+}
+
+/// The part of a node's velocity that moves it: `v` without its outward normal component when
+/// the node lies on the wall (within `contact` of it), where stage 6's projection removes that
+/// component; `v` itself anywhere else. At an edge or corner only the nearest wall's component
+/// is removed (a bound on the displacement, not the displacement).
+fn sliding_velocity<const D: usize>(
+    container: &super::container::Container<D>,
+    x: &Vector<D>,
+    v: &Vector<D>,
+    contact: f64,
+) -> Vector<D> {
+    let (distance, normal) = container.distance_and_normal(x);
+    if !(distance.is_finite() && distance.abs() <= contact) {
+        return *v;
+    }
+    let outward = v.dot(&normal);
+    if outward > 0.0 {
+        v - normal * outward
+    } else {
+        *v
+    }
 }
 
 /// `M^-T` of a 2x2 or 3x3 matrix (cofactors over the determinant): how a covector such as the
@@ -1265,9 +1296,7 @@ fn consistent_correction<const D: usize>(
     for &a in boundary {
         free_surface[a] = true;
     }
-    // A node counts as on the wall within a billionth of the container's size (stage 6 puts
-    // them on it to round-off).
-    let contact = 1e-9 * container.bounding_radius();
+    let contact = WALL_CONTACT * container.bounding_radius();
     let sums: Vec<(f64, Vector<D>)> = (0..nodes.len())
         .into_par_iter()
         .map(|a| {
@@ -1345,8 +1374,7 @@ fn remove_mean_velocity<const D: usize>(
     nodes: &[Vector<D>],
     container: &super::container::Container<D>,
 ) {
-    // The wall contact of `consistent_correction`: within a billionth of the container's size.
-    let contact = 1e-9 * container.bounding_radius();
+    let contact = WALL_CONTACT * container.bounding_radius();
     let free: Vec<bool> = nodes
         .par_iter()
         .zip(nodal_mass)
@@ -1721,4 +1749,37 @@ fn nodal_average_jacobian<const D: usize>(
                 .sum()
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::container::Container;
+    use super::*;
+
+    /// The displacement limit's velocity (`sliding_velocity`): a wall node keeps only what moves
+    /// it along or off the wall; a node off the wall keeps everything.
+    #[test]
+    fn a_wall_node_slides_and_an_interior_node_moves_freely() {
+        let c = Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius: 2.0,
+        };
+        let contact = WALL_CONTACT * c.bounding_radius();
+        let on_wall = Vector::<3>::new(2.0, 0.0, 0.0);
+        let v = Vector::<3>::new(3.0, 0.5, -0.25);
+        // Outward normal part removed, tangential part kept, exactly.
+        assert_eq!(
+            sliding_velocity(&c, &on_wall, &v, contact),
+            Vector::<3>::new(0.0, 0.5, -0.25)
+        );
+        // Inward: the node leaves the wall, nothing removed.
+        let inward = Vector::<3>::new(-3.0, 0.5, 0.0);
+        assert_eq!(sliding_velocity(&c, &on_wall, &inward, contact), inward);
+        // Off the wall by more than the contact: nothing removed.
+        let inside = Vector::<3>::new(1.9, 0.0, 0.0);
+        assert_eq!(sliding_velocity(&c, &inside, &v, contact), v);
+        // Without walls: nothing removed.
+        let free = Container::<3>::Unbounded;
+        assert_eq!(sliding_velocity(&free, &on_wall, &v, 0.0), v);
+    }
 }

@@ -1,4 +1,7 @@
 //! Prints the accuracy table (density / position errors against the exact ball).
+//!
+//! `cargo run --release --example accuracy_table -- [floor] [consistent|walls] [diffusion] [fbar]
+//! [c=C] [g=GAMMA] [rb=REBUILD] [tol=CUTOFF] [nt=NEWTON_TOL] [m=coarse,medium,...]`
 use otm_sim::mesh::{self, BallMesh, PaperSize};
 use otm_sim::solver::{
     advection::Advection, container::Container, exact::DiffusingBall, metrics, *,
@@ -56,6 +59,8 @@ fn main() {
         };
         let integration = if args.iter().any(|a| a == "consistent") {
             Integration::Consistent
+        } else if args.iter().any(|a| a == "walls") {
+            Integration::Walls
         } else {
             Integration::Point
         };
@@ -71,6 +76,9 @@ fn main() {
         };
         if let Some(t) = newton_tol {
             settings.newton.tolerance = t;
+        }
+        if args.iter().any(|a| a == "diffusion") {
+            settings.beta_schedule = BetaSchedule::DIFFUSION;
         }
         let mut s = Solver::new(Setup {
             discretisation: disc,

@@ -46,6 +46,13 @@ pub enum Integration {
     /// The mean velocity of the nodes off the walls is removed, so that the MP centre of mass
     /// stays put in free space as with `Point` (`stepper::remove_mean_velocity`).
     Consistent,
+    /// `Point` while the material is in free space, `Consistent` at every step that starts
+    /// with a node carrying mass on a wall. On the paper meshes the consistent correction costs
+    /// free-space accuracy (medium sphere density 0.038 -> 0.052 with the floor and gamma 1.2)
+    /// and in a filled container it is what keeps the density right (walled sphere 0.14 ->
+    /// 0.015; docs/accuracy.md): this takes each where it is better. Free-space runs are
+    /// those of `Point`, bit for bit.
+    Walls,
 }
 
 /// How the max-ent locality `beta_p` of each MP is chosen.
@@ -231,19 +238,20 @@ impl Settings {
     ///
     /// Chosen from the measured speed/accuracy map (`otm_sim study`, docs/accuracy.md; expanding
     /// sphere, kappa t = 0.2, density RMS / position error):
-    /// * `draft`: longer steps (displacement limit 1.0), a 1e-4 cutoff (37 instead of 61
-    ///   neighbours per MP) and rare rebuilds: 0.65-0.7x the steps at the same bulk error
-    ///   (medium 0.067 / 0.061), a larger max error at the front.
-    /// * `balanced`: the defaults (medium 0.068 / 0.060, fine 0.046 / 0.073).
-    /// * `precise`: gamma 1.2, the mass floor 0.1, the consistent integration and the diffusion
-    ///   width schedule (`otm_sim study --only matrix`, docs/accuracy.md#combinations): the one
-    ///   combination of the 16 measured that beats `balanced` on every mesh and in every setup:
-    ///   medium 0.067 / 0.058, fine 0.043 / 0.056, u0.18 0.047 / 0.031, and in a filled container
-    ///   (walled, kappa t = 0.5) density 0.052 against 0.130, at 0.9-1.4x the MP-steps of
-    ///   `balanced` on the medium, fine and uniform meshes (2.5x on coarse; ~2x the wall time:
-    ///   gamma 1.2 has ~1.7x the neighbours). Without walls, point integration with the same
-    ///   width, floor and gamma is better (medium 0.063 / 0.051, fine 0.038 / 0.051) but 1.5x
-    ///   worse than `balanced` in the filled container.
+    /// * `draft`: longer steps (displacement limit 1.0), a 1e-4 cutoff (34 instead of 57
+    ///   neighbours per MP on medium) and rare rebuilds: 0.55-0.75x the steps and 0.45x the wall
+    ///   time at the same error (medium 0.040 / 0.044, fine 0.037 / 0.058), a lower min det F.
+    /// * `balanced`: the defaults (medium 0.040 / 0.043, fine 0.037 / 0.058).
+    /// * `precise`: gamma 1.2 and [`Integration::Walls`] (`otm_sim study --only matrix`,
+    ///   docs/accuracy.md#combinations): of the 20 combinations measured on the paper meshes
+    ///   the best density on medium and fine with a position error within 5 % of the best,
+    ///   medium 0.037 / 0.038, fine 0.026 / 0.040, and in a filled container (walled, kappa t =
+    ///   0.5) density 0.015 against `balanced`'s 0.112; 0.89x / 1.07x the MP-steps of `balanced`
+    ///   on medium / fine (1.2x / 1.6x the wall time: gamma 1.2 has more neighbours) and 1.4x in
+    ///   the container. The consistent integration everywhere would cost free-space accuracy
+    ///   (medium 0.051 / 0.040) and the point integration everywhere the container's (0.139).
+    ///   The mass floor would halve the free-space steps at fine position 0.033 but medium
+    ///   position 0.040, and it moves the centre of mass (1e-4 R).
     pub fn preset(name: &str) -> Option<Self> {
         let base = Self::default();
         match name {
@@ -256,9 +264,7 @@ impl Settings {
             "balanced" => Some(base),
             "precise" => Some(Self {
                 gamma: 1.2,
-                scheme: Scheme::LumpedFloor { floor: 0.1 },
-                integration: Integration::Consistent,
-                beta_schedule: BetaSchedule::DIFFUSION,
+                integration: Integration::Walls,
                 ..base
             }),
             _ => None,
@@ -281,9 +287,9 @@ mod tests {
         assert!(Settings::preset("fast").is_none());
         // The presets differ where the study says they should.
         let precise = Settings::preset("precise").unwrap();
-        assert!(matches!(precise.scheme, Scheme::LumpedFloor { .. }));
-        assert_eq!(precise.integration, Integration::Consistent);
-        assert_eq!(precise.beta_schedule, BetaSchedule::DIFFUSION);
+        assert_eq!(precise.scheme, Scheme::Lumped);
+        assert_eq!(precise.integration, Integration::Walls);
+        assert_eq!(precise.beta_schedule, BetaSchedule::Fixed);
         assert_eq!(precise.gamma, 1.2);
         assert!(Settings::preset("draft").unwrap().neighbor_tolerance > precise.neighbor_tolerance);
     }

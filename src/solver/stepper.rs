@@ -610,21 +610,23 @@ fn diffusion<const D: usize>(
     // The length each node's motion is measured against: the smallest support spacing h_p
     // of the MPs that see it (what a fold would have to cross).
     let h_node: Vec<f64> = gathered.iter().map(|g| g.2).collect();
-    let xi = match s.settings.integration {
-        Integration::Consistent if !s.initial.boundary.is_empty() => {
-            let xi = consistent_correction(
-                adj,
-                &shape,
-                &s.volumes,
-                nodes,
-                &s.container,
-                &s.initial.boundary,
-            );
-            correct_flux(&mut flux, &nodal_mass, &xi, kappa);
-            Some(xi)
-        }
-        _ => None,
+    let consistent = match s.settings.integration {
+        Integration::Point => false,
+        Integration::Consistent => true,
+        Integration::Walls => touches_wall(&s.container, nodes, &nodal_mass, s.report.total_mass),
     };
+    let xi = (consistent && !s.initial.boundary.is_empty()).then(|| {
+        let xi = consistent_correction(
+            adj,
+            &shape,
+            &s.volumes,
+            nodes,
+            &s.container,
+            &s.initial.boundary,
+        );
+        correct_flux(&mut flux, &nodal_mass, &xi, kappa);
+        xi
+    });
     let mut velocity = velocities(&s.settings.scheme, &nodal_mass, &flux);
     if xi.is_some() {
         remove_mean_velocity(&mut velocity, &nodal_mass, nodes, &s.container);
@@ -687,6 +689,28 @@ fn diffusion<const D: usize>(
         dt_diff,
         dt_disp,
         dt_beta,
+    })
+}
+
+/// Whether a node that carries mass (`CARRYING_FRACTION`) lies on the container's wall
+/// (`Integration::Walls`). Order-independent: the same for any thread count.
+fn touches_wall<const D: usize>(
+    container: &super::container::Container<D>,
+    nodes: &[Vector<D>],
+    nodal_mass: &[f64],
+    total_mass: f64,
+) -> bool {
+    let radius = container.bounding_radius();
+    if !radius.is_finite() {
+        return false;
+    }
+    let contact = WALL_CONTACT * radius;
+    let carrying = CARRYING_FRACTION * total_mass / nodes.len() as f64;
+    nodes.par_iter().zip(nodal_mass).any(|(x, &m)| {
+        m > carrying && {
+            let d = container.signed_distance(x);
+            d.is_finite() && d.abs() <= contact
+        }
     })
 }
 

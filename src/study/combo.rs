@@ -112,6 +112,7 @@ impl Combo {
             match self.integration {
                 Integration::Point => "point",
                 Integration::Consistent => "consistent",
+                Integration::Walls => "walls",
             }
             .into(),
             match self.beta {
@@ -128,11 +129,22 @@ impl Combo {
     }
 }
 
-/// All 16 combinations, the paper's first.
+/// The 20 combinations measured, the paper's first: point and consistent integration with
+/// either width schedule, `walls` with the fixed one; each with or without the floor, gamma 1.8
+/// and 1.2.
 pub fn combos() -> Vec<Combo> {
     let mut v = Vec::new();
-    for integration in [Integration::Point, Integration::Consistent] {
+    for integration in [
+        Integration::Point,
+        Integration::Consistent,
+        Integration::Walls,
+    ] {
         for beta in [BetaSchedule::Fixed, BetaSchedule::DIFFUSION] {
+            if integration == Integration::Walls && beta != BetaSchedule::Fixed {
+                // `walls` is `point` in free space and `consistent` once walled: only the
+                // fixed width is measured with it (`precise`'s).
+                continue;
+            }
             for scheme in [Scheme::Lumped, Scheme::LumpedFloor { floor: 0.1 }] {
                 for gamma in [1.8, 1.2] {
                     v.push(Combo {

@@ -1172,12 +1172,12 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
         ]),
     );
     assert_eq!(r[0][0]["successful"], true, "{r:?}");
-    assert_eq!(r[1], serde_json::json!([1.2, "lumped_floor", 0.25, 0.1]));
+    assert_eq!(r[1], serde_json::json!([1.2, "lumped", 0.25, 0.1]));
     let last = status(domain, "/otm_sim/status", 1);
     assert_eq!(last[0]["accuracy"], "precise");
-    // precise's width schedule (solver.beta_schedule: diffusion) bounds dt early in a run below
-    // the dt_factor limit (its bound is reported in dt_limit_diffusive); back at balanced the
-    // limit is dt_factor 0.25's again (1e-2: four ticks of node motion since d0, 2e-3 per two).
+    // precise's gamma 1.2 changes the support spacing's neighbourhoods, not dt_factor; back at
+    // balanced the diffusive limit is dt_factor 0.25's again (1e-2: four ticks of node motion
+    // since d0, 2e-3 per two).
     let r = params(
         domain,
         "/otm_sim",
@@ -1608,17 +1608,18 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
     let v = finish_events_peer(events);
     for e in v.as_array().unwrap() {
         match e["accuracy"].as_str() {
+            // Each event carries what changed: draft and precise share the scheme and the
+            // width schedule, so neither appears.
             Some("precise") => {
                 assert_eq!(e["solver.gamma"], 1.2, "{e}");
-                assert_eq!(e["solver.scheme"], "lumped_floor", "{e}");
-                assert_eq!(e["solver.integration"], "consistent", "{e}");
-                assert_eq!(e["solver.beta_schedule"], "diffusion", "{e}");
+                assert_eq!(e["solver.integration"], "walls", "{e}");
+                assert!(e.get("solver.scheme").is_none(), "{e}");
             }
             Some("draft") => {
                 assert_eq!(e["solver.gamma"], 1.8, "{e}");
+                assert_eq!(e["solver.integration"], "point", "{e}");
                 assert_eq!(e["solver.max_displacement"], 1.0, "{e}");
-                assert_eq!(e["solver.scheme"], "lumped", "{e}");
-                assert_eq!(e["solver.beta_schedule"], "fixed", "{e}");
+                assert!(e.get("solver.scheme").is_none(), "{e}");
             }
             _ => panic!("an event without accuracy: {e}"),
         }

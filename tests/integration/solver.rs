@@ -370,6 +370,69 @@ fn a_filled_container_at_uniform_density_stays_at_rest_with_consistent_integrati
     assert!(spread > 1e-2, "point: densities moved by only {spread:e}");
 }
 
+/// `Integration::Walls` (the `precise` preset's): the paper's point integration while no node
+/// that carries mass touches a wall, the consistent one from a step that starts with one. In
+/// free space (the sphere in a container of radius 7, which its nodes never reach by kappa t =
+/// 0.1) it is the point integration bit for bit; in the filled container (surface nodes on the
+/// wall from the start) it is the consistent one bit for bit, which holds the uniform density at
+/// rest where the point integration does not (the test above); and bitwise the same on 1 and 2
+/// threads. Exact equalities: the switch selects code paths, it computes nothing of its own.
+#[test]
+fn walls_integration_is_point_in_free_space_and_consistent_at_a_wall() {
+    let state = |s: &Solver<3>| (s.points().to_vec(), s.volumes().to_vec(), s.report().step);
+    let free = |integration: Integration, threads: usize| {
+        let settings = Settings {
+            integration,
+            gamma: 1.2,
+            threads,
+            ..Settings::default()
+        };
+        let mut s = solver(BallMesh::Paper(PaperSize::Coarse), 1.0, settings);
+        s.advance(0.1).unwrap();
+        state(&s)
+    };
+    let walls = free(Integration::Walls, 1);
+    assert!(walls.2 >= 5, "{} steps", walls.2);
+    assert_eq!(
+        walls,
+        free(Integration::Point, 1),
+        "free space: walls = point"
+    );
+    assert_ne!(
+        walls,
+        free(Integration::Consistent, 1),
+        "the two integrations differ here"
+    );
+    assert_eq!(walls, free(Integration::Walls, 2), "thread-independent");
+    let filled = |integration: Integration| {
+        let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+        let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
+        let settings = Settings {
+            integration,
+            ..Settings::default()
+        };
+        let mut setup = sphere_setup(disc, 1.0, settings);
+        setup.container = Container::Ball {
+            center: Vector::<3>::zeros(),
+            radius,
+        };
+        let mut s = Solver::new(setup).expect("valid setup");
+        s.advance(0.05).unwrap();
+        state(&s)
+    };
+    let walls = filled(Integration::Walls);
+    assert_eq!(
+        walls,
+        filled(Integration::Consistent),
+        "at a wall: walls = consistent"
+    );
+    assert_ne!(
+        walls,
+        filled(Integration::Point),
+        "the two integrations differ here"
+    );
+}
+
 /// Issue 12 item 1 (walls.rs, "The volume bound"): in a container that the material fills
 /// (the ball mesh in a ball through its outermost node), the paper's integration grows
 /// sum v_p past the container's volume; the bound keeps it at or below |C| after every step (to

@@ -195,9 +195,9 @@ pub fn declarations() -> Vec<ParamSpec> {
         ParamSpec::string(
             "solver.integration",
             "point",
-            "Gradient integration: 'point' (the paper's one-point quadrature per MP) or 'consistent' (variationally consistent: no interior flux at uniform density, MP volumes that stop growing once a container is filled; docs/numerics.md#volumes).",
+            "Gradient integration: 'point' (the paper's one-point quadrature per MP) or 'consistent' (variationally consistent: no interior flux at uniform density, MP volumes that stop growing once a container is filled; docs/numerics.md#volumes) or 'walls' ('point' while the material is in free space, 'consistent' once it touches a wall).",
         )
-        .choices(&["point", "consistent"])
+        .choices(&["point", "consistent", "walls"])
         .physics(),
         ParamSpec::string(
             "solver.beta_schedule",
@@ -357,6 +357,7 @@ pub fn solver_values(s: &Settings) -> Vec<(String, ParamValue)> {
             match s.integration {
                 Integration::Point => "point",
                 Integration::Consistent => "consistent",
+                Integration::Walls => "walls",
             },
         ),
     ];
@@ -414,6 +415,7 @@ pub fn solver_settings(p: &ParamStore) -> Settings {
     };
     s.integration = match p.string("solver.integration") {
         "consistent" => Integration::Consistent,
+        "walls" => Integration::Walls,
         _ => Integration::Point,
     };
     s.beta_schedule = match p.string("solver.beta_schedule") {

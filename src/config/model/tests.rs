@@ -130,18 +130,8 @@ fn a_preset_change_sets_the_finer_settings_and_reports_them() {
     )]);
     let changes = r[0].as_ref().unwrap();
     let names: Vec<&str> = changes.iter().map(|c| c.0.as_str()).collect();
-    // accuracy itself, then what differs from balanced: gamma, the scheme, the integration and
-    // the width schedule (mass_floor and the schedule's values already are the preset's).
-    assert_eq!(
-        names,
-        [
-            "accuracy",
-            "solver.gamma",
-            "solver.scheme",
-            "solver.integration",
-            "solver.beta_schedule"
-        ]
-    );
+    // accuracy itself, then what differs from balanced: gamma and the integration.
+    assert_eq!(names, ["accuracy", "solver.gamma", "solver.integration"]);
     assert_eq!(s.double("solver.gamma"), 1.2);
     assert_eq!(solver_settings(&s), Settings::preset("precise").unwrap());
     // A finer value set after the preset (same request, later) wins.

@@ -1,14 +1,15 @@
 //! Volume bookkeeping of a scene over time (development aid for issue 12):
 //!
 //! ```text
-//! cargo run --release --example volume_probe -- config/scenes/disc_2d.yaml 40 [samples] [-p name:=value ...]
+//! cargo run --release --example volume_probe -- config/scenes/disc_2d.yaml 40 [samples]
 //! ```
 //!
 //! Prints, at `samples` times, the summed MP volume `sum v_p`, the volume enclosed by the
 //! initial mesh's boundary through the moved nodes, both over the container's volume, the largest
 //! sum over |C| after any step so far, the mean MP density over M / |C|, the density spread
-//! (std/mean of m_p / v_p), the largest MP volume over the median and the MPs put back onto a
-//! wall so far (`StepReport::points_projected`). Environment: OTM_INTEGRATION=consistent,
+//! (std/mean of m_p / v_p) and that of the smoothed density (`sm_std`, the cloud default of neighbours), the 5th, 50th and 95th percentiles of
+//! the MP densities over M / |C|, the largest MP volume over the median and the MPs put back onto a
+//! wall so far (`StepReport::points_projected`). Environment: OTM_INTEGRATION=point|consistent|walls, OTM_GAMMA,
 //! OTM_KAPPA, OTM_FLOOR (lumped_floor), OTM_NODAL_AVERAGE=1; OTM_DIAG=T0 prints the largest MP
 //! of every step from T0 on (3-D).
 use otm_sim::config::scene::Scene;
@@ -23,10 +24,21 @@ fn main() -> anyhow::Result<()> {
     let samples: usize = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(20);
     let scene = Scene::load(path)?;
     let mut solver = scene.build()?;
-    // OTM_INTEGRATION=consistent switches the gradient integration (development aid).
-    if std::env::var("OTM_INTEGRATION").as_deref() == Ok("consistent") {
+    // OTM_INTEGRATION=consistent|walls switches the gradient integration, OTM_GAMMA the
+    // max-ent locality (`accuracy: precise` is OTM_INTEGRATION=walls OTM_GAMMA=1.2).
+    if let Ok(name) = std::env::var("OTM_INTEGRATION") {
         let mut s = solver.settings().clone();
-        s.integration = otm_sim::solver::Integration::Consistent;
+        s.integration = match name.as_str() {
+            "point" => otm_sim::solver::Integration::Point,
+            "consistent" => otm_sim::solver::Integration::Consistent,
+            "walls" => otm_sim::solver::Integration::Walls,
+            other => anyhow::bail!("OTM_INTEGRATION: '{other}' is not point, consistent or walls"),
+        };
+        solver.set_settings(s)?;
+    }
+    if let Ok(g) = std::env::var("OTM_GAMMA") {
+        let mut s = solver.settings().clone();
+        s.gamma = g.parse()?;
         solver.set_settings(s)?;
     }
     if let Ok(k) = std::env::var("OTM_KAPPA") {
@@ -51,7 +63,7 @@ fn main() -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     println!("# {path}: container volume {cv:.6}");
     println!(
-        "{:>8} {:>7} {:>10} {:>10} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>7}",
+        "{:>8} {:>7} {:>10} {:>10} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>6} {:>6} {:>6} {:>8} {:>7}",
         "t",
         "steps",
         "sum_v",
@@ -61,6 +73,10 @@ fn main() -> anyhow::Result<()> {
         "encl/C",
         "mean/M/C",
         "std/mean",
+        "sm_std",
+        "p5",
+        "p50",
+        "p95",
         "vmax/med",
         "mp_proj"
     );
@@ -82,11 +98,17 @@ fn main() -> anyhow::Result<()> {
             .map(|d| (d - mean).powi(2))
             .sum::<f64>()
             / n;
+        let smooth = smoothed_spread(&snap);
+        // Percentiles of the MP densities over the uniform M / |C|.
+        let uniform = r.total_mass / cv;
+        let mut rho = snap.densities.clone();
+        rho.sort_by(f64::total_cmp);
+        let pct = |q: f64| rho[((rho.len() - 1) as f64 * q).round() as usize] / uniform;
         let mut v = snap.volumes.clone();
         v.sort_by(f64::total_cmp);
         let vmax = v.last().copied().unwrap_or(0.0) / v[v.len() / 2];
         println!(
-            "{:8.3} {:7} {:10.6} {:10.6} {:8.4} {:9.4} {:8.4} {:8.4} {:9.4} {:8.1} {:7}",
+            "{:8.3} {:7} {:10.6} {:10.6} {:8.4} {:9.4} {:8.4} {:8.4} {:9.4} {:9.4} {:6.3} {:6.3} {:6.3} {:8.1} {:7}",
             t,
             r.step,
             r.occupied_volume,
@@ -96,12 +118,33 @@ fn main() -> anyhow::Result<()> {
             r.enclosed_volume / cv,
             mean / (r.total_mass / cv),
             var.sqrt() / mean,
+            smooth,
+            pct(0.05),
+            pct(0.5),
+            pct(0.95),
             vmax,
             r.points_projected
         );
     }
     println!("# wall {:.1} s", started.elapsed().as_secs_f64());
     Ok(())
+}
+
+/// std/mean of the smoothed density (`solver::smoothing`, the cloud's `density_smoothed` with
+/// its default neighbours) over every MP; 2-D scenes (every z = 0) are fitted in the plane.
+fn smoothed_spread(snap: &otm_sim::solver::Snapshot) -> f64 {
+    use otm_sim::solver::smoothing::{DEFAULT_NEIGHBORS, smoothed_density_all};
+    let planar = snap.points.iter().all(|x| x[2] == 0.0);
+    let rho = if planar {
+        let p2: Vec<[f64; 2]> = snap.points.iter().map(|x| [x[0], x[1]]).collect();
+        smoothed_density_all(&p2, &snap.masses, &snap.volumes, DEFAULT_NEIGHBORS)
+    } else {
+        smoothed_density_all(&snap.points, &snap.masses, &snap.volumes, DEFAULT_NEIGHBORS)
+    };
+    let n = rho.len() as f64;
+    let mean = rho.iter().sum::<f64>() / n;
+    let var = rho.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / n;
+    var.sqrt() / mean
 }
 
 /// OTM_DIAG=T0: from t = T0 on, one line per step about the MP with the largest volume over the

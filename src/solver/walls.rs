@@ -82,16 +82,27 @@
 //! tangential parts are quadrature errors that the flux itself follows (`f_a = kappa rho S_a`
 //! at a uniform density), so the sum grows at `kappa rho sum_a |S_a|^2 / M_a >= 0` for ever
 //! (1.36 |C| in the filled bucket); the consistent integration removes that but keeps the
-//! free surface's (1.02-1.14 |C|). So after every step (`after_step`, [`cap_volumes`]) the
-//! volumes are scaled by one common factor when they sum to more than `|C|`: then
-//! `sum_p v_p <= |C|` after every step, to the rounding of the sum (a relative 1e-15), by
-//! construction. It changes nothing (bitwise) while `sum_p v_p <= |C|`, i.e. never in the
-//! expanding sphere's accuracy runs (kappa t <= 0.5); once it binds the sum is `|C|` and the
-//! volume-weighted mean density `M / sum_p v_p` is `M / |C|`. It can bind before the material
-//! fills the container (the front's over-expanded MPs make the excess: the bucket with the
-//! paper's integration at t < 2 s), so until the container is filled it is an upper bound, not
-//! the occupied volume. It is a global constraint, not a local one: the spread of the
-//! densities (std/mean) is that of the update.
+//! free surface's (1.02-1.14 |C|). So after every step (`after_step`, [`cap_volumes`]), when
+//! the volumes sum to more than `|C|`: first the runaway MPs (specific volume `v_p / m_p`
+//! above [`RUNAWAY_VOLUME_RATIO`] times the median MP's) are cut to that limit, or only as far
+//! as brings the sum to `|C|`; then, if the sum is still above `|C|`, every volume is scaled by
+//! one common factor. Then `sum_p v_p <= |C|` after every step, to the rounding of the sums (a
+//! relative 1e-15), by construction. It changes nothing (bitwise) while `sum_p v_p <= |C|`,
+//! i.e. never in the expanding sphere's accuracy runs (kappa t <= 0.5); once it binds the sum
+//! is `|C|` and the volume-weighted mean density `M / sum_p v_p` is `M / |C|`. It can bind
+//! before the material fills the container (the front's over-expanded MPs make the excess: the
+//! bucket with the paper's integration at t < 2 s), so until the container is filled it is an
+//! upper bound, not the occupied volume. It is a global constraint, not a local one: the spread
+//! of the densities (std/mean) is that of the update. The runaway stage: single MPs' volumes
+//! run away in long walled runs (an MP left in a gap between the nodes that diffusion pressed
+//! onto a wall and the interior ones: 3e3 times the median volume on the bucket, 1e5 on the
+//! hollow cylinder, at kappa 0.01), and with the common factor alone such an MP, holding most
+//! of the container's volume, raised every density in it (median MP density 2.3x the uniform
+//! one on the bucket at t = 40-60 s, 28-53x on the hollow cylinder; docs/numerics.md "Long runs
+//! to the uniform state"). Without a runaway the bound is the common factor alone, as it was
+//! before that stage. With the paper's integration the volumes do not enter the motion (the
+//! flux is `kappa sum_p m_p grad N_a`), so the bound changes densities, never positions; the
+//! consistent integration reads them through `V_a`.
 //! The MP projection below relocates an MP without touching `v_p` (at a concave wall or by
 //! rounding only: on the bucket and the disc it never happens), so it is not where volume is
 //! made.
@@ -257,7 +268,8 @@ pub(super) fn after_step<const D: usize>(s: &mut Solver<D>, h: Option<&[f64]>) {
             |a, b| (a.0 + b.0, a.1.max(b.1), a.2.max(b.2)),
         );
     let (nodes_moved, _) = project_points(&s.container, &mut s.nodes);
-    cap_volumes(s.container.volume(), &mut s.volumes);
+    bound_densities(s.density0, &s.masses, &mut s.volumes);
+    cap_volumes(s.container.volume(), &s.masses, &mut s.volumes);
     let r = &mut s.report;
     r.points_projected += moved;
     r.max_spill = far;
@@ -265,20 +277,119 @@ pub(super) fn after_step<const D: usize>(s: &mut Solver<D>, h: Option<&[f64]>) {
     r.nodes_projected += nodes_moved;
 }
 
-/// The volume bound of the module doc (`# The volume bound`): when the MP volumes sum to more
-/// than the container's volume `capacity` \[m^D\], every volume is scaled by the same factor so
-/// that they sum to it. Returns the factor (1 when nothing was scaled, and then the volumes are
-/// untouched bitwise). The sum is sequential in index order (thread-count independent).
-pub fn cap_volumes(capacity: f64, volumes: &mut [f64]) -> f64 {
+/// No MP density may exceed this many times the initial density (dimensionless; see
+/// [`bound_densities`]).
+pub const MAX_DENSITY_RATIO: f64 = 2.0;
+
+/// The maximum principle, with a margin: the advection-diffusion equation with the fields the
+/// solver has (none, rigid, LeVeque's swirl: all divergence-free) and no-flux walls never makes
+/// a density above the initial maximum `density0` \[kg/m^D\] (every MP starts at it). An MP
+/// whose `m_p / v_p` exceeds [`MAX_DENSITY_RATIO`] times that has collapsed (an MP pressed between
+/// clustered wall nodes: the hollow cylinder at kappa 0.01 after t = 60-70 s had one at 2e8
+/// times the mean, docs/numerics.md "Long runs to the uniform state"); its volume is raised to
+/// `m_p / (MAX_DENSITY_RATIO density0)`. The margin leaves the scheme's own overshoot near the
+/// peak to the update (the accuracy runs stay below it: bitwise unchanged); only a collapse is
+/// caught. Returns how many MPs were raised; volumes of the others are untouched bitwise.
+pub fn bound_densities(density0: f64, masses: &[f64], volumes: &mut [f64]) -> usize {
+    let rho_max = MAX_DENSITY_RATIO * density0;
+    if !(rho_max.is_finite() && rho_max > 0.0) {
+        return 0;
+    }
+    let mut raised = 0;
+    for (v, m) in volumes.iter_mut().zip(masses) {
+        if *m > rho_max * *v {
+            *v = m / rho_max;
+            raised += 1;
+        }
+    }
+    raised
+}
+
+/// An MP whose specific volume `v_p / m_p` is more than this many times the median MP's has
+/// run away (dimensionless; the volume bound below, [`cap_volumes`]). The healthy spread on the
+/// paper's scenes is up to 5-13x the median volume (docs/numerics.md "Long runs to the uniform
+/// state"); the runaways are 30x to 1e5x.
+pub const RUNAWAY_VOLUME_RATIO: f64 = 10.0;
+
+/// What [`cap_volumes`] did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VolumeCap {
+    /// MPs whose volume was cut to the runaway limit or to the common floor.
+    pub clipped: usize,
+    /// The common factor every volume was then multiplied by (1 when none).
+    pub factor: f64,
+}
+
+/// The volume bound of the module doc (`# The volume bound`). When the MP volumes sum to more
+/// than the container's volume `capacity` \[m^D\], in two stages: first the runaway MPs (a
+/// specific volume `v_p / m_p` above [`RUNAWAY_VOLUME_RATIO`] times the median's) are cut to
+/// that limit, or only as far as brings the sum to `capacity` (one common floor on the lowest
+/// densities); then, if the sum is still above `capacity`, every volume is multiplied by one
+/// common factor. Nothing is touched (bitwise) when the volumes sum to at most `capacity`;
+/// without a runaway it is the common factor alone. `masses` and `volumes` have equal length,
+/// masses positive. Sequential, in a fixed order (thread-count independent).
+///
+/// Why the runaway stage: one MP whose volume runs away (an MP left in a gap between the nodes
+/// clustered on a wall and the interior ones: thousands of times the median volume,
+/// docs/numerics.md "Long runs to the uniform state") holds most of the excess, and scaled
+/// with all the others it would raise every density in the container (the bucket at kappa
+/// 0.01: median MP density 2.3x the uniform one at t = 40-60 s).
+pub fn cap_volumes(capacity: f64, masses: &[f64], volumes: &mut [f64]) -> VolumeCap {
+    assert_eq!(masses.len(), volumes.len(), "one mass per volume");
+    let untouched = VolumeCap {
+        clipped: 0,
+        factor: 1.0,
+    };
     let total: f64 = volumes.iter().sum();
-    if !(capacity.is_finite() && total > capacity) {
-        return 1.0;
+    if !(capacity.is_finite() && capacity > 0.0 && total > capacity) {
+        return untouched;
     }
-    let factor = capacity / total;
-    for v in volumes.iter_mut() {
-        *v *= factor;
+    // Specific volumes u_p = v_p / m_p in ascending order (ties by index).
+    let u: Vec<f64> = volumes.iter().zip(masses).map(|(v, m)| v / m).collect();
+    let mut order: Vec<usize> = (0..u.len()).collect();
+    order.sort_by(|&a, &b| u[a].total_cmp(&u[b]).then(a.cmp(&b)));
+    let limit = RUNAWAY_VOLUME_RATIO * u[order[order.len() / 2]];
+    // Cutting every u above theta to theta gives sum_p m_p min(u_p, theta) = (the uncut v) +
+    // theta (the cut m), increasing in theta: walk down from the largest u while theta stays
+    // above the limit, and stop at the floor theta* that gives exactly `capacity` if that
+    // comes first.
+    let mut kept = total;
+    let mut cut_mass = 0.0;
+    let mut theta = f64::INFINITY;
+    let mut cut = 0;
+    for j in (0..order.len()).rev() {
+        let p = order[j];
+        if u[p] <= limit {
+            break;
+        }
+        kept -= volumes[p];
+        cut_mass += masses[p];
+        cut += 1;
+        let below = if j == 0 { 0.0 } else { u[order[j - 1]] };
+        let floor = (capacity - kept) / cut_mass;
+        if floor >= below.max(limit) {
+            theta = floor;
+            break;
+        }
+        theta = limit;
     }
-    factor
+    for &p in order.iter().rev().take(cut) {
+        volumes[p] = masses[p] * theta;
+    }
+    let total: f64 = volumes.iter().sum();
+    let factor = if total > capacity {
+        let f = capacity / total;
+        for v in volumes.iter_mut() {
+            *v *= f;
+        }
+        f
+    } else {
+        1.0
+    };
+    VolumeCap {
+        clipped: cut,
+        factor,
+    }
 }
 
 /// Fits an initial node set to the container: nodes outside by at most `tolerance` \[m\] are put
@@ -372,19 +483,70 @@ mod tests {
         );
     }
 
-    /// The volume bound: untouched (bitwise) at or below the capacity and without one; above,
-    /// one common factor brings the sum to the capacity (to the rounding of a sum of 3 terms).
+    /// The volume bound: untouched (bitwise) at or below the capacity and without one; above
+    /// it without a runaway MP, one common factor (ratios kept); with a runaway, the runaway
+    /// gives up the excess first, down to the runaway limit, and the rest is scaled.
     #[test]
-    fn volumes_are_capped_at_the_container_by_one_factor() {
+    fn volumes_above_the_container_are_cut_at_a_runaway_then_scaled() {
+        let sum = |v: &[f64]| v.iter().sum::<f64>();
+        let untouched = VolumeCap {
+            clipped: 0,
+            factor: 1.0,
+        };
+        // No runaway (largest specific volume 3x the median): the common factor.
+        let m = [1.0, 2.0, 1.0];
         let mut v = vec![0.1, 0.2, 0.3];
-        assert_eq!(cap_volumes(0.6 + 1e-9, &mut v), 1.0);
+        assert_eq!(cap_volumes(0.6 + 1e-9, &m, &mut v), untouched);
         assert_eq!(v, [0.1, 0.2, 0.3]);
-        assert_eq!(cap_volumes(f64::INFINITY, &mut v), 1.0);
+        assert_eq!(cap_volumes(f64::INFINITY, &m, &mut v), untouched);
         assert_eq!(v, [0.1, 0.2, 0.3]);
-        let f = cap_volumes(0.3, &mut v);
-        assert!((f - 0.5).abs() < 1e-15, "{f}");
-        assert!((v.iter().sum::<f64>() - 0.3).abs() < 1e-15);
+        let c = cap_volumes(0.3, &m, &mut v);
+        assert_eq!(c.clipped, 0);
+        assert!((c.factor - 0.5).abs() < 1e-15, "{c:?}");
+        assert!((sum(&v) - 0.3).abs() < 1e-15);
         assert!((v[2] / v[0] - 3.0).abs() < 1e-14, "ratios kept: {v:?}");
+        // A runaway of 100x the median specific volume (0.1): cutting it to the limit (1.0)
+        // would leave 1.3, under the capacity 1.5, so it is cut only to the floor 1.2 that gives
+        // the capacity exactly, and the others keep their volumes bit for bit.
+        let m = [1.0, 1.0, 1.0, 1.0];
+        let mut v = vec![0.1, 0.1, 0.1, 10.0];
+        let c = cap_volumes(1.5, &m, &mut v);
+        assert_eq!(c.clipped, 1);
+        assert!((c.factor - 1.0).abs() < 1e-15, "{c:?}");
+        assert_eq!(&v[..3], &[0.1, 0.1, 0.1]);
+        assert!((v[3] - 1.2).abs() < 1e-15, "{v:?}");
+        // Tighter: the runaway is cut to the limit, 1.0 (its density a tenth of the median
+        // MP's), and the remaining 1.3 is scaled to 0.65 by one factor.
+        let mut v = vec![0.1, 0.1, 0.1, 10.0];
+        let c = cap_volumes(0.65, &m, &mut v);
+        assert_eq!(c.clipped, 1);
+        assert!((c.factor - 0.5).abs() < 1e-15, "{c:?}");
+        assert!((sum(&v) - 0.65).abs() < 1e-15, "{v:?}");
+        assert!((v[3] / v[2] - 10.0).abs() < 1e-12, "{v:?}");
+        // Masses count: the same volumes, but the last MP is also 100x heavier, so it is
+        // not a runaway (the same specific volume as the others).
+        let m = [1.0, 1.0, 1.0, 100.0];
+        let mut v = vec![0.1, 0.1, 0.1, 10.0];
+        let c = cap_volumes(5.15, &m, &mut v);
+        assert_eq!(c.clipped, 0);
+        assert!((c.factor - 0.5).abs() < 1e-15, "{c:?}");
+    }
+
+    /// The density bound: a collapsed MP (density above twice the initial one) gets the
+    /// volume of that density, the others keep theirs bit for bit; at the bound nothing moves.
+    #[test]
+    fn a_collapsed_mp_is_raised_to_the_density_bound() {
+        let m = [1.0, 1.0, 2.0];
+        let mut v = vec![1.0, 1e-9, 1.0];
+        assert_eq!(bound_densities(1.0, &m, &mut v), 1);
+        assert_eq!(v, [1.0, 0.5, 1.0]);
+        assert_eq!(
+            bound_densities(1.0, &m, &mut v),
+            0,
+            "at the bound: untouched"
+        );
+        assert_eq!(v, [1.0, 0.5, 1.0]);
+        assert_eq!(bound_densities(f64::INFINITY, &m, &mut v), 0);
     }
 
     #[test]

@@ -288,8 +288,8 @@ pub const MAX_DENSITY_RATIO: f64 = 2.0;
 /// clustered wall nodes: the hollow cylinder at kappa 0.01 after t = 60-70 s had one at 2e8
 /// times the mean, docs/numerics.md "Long runs to the uniform state"); its volume is raised to
 /// `m_p / (MAX_DENSITY_RATIO density0)`. The margin leaves the scheme's own overshoot near the
-/// peak to the update (the accuracy runs stay below it: bitwise unchanged); only a collapse is
-/// caught. Returns how many MPs were raised; volumes of the others are untouched bitwise.
+/// peak to the update (the accuracy table is unchanged to its printed digits with the bound);
+/// only a collapse is caught. Returns how many MPs were raised; volumes of the others are untouched bitwise.
 pub fn bound_densities(density0: f64, masses: &[f64], volumes: &mut [f64]) -> usize {
     let rho_max = MAX_DENSITY_RATIO * density0;
     if !(rho_max.is_finite() && rho_max > 0.0) {
@@ -344,11 +344,20 @@ pub fn cap_volumes(capacity: f64, masses: &[f64], volumes: &mut [f64]) -> Volume
     if !(capacity.is_finite() && capacity > 0.0 && total > capacity) {
         return untouched;
     }
-    // Specific volumes u_p = v_p / m_p in ascending order (ties by index).
+    // Specific volumes u_p = v_p / m_p; the median by selection, and the MPs above the
+    // runaway limit (usually none) in ascending order (ties by index) with the largest one
+    // below the limit in front.
     let u: Vec<f64> = volumes.iter().zip(masses).map(|(v, m)| v / m).collect();
-    let mut order: Vec<usize> = (0..u.len()).collect();
+    let mut sorted = u.clone();
+    let mid = sorted.len() / 2;
+    let limit = RUNAWAY_VOLUME_RATIO * *sorted.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let below_limit = u
+        .iter()
+        .copied()
+        .filter(|x| *x <= limit)
+        .fold(0.0, f64::max);
+    let mut order: Vec<usize> = (0..u.len()).filter(|&p| u[p] > limit).collect();
     order.sort_by(|&a, &b| u[a].total_cmp(&u[b]).then(a.cmp(&b)));
-    let limit = RUNAWAY_VOLUME_RATIO * u[order[order.len() / 2]];
     // Cutting every u above theta to theta gives sum_p m_p min(u_p, theta) = (the uncut v) +
     // theta (the cut m), increasing in theta: walk down from the largest u while theta stays
     // above the limit, and stop at the floor theta* that gives exactly `capacity` if that
@@ -359,13 +368,10 @@ pub fn cap_volumes(capacity: f64, masses: &[f64], volumes: &mut [f64]) -> Volume
     let mut cut = 0;
     for j in (0..order.len()).rev() {
         let p = order[j];
-        if u[p] <= limit {
-            break;
-        }
         kept -= volumes[p];
         cut_mass += masses[p];
         cut += 1;
-        let below = if j == 0 { 0.0 } else { u[order[j - 1]] };
+        let below = if j == 0 { below_limit } else { u[order[j - 1]] };
         let floor = (capacity - kept) / cut_mass;
         if floor >= below.max(limit) {
             theta = floor;

@@ -538,7 +538,13 @@ fn max_points_on_the_command_line_publishes_every_kth_mp() {
 /// string) are rejected over the parameter service naming the limit and change nothing; setting
 /// it to 2000 at run time makes the later clouds 2000 points wide (every 150th MP, values
 /// checked), the subscriber acknowledges them and the status returns to OK.
+///
+/// Run alone: once in four runs of the whole suite in parallel on 2 cores (23 Dec 2026) the
+/// writer, reset after 1 s of failing writes to the stalled subscriber, was not matched to it
+/// again within the 30 s bound (`reliable subscribers` 0, `writer resets` 1); alone it passes
+/// in 11-13 s.
 #[test]
+#[ignore = "DDS timing under load: run alone (tests/run_all.sh runs ignored tests one at a time)"]
 fn lowering_max_points_at_run_time_gets_a_tiny_buffer_subscriber_its_clouds() {
     require_isolated_netns();
     let domain = 77;

@@ -347,17 +347,18 @@ pub fn cap_volumes(capacity: f64, masses: &[f64], volumes: &mut [f64]) -> Volume
     // Specific volumes u_p = v_p / m_p; the median by selection, and the MPs above the
     // runaway limit (usually none) in ascending order (ties by index) with the largest one
     // below the limit in front.
-    let u: Vec<f64> = volumes.iter().zip(masses).map(|(v, m)| v / m).collect();
-    let mut sorted = u.clone();
+    let u = |p: usize| volumes[p] / masses[p];
+    let mut sorted: Vec<f64> = (0..volumes.len()).map(u).collect();
     let mid = sorted.len() / 2;
     let limit = RUNAWAY_VOLUME_RATIO * *sorted.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let below_limit = u
+    // `sorted` is partitioned at `mid`: everything above the limit is in its upper part.
+    let below_limit = sorted[mid..]
         .iter()
         .copied()
         .filter(|x| *x <= limit)
         .fold(0.0, f64::max);
-    let mut order: Vec<usize> = (0..u.len()).filter(|&p| u[p] > limit).collect();
-    order.sort_by(|&a, &b| u[a].total_cmp(&u[b]).then(a.cmp(&b)));
+    let mut order: Vec<usize> = (0..volumes.len()).filter(|&p| u(p) > limit).collect();
+    order.sort_by(|&a, &b| u(a).total_cmp(&u(b)).then(a.cmp(&b)));
     // Cutting every u above theta to theta gives sum_p m_p min(u_p, theta) = (the uncut v) +
     // theta (the cut m), increasing in theta: walk down from the largest u while theta stays
     // above the limit, and stop at the floor theta* that gives exactly `capacity` if that
@@ -371,7 +372,7 @@ pub fn cap_volumes(capacity: f64, masses: &[f64], volumes: &mut [f64]) -> Volume
         kept -= volumes[p];
         cut_mass += masses[p];
         cut += 1;
-        let below = if j == 0 { below_limit } else { u[order[j - 1]] };
+        let below = if j == 0 { below_limit } else { u(order[j - 1]) };
         let floor = (capacity - kept) / cut_mass;
         if floor >= below.max(limit) {
             theta = floor;
@@ -553,6 +554,70 @@ mod tests {
         );
         assert_eq!(v, [1.0, 0.5, 1.0]);
         assert_eq!(bound_densities(f64::INFINITY, &m, &mut v), 0);
+    }
+
+    /// The walls stage applies both bounds to the solver's own state: in a disc that its mesh
+    /// fills, one MP made to collapse and one made to run away (as in the long runs of
+    /// docs/numerics.md) are raised to the density bound and cut to the runaway limit, then
+    /// every volume is scaled by one factor to the container's; masses do not move.
+    #[test]
+    fn the_walls_stage_bounds_a_collapsed_and_a_runaway_mp() {
+        use crate::mesh::{BallMesh, ball};
+        use crate::solver::{Advection, Settings, Setup};
+        let disc = ball::<2>(
+            Vector::<2>::zeros(),
+            1.0,
+            &BallMesh::Uniform { spacing: 0.2 },
+            1,
+        )
+        .unwrap();
+        // Through the outermost node (a relative 1e-9 for its rounding).
+        let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max) * (1.0 + 1e-9);
+        let mut s = Solver::new(Setup {
+            discretisation: disc,
+            density: 1.0,
+            kappa: 0.0,
+            container: Container::Ball {
+                center: Vector::<2>::zeros(),
+                radius,
+            },
+            advection: Advection::None,
+            settings: Settings::default(),
+        })
+        .unwrap();
+        let capacity = s.container.volume();
+        let masses = s.masses.clone();
+        let n = s.volumes.len();
+        assert!(n > 20, "{n} MPs");
+        s.volumes[0] *= 1e-9;
+        s.volumes[1] *= 1e4;
+        let before = s.volumes.clone();
+        after_step(&mut s, None);
+        assert_eq!(s.masses, masses);
+        // One common factor on all the others (ratios kept to rounding), a little below 1:
+        // the runaway's excess over the limit went first.
+        let f = s.volumes[2] / before[2];
+        assert!(f > 0.5 && f < 1.0, "factor {f}");
+        for (j, (v, v0)) in s.volumes.iter().zip(&before).enumerate().skip(2) {
+            assert!((v / v0 / f - 1.0).abs() < 1e-14, "MP {j}");
+        }
+        // The collapsed MP: at twice the initial density, then scaled with the rest.
+        assert!((masses[0] / s.volumes[0] * f / MAX_DENSITY_RATIO - 1.0).abs() < 1e-12);
+        // The runaway: at the limit, RUNAWAY_VOLUME_RATIO times the median specific volume
+        // (the common factor keeps the ratio).
+        let mut u: Vec<f64> = s.volumes.iter().zip(&masses).map(|(v, m)| v / m).collect();
+        let u1 = u[1];
+        u.sort_by(f64::total_cmp);
+        assert!(
+            (u1 / u[n / 2] / RUNAWAY_VOLUME_RATIO - 1.0).abs() < 1e-12,
+            "u1 {u1}"
+        );
+        // The sum is the container's (to the rounding of sums of n terms).
+        let total: f64 = s.volumes.iter().sum();
+        assert!(
+            (total / capacity - 1.0).abs() < 1e-12,
+            "{total} vs {capacity}"
+        );
     }
 
     #[test]

@@ -321,17 +321,31 @@ fn kth_distinct<const D: usize>(
     k: usize,
 ) -> Result<f64, f64> {
     let k = k.max(1);
-    let mut chosen: Vec<u32> = Vec::with_capacity(k);
+    // The chosen nodes' positions: on the stack for the spacing's k = D + 1 (this runs for
+    // every MP of a clustered neighbourhood, every step).
+    let mut small = [Vector::<D>::zeros(); SMALL_K];
+    let mut large: Vec<Vector<D>> = Vec::new();
+    let mut count = 0;
     let mut last = 0.0;
     for &(d2, a) in sorted {
         let xa = nodes[a as usize];
+        let chosen = if k <= SMALL_K {
+            &small[..count]
+        } else {
+            &large[..]
+        };
         if chosen
             .iter()
-            .all(|&b| !same_node((xa - nodes[b as usize]).norm_squared(), d2))
+            .all(|xb| !same_node((xa - xb).norm_squared(), d2))
         {
-            chosen.push(a);
+            if k <= SMALL_K {
+                small[count] = xa;
+            } else {
+                large.push(xa);
+            }
+            count += 1;
             last = d2;
-            if chosen.len() == k {
+            if count == k {
                 return Ok(d2);
             }
         }
@@ -444,10 +458,36 @@ pub fn kth_distance<const D: usize>(
     }
     CANDIDATES.with_borrow_mut(|sorted| {
         sorted.clear();
-        sorted.extend(nbrs.iter().zip(buf.iter()).map(|(&a, &d2)| (d2, a)));
+        // First the candidates within twice the k-th distance: those are a prefix of the order
+        // (squared distance, index), so where the greedy count finds k distinct nodes among them
+        // (sorted) it has the full sort's answer; a cluster holds few nodes that far out, so
+        // this sorts a handful instead of selecting among all (bucket: 10 % of a step).
+        if kth > 0.0 && kth.is_finite() {
+            let within = NEAR_FIRST * kth;
+            sorted.extend(
+                nbrs.iter()
+                    .zip(buf.iter())
+                    .filter(|&(_, &d2)| d2 <= within)
+                    .map(|(&a, &d2)| (d2, a)),
+            );
+            if sorted.len() < nbrs.len() {
+                sorted.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+                if let Ok(d2) = kth_distinct(nodes, sorted, k) {
+                    return d2.sqrt();
+                }
+                sorted.clear();
+            }
+        }
+        if sorted.is_empty() {
+            sorted.extend(nbrs.iter().zip(buf.iter()).map(|(&a, &d2)| (d2, a)));
+        }
         nearest_distinct(nodes, sorted, k).sqrt()
     })
 }
+
+/// The first round of [`kth_distance`]'s clustered path: candidates within this factor of the
+/// plain k-th squared distance (twice the distance).
+const NEAR_FIRST: f64 = 4.0;
 
 thread_local! {
     /// Scratch of [`kth_distance`]'s clustered path (one per worker thread).
@@ -467,6 +507,29 @@ fn nearest_distinct<const D: usize>(
 ) -> f64 {
     let order = |p: &(f64, u32), q: &(f64, u32)| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1));
     let mut m = (4 * k.max(1)).min(candidates.len());
+    // First round in one pass: the prefix kept sorted and holding the m smallest so far (most
+    // candidates are not below its last: one comparison each), instead of a quickselect over
+    // all of them and a sort. An evicted candidate takes the newcomer's place, so the slice
+    // stays a permutation for the rounds after.
+    if m < candidates.len() {
+        candidates[..m].sort_unstable_by(order);
+        for i in m..candidates.len() {
+            let c = candidates[i];
+            if order(&c, &candidates[m - 1]).is_lt() {
+                candidates[i] = candidates[m - 1];
+                let mut j = m - 1;
+                while j > 0 && order(&c, &candidates[j - 1]).is_lt() {
+                    candidates[j] = candidates[j - 1];
+                    j -= 1;
+                }
+                candidates[j] = c;
+            }
+        }
+        match kth_distinct(nodes, &candidates[..m], k) {
+            Ok(d2) => return d2,
+            Err(_) => m = (2 * m).min(candidates.len()),
+        }
+    }
     loop {
         if m < candidates.len() {
             candidates.select_nth_unstable_by(m - 1, order);
@@ -897,6 +960,25 @@ mod tests {
                 let mut candidates: Vec<(f64, u32)> = full.iter().rev().copied().collect();
                 let got = nearest_distinct(&nodes, &mut candidates, k);
                 assert_eq!(got.to_bits(), want.to_bits(), "case {case} k {k}");
+                // In the nodes' own order (as a neighbour list comes), which the one-pass
+                // first round sees unsorted.
+                let mut candidates: Vec<(f64, u32)> = nodes
+                    .iter()
+                    .enumerate()
+                    .map(|(a, y)| ((x - y).norm_squared(), a as u32))
+                    .collect();
+                let got = nearest_distinct(&nodes, &mut candidates, k);
+                assert_eq!(got.to_bits(), want.to_bits(), "case {case} k {k} unsorted");
+                // And the spacing itself, whose clustered path first sorts only the
+                // candidates near the plain k-th distance.
+                let ids: Vec<u32> = (0..n as u32).collect();
+                let mut buf = Vec::new();
+                let h = kth_distance(&x, &nodes, &ids, k, &mut buf);
+                assert_eq!(
+                    h.to_bits(),
+                    want.sqrt().to_bits(),
+                    "case {case} k {k} spacing"
+                );
             }
         }
     }

@@ -63,6 +63,11 @@ const MAX_ATTEMPTS: u32 = 40;
 /// the widened weights. The scene meshes have at most 724 nodes, so their runs never meet it.
 pub(super) const MAX_FALLBACK_NEIGHBORS: usize = 1024;
 
+/// Blocks of consecutive MPs whose per-node partial sums the flux stage adds in block order
+/// (`diffusion`): a constant, so that the sums do not depend on the thread count; 16 keeps both
+/// cores busy and the partials small (16 rows of one entry per node).
+const FLUX_BLOCKS: usize = 16;
+
 /// A pointer to per-slot outputs that tasks write at disjoint indices (see its one use).
 struct SlotWriter<T>(*mut T);
 // SAFETY: shared only by tasks that write disjoint elements (the permutation `t_position`).
@@ -566,37 +571,48 @@ fn diffusion<const D: usize>(
     let kappa = s.kappa;
     let masses = &s.masses;
     let h_mp = &shape.h;
-    // Each slot's (m_p N_a, m_p kappa grad N_a, h_p) written in MP order straight into node
-    // order, then summed per node over a contiguous range, in ascending slot order as before
-    // (bitwise the same sums). Reading the per-slot arrays in node order instead was a random
-    // walk through them, a fifth of the step.
+    // Per node: M_a = sum_p m_p N_a(x_p), f_a = kappa sum_p m_p grad N_a(x_p) and the smallest
+    // h_p of the MPs that see it. The MPs are cut into FLUX_BLOCKS blocks of consecutive MPs
+    // (a fixed count, whatever the thread count); each block sums into its own dense row of
+    // per-node partials, MP by MP in ascending order (a row is small and stays in cache: 29 kB
+    // for the bucket's 724 nodes), then each node adds its rows in block order. The order of
+    // every sum is fixed by the MP order alone: bitwise independent of the thread count. (Before:
+    // each slot written into node order through the transpose and summed there, a random scatter
+    // over K x 40 bytes per MP, 9 % of a bucket step and 200 MB a step at 1e5 MPs.)
+    let node_count = nodes.len();
+    let blocks = FLUX_BLOCKS.min(points.len()).max(1);
+    let per_block = points.len().div_ceil(blocks).max(1);
+    let empty = (0.0, Vector::<D>::zeros(), f64::INFINITY);
     let mut major: Vec<(f64, Vector<D>, f64)> = std::mem::take(&mut s.work.spare_major);
-    major.clear();
-    major.resize(adj.nodes.len(), (0.0, Vector::<D>::zeros(), 0.0));
-    {
-        let out = SlotWriter(major.as_mut_ptr());
-        let out = &out;
-        (0..points.len()).into_par_iter().for_each(|p| {
-            let mp = masses[p];
-            let hp = h_mp[p];
-            for slot in adj.offsets[p]..adj.offsets[p + 1] {
-                let i = adj.t_position[slot] as usize;
-                // SAFETY: `t_position` is a permutation of 0..slots (from_csr), so every index
-                // is written by exactly one slot, hence one task; `major` has that length and
-                // outlives the loop.
-                unsafe {
-                    *out.0.add(i) = (mp * shape.n[slot], shape.grad[slot] * (mp * kappa), hp);
+    if major.len() != blocks * node_count {
+        major.clear();
+        major.resize(blocks * node_count, empty);
+    }
+    major
+        .par_chunks_mut(node_count.max(1))
+        .enumerate()
+        .for_each(|(b, row)| {
+            row.fill(empty);
+            for p in (b * per_block)..((b + 1) * per_block).min(points.len()) {
+                let mp = masses[p];
+                let hp = h_mp[p];
+                let mk = mp * kappa;
+                for slot in adj.offsets[p]..adj.offsets[p + 1] {
+                    let e = &mut row[adj.nodes[slot] as usize];
+                    e.0 += mp * shape.n[slot];
+                    e.1 += shape.grad[slot] * mk;
+                    e.2 = e.2.min(hp);
                 }
             }
         });
-    }
-    let gathered: Vec<(f64, Vector<D>, f64)> = (0..nodes.len())
+    let gathered: Vec<(f64, Vector<D>, f64)> = (0..node_count)
         .into_par_iter()
         .map(|a| {
             let mut m = 0.0;
             let mut f = Vector::<D>::zeros();
             let mut h = f64::INFINITY;
-            for &(mn, mg, hp) in &major[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+            for b in 0..blocks {
+                let (mn, mg, hp) = major[b * node_count + a];
                 m += mn;
                 f += mg;
                 h = h.min(hp);
@@ -1148,50 +1164,65 @@ fn commit<const D: usize>(
         failed_solves,
         ..
     } = d;
-    let mut min_det = f64::INFINITY;
     let mut mu = shape.mu;
     // The multipliers solved a step ago (at the spacing of then) become the history, at this
     // step's spacing; an MP without a usable one gets none (zeros).
     let mut mu_prev = std::mem::take(&mut s.mu);
     let h_then = s.work.h.as_deref();
-    for (p, (x, f, det)) in updated.into_iter().enumerate() {
-        s.points[p] = x;
-        let mut v = s.volumes[p] * volume_factor[p];
-        // The stretch since the MP's last rebuild composes the gradients of the whole step
-        // maps (advection included), so its F^T F is that of the material and blind to any
-        // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
-        // one. A non-rigid field also changes the volume (rigid: det 1).
-        // `whole` is the map from where the shape functions were solved to the new state
-        // (a non-rigid field's were solved at the advected state, a rigid one's before it).
-        let (stretch, whole) = match (&adv.jac, &adv.rotation) {
-            (Some(j), _) => {
-                v *= j[p].0;
-                (f * j[p].1 * s.stretch[p], f)
-            }
-            (None, Some(q)) => (f * q * s.stretch[p], f * q),
-            (None, None) => (f * s.stretch[p], f),
-        };
-        // Warm start of the next Newton solve: the multiplier is a covector of the
-        // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
-        // map of MP and nodes, a rotation in particular; the next solve rescales it by the
-        // ratio of the new to the old support spacing, as mu = lambda h).
-        let m = inverse_transpose(&whole);
-        let scale = match h_then.map(|h| h[p]) {
-            Some(h_old) if h_old > 0.0 && h_old.is_finite() && shape.h[p].is_finite() => {
-                shape.h[p] / h_old
-            }
-            _ => 0.0,
-        };
-        if m.iter().all(|c| c.is_finite()) {
-            mu[p] = m * mu[p];
-            mu_prev[p] = m * (mu_prev[p] * scale);
-        } else {
-            mu_prev[p] = Vector::<D>::zeros();
-        }
-        s.volumes[p] = v;
-        s.stretch[p] = stretch;
-        min_det = min_det.min(det);
-    }
+    let h_now = &shape.h;
+    let (jac, rotation) = (adv.jac.as_deref(), adv.rotation.as_ref());
+    // One independent task per MP (in parallel; the smallest det is order-independent).
+    let min_det = (
+        s.points.par_iter_mut(),
+        s.volumes.par_iter_mut(),
+        s.stretch.par_iter_mut(),
+        mu.par_iter_mut(),
+        mu_prev.par_iter_mut(),
+        updated.into_par_iter(),
+    )
+        .into_par_iter()
+        .enumerate()
+        .map(
+            |(p, (point, volume, stretch_p, mu_p, prev_p, (x, f, det)))| {
+                *point = x;
+                let mut v = *volume * volume_factor[p];
+                // The stretch since the MP's last rebuild composes the gradients of the whole step
+                // maps (advection included), so its F^T F is that of the material and blind to any
+                // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
+                // one. A non-rigid field also changes the volume (rigid: det 1).
+                // `whole` is the map from where the shape functions were solved to the new state
+                // (a non-rigid field's were solved at the advected state, a rigid one's before it).
+                let (stretch, whole) = match (jac, rotation) {
+                    (Some(j), _) => {
+                        v *= j[p].0;
+                        (f * j[p].1 * *stretch_p, f)
+                    }
+                    (None, Some(q)) => (f * q * *stretch_p, f * q),
+                    (None, None) => (f * *stretch_p, f),
+                };
+                // Warm start of the next Newton solve: the multiplier is a covector of the
+                // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
+                // map of MP and nodes, a rotation in particular; the next solve rescales it by the
+                // ratio of the new to the old support spacing, as mu = lambda h).
+                let m = inverse_transpose(&whole);
+                let scale = match h_then.map(|h| h[p]) {
+                    Some(h_old) if h_old > 0.0 && h_old.is_finite() && h_now[p].is_finite() => {
+                        h_now[p] / h_old
+                    }
+                    _ => 0.0,
+                };
+                if m.iter().all(|c| c.is_finite()) {
+                    *mu_p = m * *mu_p;
+                    *prev_p = m * (*prev_p * scale);
+                } else {
+                    *prev_p = Vector::<D>::zeros();
+                }
+                *volume = v;
+                *stretch_p = stretch;
+                det
+            },
+        )
+        .reduce(|| f64::INFINITY, f64::min);
     s.nodes = moved.nodes;
     s.mu = mu;
     s.mu_prev = mu_prev;

@@ -10,6 +10,8 @@
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
+    // As the binary: the allocator settings of `otm_sim` (app::allocator).
+    otm_sim::app::allocator::tune();
     let args: Vec<String> = std::env::args().collect();
     let path = args
         .get(1)

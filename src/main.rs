@@ -1,6 +1,7 @@
 //! The `otm_sim` binary: the ROS 2 node (default), the headless runner and tools.
 
 fn main() -> std::process::ExitCode {
+    otm_sim::app::allocator::tune();
     match otm_sim::app::cli::main() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -1,6 +1,7 @@
 //! The applications behind the `otm_sim` binary: the command line, the headless runner (and, in
 //! [`crate::ros`], the node).
 
+pub mod allocator;
 pub mod bag_output;
 pub mod cli;
 pub mod headless;

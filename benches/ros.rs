@@ -597,6 +597,8 @@ fn machine() -> String {
 }
 
 fn main() {
+    // The allocator settings of the `otm_sim` binary (app::allocator): steps measured as run.
+    otm_sim::app::allocator::tune();
     enter_netns();
     let filter: Vec<String> = std::env::args()
         .skip(1)

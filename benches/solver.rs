@@ -531,6 +531,8 @@ fn bench_scene(c: &mut Criterion) {
 }
 
 fn main() {
+    // The allocator settings of the `otm_sim` binary (app::allocator): steps measured as run.
+    otm_sim::app::allocator::tune();
     // No plots: they need system fonts that a fresh machine does not have.
     let mut c = Criterion::default().without_plots().configure_from_args();
     if wanted("scene") {

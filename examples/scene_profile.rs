@@ -6,7 +6,9 @@
 //!
 //! Steps the scene to the end time with the solver's own dt (no snapshot intervals) and prints
 //! the wall time of each stage, the mean neighbourhood size, Newton iterations, growths and
-//! rebuilds. `OTM_NEWTON_TOL=1e-10` sets the shape functions' Newton tolerance (an experiment).
+//! rebuilds. `OTM_NEWTON_TOL=1e-10` sets the shape functions' Newton tolerance (an experiment);
+//! `OTM_PAUSE_MS=25` idles that long before each step (as the node between ticks) and then
+//! reports the stepping time alone.
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
@@ -35,8 +37,21 @@ fn main() -> anyhow::Result<()> {
     let mut st = otm_sim::solver::StageTimes::default();
     let (mut steps, mut k_sum, mut k_max, mut newton, mut failed) =
         (0u64, 0.0, 0usize, 0.0, 0usize);
+    // Experiment: idle this long between steps, as the node does between ticks (the cost of a
+    // step that starts on cores that were idle).
+    let pause = std::env::var("OTM_PAUSE_MS")
+        .ok()
+        .map(|v| v.parse::<f64>())
+        .transpose()?
+        .map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3));
+    let mut stepping = std::time::Duration::ZERO;
     while solver.time() < until {
+        if let Some(p) = pause {
+            std::thread::sleep(p);
+        }
+        let began = std::time::Instant::now();
         let r = solver.step_until(until)?;
+        stepping += began.elapsed();
         steps += 1;
         let s = &r.stage_seconds;
         st.advection += s.advection;
@@ -49,7 +64,12 @@ fn main() -> anyhow::Result<()> {
         newton += r.newton_iterations_mean;
         failed += r.failed_solves;
     }
-    let wall = start.elapsed().as_secs_f64();
+    // Without the pauses, if any.
+    let wall = if pause.is_some() {
+        stepping.as_secs_f64()
+    } else {
+        start.elapsed().as_secs_f64()
+    };
     let r = solver.report();
     let n = steps as f64;
     let staged = st.advection + st.neighbors + st.shape_functions + st.fluxes + st.update;

@@ -1340,7 +1340,8 @@ fn consistent_correction<const D: usize>(
             let vp = volumes[p];
             for slot in adj.offsets[p]..adj.offsets[p + 1] {
                 let i = adj.t_position[slot] as usize;
-                // SAFETY: as in `diffusion`: `t_position` is a permutation of the slots.
+                // SAFETY: `t_position` is a permutation of the slots (from_csr), so every index is
+                // written by exactly one slot, hence one task; `slots` has that length.
                 unsafe {
                     *out.0.add(i) = (vp * shape.n[slot], shape.grad[slot] * vp);
                 }

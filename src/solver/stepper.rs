@@ -1171,7 +1171,21 @@ fn commit<const D: usize>(
     let h_then = s.work.h.as_deref();
     let h_now = &shape.h;
     let (jac, rotation) = (adv.jac.as_deref(), adv.rotation.as_ref());
-    // One independent task per MP (in parallel; the smallest det is order-independent).
+    // One independent task per MP (in parallel; the smallest det is order-independent). The
+    // zip below would stop at the shortest array: they are all one entry per MP.
+    let m_points = updated.len();
+    assert!(
+        [
+            s.points.len(),
+            s.volumes.len(),
+            s.stretch.len(),
+            mu.len(),
+            mu_prev.len()
+        ]
+        .iter()
+        .all(|&n| n == m_points),
+        "per-MP arrays of unequal length at commit"
+    );
     let min_det = (
         s.points.par_iter_mut(),
         s.volumes.par_iter_mut(),
@@ -1186,12 +1200,13 @@ fn commit<const D: usize>(
             |(p, (point, volume, stretch_p, mu_p, prev_p, (x, f, det)))| {
                 *point = x;
                 let mut v = *volume * volume_factor[p];
-                // The stretch since the MP's last rebuild composes the gradients of the whole step
-                // maps (advection included), so its F^T F is that of the material and blind to any
-                // rotation: a rotated run rebuilds the same lists at the same steps as the unrotated
-                // one. A non-rigid field also changes the volume (rigid: det 1).
-                // `whole` is the map from where the shape functions were solved to the new state
-                // (a non-rigid field's were solved at the advected state, a rigid one's before it).
+                // The stretch since the MP's last rebuild composes the gradients of the whole
+                // step maps (advection included), so its F^T F is that of the material and
+                // blind to any rotation: a rotated run rebuilds the same lists at the same steps
+                // as the unrotated one. A non-rigid field also changes the volume (rigid: det
+                // 1). `whole` is the map from where the shape functions were solved to the new
+                // state (a non-rigid field's were solved at the advected state, a rigid one's
+                // before it).
                 let (stretch, whole) = match (jac, rotation) {
                     (Some(j), _) => {
                         v *= j[p].0;
@@ -1201,9 +1216,9 @@ fn commit<const D: usize>(
                     (None, None) => (f * *stretch_p, f),
                 };
                 // Warm start of the next Newton solve: the multiplier is a covector of the
-                // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an affine
-                // map of MP and nodes, a rotation in particular; the next solve rescales it by the
-                // ratio of the new to the old support spacing, as mu = lambda h).
+                // neighbourhood, so it follows the map as lambda -> F^-T lambda (exact for an
+                // affine map of MP and nodes, a rotation in particular; the next solve rescales
+                // it by the ratio of the new to the old support spacing, as mu = lambda h).
                 let m = inverse_transpose(&whole);
                 let scale = match h_then.map(|h| h[p]) {
                     Some(h_old) if h_old > 0.0 && h_old.is_finite() && h_now[p].is_finite() => {

@@ -410,12 +410,59 @@ pub fn kth_distance<const D: usize>(
     k: usize,
     buf: &mut Vec<f64>,
 ) -> f64 {
+    kth_distance_near(x, nodes, nbrs, k, buf, f64::NAN)
+}
+
+/// [`kth_distance`] with a guess `hint` of the answer (the MP's spacing a step ago; NaN or 0
+/// for none). Bitwise the same result for any hint: the candidates within [`HINT_MARGIN`] times
+/// the hint are a prefix of the order (squared distance, index), so when they hold the answer
+/// (at least `k` of them, and for a clustered neighbourhood `k` distinct ones) it is found among
+/// those few; otherwise the hint is dropped. Saves the k-th selection over all 50-300
+/// neighbours and the clustered path's sort (~20 % of a hollow-cylinder step was the spacing).
+pub fn kth_distance_near<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    k: usize,
+    buf: &mut Vec<f64>,
+    hint: f64,
+) -> f64 {
     buf.clear();
     buf.extend(nbrs.iter().map(|&a| (x - nodes[a as usize]).norm_squared()));
     if buf.is_empty() {
         return 0.0;
     }
     let k = k.min(buf.len()).max(1);
+    if k <= SMALL_K && hint > 0.0 && hint.is_finite() {
+        let within = (HINT_MARGIN * hint) * (HINT_MARGIN * hint);
+        let mut near = [(0.0, 0u32); HINT_CAP];
+        let mut count = 0;
+        for (&a, &d2) in nbrs.iter().zip(buf.iter()) {
+            if d2 <= within {
+                if count < HINT_CAP {
+                    near[count] = (d2, a);
+                }
+                count += 1;
+            }
+        }
+        if (k..=HINT_CAP).contains(&count) {
+            let near = &mut near[..count];
+            let mut values = [0.0; HINT_CAP];
+            for (v, c) in values.iter_mut().zip(near.iter()) {
+                *v = c.0;
+            }
+            // Every candidate at or below the k-th distance is among `near` (kth <= within),
+            // in neighbour order: the same k-th value and the same clustered test as below.
+            let kth = kth_smallest(&values[..count], k);
+            if !clustered(x, nodes, near.iter().map(|&(d2, a)| (a, d2)), kth) {
+                return kth.sqrt();
+            }
+            near.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            if let Ok(d2) = kth_distinct(nodes, near, k) {
+                return d2.sqrt();
+            }
+        }
+    }
     let kth = if k <= SMALL_K {
         kth_smallest(buf, k)
     } else {
@@ -423,37 +470,7 @@ pub fn kth_distance<const D: usize>(
         let (_, kth, _) = copy.select_nth_unstable_by(k - 1, f64::total_cmp);
         *kth
     };
-    // Fast path: the nodes within the k-th distance, checked pairwise (k = D + 1: at most 6
-    // pairs); only a clustered neighbourhood takes the sorted greedy count. `buf` still holds
-    // the squared distances in neighbour order.
-    let mut near = [0u32; 8];
-    let mut m = 0;
-    let mut clustered = false;
-    for (&a, &d2) in nbrs.iter().zip(buf.iter()) {
-        if d2 <= kth {
-            if m == near.len() {
-                clustered = true;
-                break;
-            }
-            near[m] = a;
-            m += 1;
-        }
-    }
-    if !clustered {
-        'pairs: for i in 0..m {
-            let xi = nodes[near[i] as usize];
-            let di = (x - xi).norm_squared();
-            for &b in &near[i + 1..m] {
-                let xb = nodes[b as usize];
-                let far = di.max((x - xb).norm_squared());
-                if same_node((xi - xb).norm_squared(), far) {
-                    clustered = true;
-                    break 'pairs;
-                }
-            }
-        }
-    }
-    if !clustered {
+    if !clustered(x, nodes, nbrs.iter().copied().zip(buf.iter().copied()), kth) {
         return kth.sqrt();
     }
     CANDIDATES.with_borrow_mut(|sorted| {
@@ -488,6 +505,46 @@ pub fn kth_distance<const D: usize>(
 /// The first round of [`kth_distance`]'s clustered path: candidates within this factor of the
 /// plain k-th squared distance (twice the distance).
 const NEAR_FIRST: f64 = 4.0;
+
+/// [`kth_distance_near`]: the hint's candidates lie within this factor of the hinted distance.
+const HINT_MARGIN: f64 = 1.25;
+/// [`kth_distance_near`]: the most candidates the hint's path takes (on the stack).
+const HINT_CAP: usize = 32;
+
+/// Whether the nodes within the k-th squared distance `kth` (`(node, squared distance)` in
+/// neighbour order) make a clustered neighbourhood: more than 8 of them, or two that count as
+/// one ([`same_node`]). The fast path's test (k = D + 1: at most 6 pairs); only a clustered
+/// neighbourhood takes the sorted greedy count.
+fn clustered<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    candidates: impl Iterator<Item = (u32, f64)>,
+    kth: f64,
+) -> bool {
+    let mut near = [0u32; 8];
+    let mut m = 0;
+    for (a, d2) in candidates {
+        if d2 <= kth {
+            if m == near.len() {
+                return true;
+            }
+            near[m] = a;
+            m += 1;
+        }
+    }
+    for i in 0..m {
+        let xi = nodes[near[i] as usize];
+        let di = (x - xi).norm_squared();
+        for &b in &near[i + 1..m] {
+            let xb = nodes[b as usize];
+            let far = di.max((x - xb).norm_squared());
+            if same_node((xi - xb).norm_squared(), far) {
+                return true;
+            }
+        }
+    }
+    false
+}
 
 thread_local! {
     /// Scratch of [`kth_distance`]'s clustered path (one per worker thread).
@@ -979,6 +1036,11 @@ mod tests {
                     want.sqrt().to_bits(),
                     "case {case} k {k} spacing"
                 );
+                // With a hint, good or bad: the same bits (only the path differs).
+                for hint in [h, 0.9 * h, 1.1 * h, 0.5 * h, 3.0 * h, 1e-12, 0.0, f64::NAN] {
+                    let got = kth_distance_near(&x, &nodes, &ids, k, &mut buf, hint);
+                    assert_eq!(got.to_bits(), h.to_bits(), "case {case} k {k} hint {hint}");
+                }
             }
         }
     }

@@ -376,7 +376,9 @@ fn shape_stage<const D: usize>(
             |(scratch, buf), (p, (n_out, g_out))| {
                 let nbrs = adj.of(p);
                 let x = &points[p];
-                let h = neighbors::kth_distance(x, nodes, nbrs, k, buf);
+                // The spacing of a step ago as the hint (speed only; kth_distance_near).
+                let hint = h0.map_or(f64::NAN, |h0| h0[p]);
+                let h = neighbors::kth_distance_near(x, nodes, nbrs, k, buf, hint);
                 // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
                 let gamma = match plan {
                     Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),

@@ -414,8 +414,8 @@ pub fn kth_distance<const D: usize>(
 }
 
 /// [`kth_distance`] with a guess `hint` of the answer (the MP's spacing a step ago; NaN or 0
-/// for none). Bitwise the same result for any hint: the candidates within [`HINT_MARGIN`] times
-/// the hint are a prefix of the order (squared distance, index), so when they hold the answer
+/// for none). Bitwise the same result for any hint: the candidates within `HINT_MARGIN` (1.25)
+/// times the hint are a prefix of the order (squared distance, index), so when they hold the answer
 /// (at least `k` of them, and for a clustered neighbourhood `k` distinct ones) it is found among
 /// those few; otherwise the hint is dropped. Saves the k-th selection over all 50-300
 /// neighbours and the clustered path's sort (~20 % of a hollow-cylinder step was the spacing).

@@ -457,7 +457,7 @@ pub fn kth_distance_near<const D: usize>(
             if !clustered(x, nodes, near.iter().map(|&(d2, a)| (a, d2)), kth) {
                 return kth.sqrt();
             }
-            near.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            near.sort_unstable_by(by_distance);
             if let Ok(d2) = kth_distinct(nodes, near, k) {
                 return d2.sqrt();
             }
@@ -488,7 +488,7 @@ pub fn kth_distance_near<const D: usize>(
                     .map(|(&a, &d2)| (d2, a)),
             );
             if sorted.len() < nbrs.len() {
-                sorted.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+                sorted.sort_unstable_by(by_distance);
                 if let Ok(d2) = kth_distinct(nodes, sorted, k) {
                     return d2.sqrt();
                 }
@@ -500,6 +500,13 @@ pub fn kth_distance_near<const D: usize>(
         }
         nearest_distinct(nodes, sorted, k).sqrt()
     })
+}
+
+/// The order of the clustered path's candidates `(squared distance, node)`: by distance
+/// (`f64::total_cmp`), ties by node index. Total, so "the m smallest" is one set and every sort
+/// of it is the same list (what makes the prefix shortcuts exact).
+fn by_distance(p: &(f64, u32), q: &(f64, u32)) -> std::cmp::Ordering {
+    p.0.total_cmp(&q.0).then(p.1.cmp(&q.1))
 }
 
 /// The first round of [`kth_distance`]'s clustered path: candidates within this factor of the
@@ -562,7 +569,7 @@ fn nearest_distinct<const D: usize>(
     candidates: &mut [(f64, u32)],
     k: usize,
 ) -> f64 {
-    let order = |p: &(f64, u32), q: &(f64, u32)| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1));
+    let order = by_distance;
     let mut m = (4 * k.max(1)).min(candidates.len());
     // First round in one pass: the prefix kept sorted and holding the m smallest so far (most
     // candidates are not below its last: one comparison each), instead of a quickselect over
@@ -1009,7 +1016,7 @@ mod tests {
                 .enumerate()
                 .map(|(a, y)| ((x - y).norm_squared(), a as u32))
                 .collect();
-            full.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            full.sort_unstable_by(by_distance);
             for k in 1..=8 {
                 let want = match kth_distinct(&nodes, &full, k) {
                     Ok(d) | Err(d) => d,

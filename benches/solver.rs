@@ -148,7 +148,7 @@ fn bench_shape(c: &mut Criterion) {
     let hs: Vec<f64> = points
         .iter()
         .zip(&lists)
-        .map(|(x, l)| neighbors::kth_distance(x, &nodes, l, k, &mut buf))
+        .map(|(x, l)| neighbors::kth_distance(x, &nodes, l, k, &mut buf, f64::NAN))
         .collect();
     let kmax = lists.iter().map(Vec::len).max().unwrap_or(0);
     let newton = NewtonSettings::default();

@@ -403,23 +403,14 @@ fn kth_smallest(v: &[f64], k: usize) -> f64 {
 /// (module doc; the farthest distinct one when there are fewer than `k`), using `buf` as
 /// scratch. Equal, bitwise, to the plain k-th nearest distance when no two of the `k` nearest
 /// nodes count as one.
+///
+/// `hint` is a guess of the answer (the MP's spacing a step ago; NaN or 0 for none), and the
+/// result is bitwise the same for any hint: the candidates within `HINT_MARGIN` (1.25) times the
+/// hint are a prefix of the order `by_distance`, so when they hold the answer (at least `k` of
+/// them, and for a clustered neighbourhood `k` distinct ones) it is found among those few;
+/// otherwise the hint is dropped. That saves the k-th selection over all 50-300 neighbours and
+/// the clustered path's sort (~20 % of a hollow-cylinder step was the spacing).
 pub fn kth_distance<const D: usize>(
-    x: &Vector<D>,
-    nodes: &[Vector<D>],
-    nbrs: &[u32],
-    k: usize,
-    buf: &mut Vec<f64>,
-) -> f64 {
-    kth_distance_near(x, nodes, nbrs, k, buf, f64::NAN)
-}
-
-/// [`kth_distance`] with a guess `hint` of the answer (the MP's spacing a step ago; NaN or 0
-/// for none). Bitwise the same result for any hint: the candidates within `HINT_MARGIN` (1.25)
-/// times the hint are a prefix of the order (squared distance, index), so when they hold the answer
-/// (at least `k` of them, and for a clustered neighbourhood `k` distinct ones) it is found among
-/// those few; otherwise the hint is dropped. Saves the k-th selection over all 50-300
-/// neighbours and the clustered path's sort (~20 % of a hollow-cylinder step was the spacing).
-pub fn kth_distance_near<const D: usize>(
     x: &Vector<D>,
     nodes: &[Vector<D>],
     nbrs: &[u32],
@@ -513,9 +504,9 @@ fn by_distance(p: &(f64, u32), q: &(f64, u32)) -> std::cmp::Ordering {
 /// plain k-th squared distance (twice the distance).
 const NEAR_FIRST: f64 = 4.0;
 
-/// [`kth_distance_near`]: the hint's candidates lie within this factor of the hinted distance.
+/// [`kth_distance`]: the hint's candidates lie within this factor of the hinted distance.
 const HINT_MARGIN: f64 = 1.25;
-/// [`kth_distance_near`]: the most candidates the hint's path takes (on the stack).
+/// [`kth_distance`]: the most candidates the hint's path takes (on the stack).
 const HINT_CAP: usize = 32;
 
 /// Whether the nodes within the k-th squared distance `kth` (`(node, squared distance)` in
@@ -571,29 +562,6 @@ fn nearest_distinct<const D: usize>(
 ) -> f64 {
     let order = by_distance;
     let mut m = (4 * k.max(1)).min(candidates.len());
-    // First round in one pass: the prefix kept sorted and holding the m smallest so far (most
-    // candidates are not below its last: one comparison each), instead of a quickselect over
-    // all of them and a sort. An evicted candidate takes the newcomer's place, so the slice
-    // stays a permutation for the rounds after.
-    if m < candidates.len() {
-        candidates[..m].sort_unstable_by(order);
-        for i in m..candidates.len() {
-            let c = candidates[i];
-            if order(&c, &candidates[m - 1]).is_lt() {
-                candidates[i] = candidates[m - 1];
-                let mut j = m - 1;
-                while j > 0 && order(&c, &candidates[j - 1]).is_lt() {
-                    candidates[j] = candidates[j - 1];
-                    j -= 1;
-                }
-                candidates[j] = c;
-            }
-        }
-        match kth_distinct(nodes, &candidates[..m], k) {
-            Ok(d2) => return d2,
-            Err(_) => m = (2 * m).min(candidates.len()),
-        }
-    }
     loop {
         if m < candidates.len() {
             candidates.select_nth_unstable_by(m - 1, order);
@@ -900,7 +868,10 @@ mod tests {
         assert_eq!(tree.nearest_sq(&x, 4), d[..4].to_vec());
         let all: Vec<u32> = (0..200).collect();
         let mut buf = Vec::new();
-        assert_eq!(kth_distance(&x, &nodes, &all, 4, &mut buf), d[3].sqrt());
+        assert_eq!(
+            kth_distance(&x, &nodes, &all, 4, &mut buf, f64::NAN),
+            d[3].sqrt()
+        );
     }
 
     /// The one-pass selection gives the quickselect's value bit for bit, ties, zeros, infinities
@@ -957,12 +928,15 @@ mod tests {
         }
         let all: Vec<u32> = (0..nodes.len() as u32).collect();
         let mut buf = Vec::new();
-        let h = kth_distance(&x, &nodes, &all, 3, &mut buf);
+        let h = kth_distance(&x, &nodes, &all, 3, &mut buf, f64::NAN);
         assert!((h - 3.6).abs() < 1e-12, "{h}");
         let tree = NodeTree::new(&nodes);
         assert_eq!(tree.kth_distinct_distance(&x, 3), h);
         // Fewer distinct nodes than k: the farthest distinct one.
-        assert_eq!(kth_distance(&x, &nodes[..3], &[0, 1, 2], 3, &mut buf), 1.0);
+        assert_eq!(
+            kth_distance(&x, &nodes[..3], &[0, 1, 2], 3, &mut buf, f64::NAN),
+            1.0
+        );
         // Spread nodes: the plain k-th nearest distance, bitwise.
         let spread: Vec<Vector<2>> = (0..12)
             .map(|i| {
@@ -973,7 +947,10 @@ mod tests {
         let ids: Vec<u32> = (0..12).collect();
         let mut d: Vec<f64> = spread.iter().map(|y| (y - x).norm_squared()).collect();
         d.sort_by(f64::total_cmp);
-        assert_eq!(kth_distance(&x, &spread, &ids, 3, &mut buf), d[2].sqrt());
+        assert_eq!(
+            kth_distance(&x, &spread, &ids, 3, &mut buf, f64::NAN),
+            d[2].sqrt()
+        );
         assert_eq!(
             NodeTree::new(&spread).kth_distinct_distance(&x, 3),
             d[2].sqrt()
@@ -1024,8 +1001,7 @@ mod tests {
                 let mut candidates: Vec<(f64, u32)> = full.iter().rev().copied().collect();
                 let got = nearest_distinct(&nodes, &mut candidates, k);
                 assert_eq!(got.to_bits(), want.to_bits(), "case {case} k {k}");
-                // In the nodes' own order (as a neighbour list comes), which the one-pass
-                // first round sees unsorted.
+                // In the nodes' own order, as a neighbour list comes.
                 let mut candidates: Vec<(f64, u32)> = nodes
                     .iter()
                     .enumerate()
@@ -1037,7 +1013,7 @@ mod tests {
                 // candidates near the plain k-th distance.
                 let ids: Vec<u32> = (0..n as u32).collect();
                 let mut buf = Vec::new();
-                let h = kth_distance(&x, &nodes, &ids, k, &mut buf);
+                let h = kth_distance(&x, &nodes, &ids, k, &mut buf, f64::NAN);
                 assert_eq!(
                     h.to_bits(),
                     want.sqrt().to_bits(),
@@ -1045,7 +1021,7 @@ mod tests {
                 );
                 // With a hint, good or bad: the same bits (only the path differs).
                 for hint in [h, 0.9 * h, 1.1 * h, 0.5 * h, 3.0 * h, 1e-12, 0.0, f64::NAN] {
-                    let got = kth_distance_near(&x, &nodes, &ids, k, &mut buf, hint);
+                    let got = kth_distance(&x, &nodes, &ids, k, &mut buf, hint);
                     assert_eq!(got.to_bits(), h.to_bits(), "case {case} k {k} hint {hint}");
                 }
             }

@@ -83,7 +83,8 @@ pub(super) struct Work<const D: usize> {
     /// The arrays of the step before, reused by the next shape stage.
     spare_n: Vec<f64>,
     spare_grad: Vec<Vector<D>>,
-    spare_major: Vec<(f64, Vector<D>, f64)>,
+    /// The flux stage's per-block, per-node partial sums (`FLUX_BLOCKS` rows), reused.
+    flux_partials: Vec<(f64, Vector<D>, f64)>,
     pub(super) nodal_mass: Vec<f64>,
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
@@ -376,9 +377,9 @@ fn shape_stage<const D: usize>(
             |(scratch, buf), (p, (n_out, g_out))| {
                 let nbrs = adj.of(p);
                 let x = &points[p];
-                // The spacing of a step ago as the hint (speed only; kth_distance_near).
+                // The spacing of a step ago as the hint (speed only; the result is the same).
                 let hint = h0.map_or(f64::NAN, |h0| h0[p]);
-                let h = neighbors::kth_distance_near(x, nodes, nbrs, k, buf, hint);
+                let h = neighbors::kth_distance(x, nodes, nbrs, k, buf, hint);
                 // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
                 let gamma = match plan {
                     Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
@@ -585,7 +586,7 @@ fn diffusion<const D: usize>(
     let blocks = FLUX_BLOCKS.min(points.len()).max(1);
     let per_block = points.len().div_ceil(blocks).max(1);
     let empty = (0.0, Vector::<D>::zeros(), f64::INFINITY);
-    let mut major: Vec<(f64, Vector<D>, f64)> = std::mem::take(&mut s.work.spare_major);
+    let mut major: Vec<(f64, Vector<D>, f64)> = std::mem::take(&mut s.work.flux_partials);
     if major.len() != blocks * node_count {
         major.clear();
         major.resize(blocks * node_count, empty);
@@ -622,7 +623,7 @@ fn diffusion<const D: usize>(
             (m, f, h)
         })
         .collect();
-    s.work.spare_major = major;
+    s.work.flux_partials = major;
     let nodal_mass: Vec<f64> = gathered.iter().map(|g| g.0).collect();
     let mut flux: Vec<Vector<D>> = gathered.iter().map(|g| g.1).collect();
     // The length each node's motion is measured against: the smallest support spacing h_p

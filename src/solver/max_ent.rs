@@ -61,12 +61,52 @@ pub struct Outcome {
 /// Reusable per-thread buffers (structure of arrays: the kernel streams over neighbours).
 #[derive(Default)]
 pub struct Scratch<const D: usize> {
-    /// `d_a` component by component: component `c` of neighbour `i` at `c * k + i`.
+    /// The loaded neighbourhood's `x - x_a` component by component ([`Scratch::load`]):
+    /// component `c` of neighbour `i` at `c * kp + i`, `kp` the neighbour count padded to whole
+    /// lanes (the padding 0).
+    diff: Vec<f64>,
+    /// `|x - x_a|^2` of the loaded neighbourhood.
+    r2: Vec<f64>,
+    /// Neighbours loaded.
+    loaded: usize,
+    /// `d_a` component by component: component `c` of neighbour `i` at `c * kp + i`.
     d: Vec<f64>,
     /// `-gamma |d_a|^2`.
     w: Vec<f64>,
     /// The unnormalised weights `exp(w_a + mu . d_a - e_max)` of the last evaluation.
     q: Vec<f64>,
+}
+
+impl<const D: usize> Scratch<D> {
+    /// Loads the neighbourhood `nbrs` of `x`: gathers the differences `x - x_a` once, for
+    /// [`Scratch::squared_distances`] (the spacing `h` is chosen from them) and for every
+    /// [`evaluate_loaded`] of this neighbourhood after it.
+    pub fn load(&mut self, x: &Vector<D>, nodes: &[Vector<D>], nbrs: &[u32]) {
+        let k = nbrs.len();
+        let kp = k.div_ceil(LANES) * LANES;
+        self.diff.resize(D * kp, 0.0);
+        self.r2.resize(k, 0.0);
+        self.r2.truncate(k);
+        for (i, &a) in nbrs.iter().enumerate() {
+            let d = x - nodes[a as usize];
+            for c in 0..D {
+                self.diff[c * kp + i] = d[c];
+            }
+            self.r2[i] = d.norm_squared();
+        }
+        for i in k..kp {
+            for c in 0..D {
+                self.diff[c * kp + i] = 0.0;
+            }
+        }
+        self.loaded = k;
+    }
+
+    /// `|x - x_a|^2` of the loaded neighbourhood, in neighbour order (bitwise
+    /// `(x - x_a).norm_squared()`).
+    pub fn squared_distances(&self) -> &[f64] {
+        &self.r2
+    }
 }
 
 /// Residual below which a point whose line search can make no more progress is accepted as
@@ -100,35 +140,42 @@ pub fn evaluate<const D: usize>(
     grad_out: &mut [Vector<D>],
     scratch: &mut Scratch<D>,
 ) -> Outcome {
+    scratch.load(x, nodes, nbrs);
+    evaluate_loaded(h, gamma, settings, mu, n_out, grad_out, scratch)
+}
+
+/// [`evaluate`] for the neighbourhood last [`Scratch::load`]ed into `scratch` (the same
+/// results, bit for bit): the shape stage loads an MP's neighbourhood once, takes its spacing
+/// from [`Scratch::squared_distances`] and solves from one or more warm starts without
+/// gathering the nodes again.
+pub fn evaluate_loaded<const D: usize>(
+    h: f64,
+    gamma: f64,
+    settings: &NewtonSettings,
+    mu: &mut Vector<D>,
+    n_out: &mut [f64],
+    grad_out: &mut [Vector<D>],
+    scratch: &mut Scratch<D>,
+) -> Outcome {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            return unsafe {
-                evaluate_avx2(
-                    x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
-                )
-            };
+            return unsafe { evaluate_avx2(h, gamma, settings, mu, n_out, grad_out, scratch) };
         }
     }
-    evaluate_impl::<D, false>(
-        x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
-    )
+    evaluate_impl::<D, false>(h, gamma, settings, mu, n_out, grad_out, scratch)
 }
 
 /// [`evaluate_impl`] compiled for AVX2 and FMA. The kernel's multiply-adds are written as
 /// `f64::mul_add` (one rounding), which this build turns into FMA instructions and the portable
-/// build into calls of the correctly rounded `fma`, and the two passes of [`eval_log_z`] over
+/// build into calls of the correctly rounded `fma`, and the passes of [`eval_log_z`] over
 /// the neighbours run as AVX2 intrinsics doing the portable loops' operations lane for lane:
 /// results are bitwise those of the portable build (tested), only faster.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
 fn evaluate_avx2<const D: usize>(
-    x: &Vector<D>,
-    nodes: &[Vector<D>],
-    nbrs: &[u32],
     h: f64,
     gamma: f64,
     settings: &NewtonSettings,
@@ -137,17 +184,11 @@ fn evaluate_avx2<const D: usize>(
     grad_out: &mut [Vector<D>],
     scratch: &mut Scratch<D>,
 ) -> Outcome {
-    evaluate_impl::<D, true>(
-        x, nodes, nbrs, h, gamma, settings, mu, n_out, grad_out, scratch,
-    )
+    evaluate_impl::<D, true>(h, gamma, settings, mu, n_out, grad_out, scratch)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn evaluate_impl<const D: usize, const AVX: bool>(
-    x: &Vector<D>,
-    nodes: &[Vector<D>],
-    nbrs: &[u32],
     h: f64,
     gamma: f64,
     settings: &NewtonSettings,
@@ -156,9 +197,9 @@ fn evaluate_impl<const D: usize, const AVX: bool>(
     grad_out: &mut [Vector<D>],
     scratch: &mut Scratch<D>,
 ) -> Outcome {
-    let k = nbrs.len();
-    debug_assert_eq!(n_out.len(), k);
-    debug_assert_eq!(grad_out.len(), k);
+    let k = scratch.loaded;
+    assert_eq!(n_out.len(), k, "outputs of the loaded neighbourhood");
+    assert_eq!(grad_out.len(), k, "outputs of the loaded neighbourhood");
     let inv_h = 1.0 / h;
     // Padded to whole lanes: the padding has d = 0 and w = -inf, hence weight 0. The buffers
     // only grow; every entry of the first `kp` (`D kp` for d) is written here or, for q, by
@@ -172,20 +213,27 @@ fn evaluate_impl<const D: usize, const AVX: bool>(
     if scratch.q.len() < kp {
         scratch.q.resize(kp, 0.0);
     }
-    for (i, &a) in nbrs.iter().enumerate() {
-        let d = (x - nodes[a as usize]) * inv_h;
-        for c in 0..D {
-            scratch.d[c * kp + i] = d[c];
+    // d_a = (x - x_a) / h and w_a = -gamma |d_a|^2, component rows at a time (the operations
+    // of `(x - x_a) * inv_h` and nalgebra's `norm_squared`, `(d_0^2 + d_1^2) + d_2^2`).
+    {
+        let diff = &scratch.diff[..D * kp];
+        let d = &mut scratch.d[..D * kp];
+        for (dv, fv) in d.iter_mut().zip(diff) {
+            *dv = *fv * inv_h;
         }
-        scratch.w[i] = -gamma * d.norm_squared();
+        let w = &mut scratch.w[..k];
+        for (i, wi) in w.iter_mut().enumerate() {
+            let mut n2 = d[i] * d[i];
+            for c in 1..D {
+                n2 += d[c * kp + i] * d[c * kp + i];
+            }
+            *wi = -gamma * n2;
+        }
     }
     for i in k..kp {
-        for c in 0..D {
-            scratch.d[c * kp + i] = 0.0;
-        }
         scratch.w[i] = f64::NEG_INFINITY;
     }
-    let Scratch { d, w, q } = scratch;
+    let Scratch { d, w, q, .. } = scratch;
     let (d, w) = (&d[..], &w[..]);
 
     let mut state = eval_log_z::<D, AVX>(d, w, mu, q);
@@ -361,8 +409,11 @@ fn eval_log_z<const D: usize, const AVX: bool>(
         // detected; the slice lengths were checked above.
         let emax_l = unsafe { avx::exponents::<D>(d, w, mu, q) };
         let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        weights(q, w, emax);
-        unsafe { avx::sums::<D>(d, q, &mut z_l, &mut r_l, &mut j_l) };
+        // SAFETY: as above.
+        unsafe {
+            avx::weights(w, emax, q);
+            avx::sums::<D>(d, q, &mut z_l, &mut r_l, &mut j_l);
+        }
         return finish(emax, &z_l, &r_l, &j_l);
     }
     let dc: [&[f64]; D] = std::array::from_fn(|c| &d[c * kp..(c + 1) * kp]);
@@ -444,7 +495,7 @@ fn finish<const D: usize>(
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::needless_range_loop)]
 mod avx {
-    use super::{LANES, Vector};
+    use super::{LANES, Vector, exp};
     use std::arch::x86_64::*;
 
     /// Exponents `w + mu . d` into `q` and their lane-wise maxima. `_mm256_max_pd(e, m)` is
@@ -482,6 +533,52 @@ mod avx {
         // SAFETY: out holds LANES doubles.
         unsafe { _mm256_storeu_pd(out.as_mut_ptr(), emax) };
         out
+    }
+
+    /// [`weights`](super::weights) lane by lane: `q = exp(e - emax)` by
+    /// [`exp_nonpositive`](super::exp_nonpositive)'s operations, 0 where `w = -inf` (a blend:
+    /// LLVM made masked stores of the portable loop's `if`).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn weights(w: &[f64], emax: f64, q: &mut [f64]) {
+        let kp = w.len();
+        assert!(kp.is_multiple_of(LANES) && q.len() >= kp);
+        let shift = _mm256_set1_pd(emax);
+        let floor = _mm256_set1_pd(-708.0);
+        let log2e = _mm256_set1_pd(exp::LOG2E);
+        let magic = _mm256_set1_pd(exp::MAGIC);
+        let ln2_hi = _mm256_set1_pd(exp::LN2_HI);
+        let ln2_lo = _mm256_set1_pd(exp::LN2_LO);
+        let one = _mm256_set1_pd(1.0);
+        let magic_bits = _mm256_set1_epi64x(exp::MAGIC.to_bits() as i64);
+        let bias = _mm256_set1_epi64x(1023);
+        let neg_inf = _mm256_set1_pd(f64::NEG_INFINITY);
+        let sign = _mm256_set1_pd(-0.0);
+        let mut i = 0;
+        while i < kp {
+            // SAFETY: i + LANES <= kp <= q.len() (asserted).
+            unsafe {
+                // exp_nonpositive(e - emax): `max(-708, x)` is `if x < -708 { -708 } else { x }`
+                // (a NaN x stays NaN: max_pd returns its second operand when unordered).
+                let x = _mm256_sub_pd(_mm256_loadu_pd(q.as_ptr().add(i)), shift);
+                let x = _mm256_max_pd(floor, x);
+                let t = _mm256_fmadd_pd(x, log2e, magic);
+                let n = _mm256_sub_pd(t, magic);
+                let neg_n = _mm256_xor_pd(n, sign); // -n, exactly
+                let rr = _mm256_fmadd_pd(neg_n, ln2_lo, _mm256_fmadd_pd(neg_n, ln2_hi, x));
+                let mut p = _mm256_set1_pd(exp::C[0]);
+                for c in &exp::C[1..] {
+                    p = _mm256_fmadd_pd(p, rr, _mm256_set1_pd(*c));
+                }
+                let p = _mm256_fmadd_pd(_mm256_fmadd_pd(p, rr, one), rr, one);
+                let n_int = _mm256_sub_epi64(_mm256_castpd_si256(t), magic_bits);
+                let scale =
+                    _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(n_int, bias)));
+                let e = _mm256_mul_pd(p, scale);
+                let pad = _mm256_cmp_pd::<_CMP_EQ_OQ>(_mm256_loadu_pd(w.as_ptr().add(i)), neg_inf);
+                _mm256_storeu_pd(q.as_mut_ptr().add(i), _mm256_andnot_pd(pad, e));
+            }
+            i += LANES;
+        }
     }
 
     /// The partial sums `Z`, `sum q d`, `sum q d d^T` (upper triangle), lane by lane as the
@@ -560,17 +657,31 @@ fn exp_shifted(v: &mut [f64], shift: f64) {
 /// `0.347^14 / 14! ~ 4e-18`), and `2^n` built in the exponent bits.
 #[inline(always)]
 fn exp_nonpositive(x: f64) -> f64 {
-    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    const LOG2E: f64 = std::f64::consts::LOG2_E;
-    // fdlibm's split of ln 2: LN2_HI has its low 32 bits zero, LN2_HI + LN2_LO = ln 2 to ~1e-26.
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+    use exp::{C, LN2_HI, LN2_LO, LOG2E, MAGIC};
     let x = if x < -708.0 { -708.0 } else { x };
     let t = x.mul_add(LOG2E, MAGIC);
     let n = t - MAGIC;
     let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, x));
-    // 1/k!, k = 13 down to 2.
-    const C: [f64; 12] = [
+    let mut p = C[0];
+    for c in &C[1..] {
+        p = p.mul_add(r, *c);
+    }
+    let p = p.mul_add(r, 1.0).mul_add(r, 1.0);
+    // t's low mantissa bits hold n (two's complement): 2^n = (n + 1023) << 52.
+    let n_int = t.to_bits().wrapping_sub(MAGIC.to_bits());
+    let scale = f64::from_bits(n_int.wrapping_add(1023) << 52);
+    p * scale
+}
+
+/// The constants of [`exp_nonpositive`] (shared with its AVX2 form).
+mod exp {
+    pub(super) const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    pub(super) const LOG2E: f64 = std::f64::consts::LOG2_E;
+    // fdlibm's split of ln 2: LN2_HI has its low 32 bits zero, LN2_HI + LN2_LO = ln 2 to ~1e-26.
+    pub(super) const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
+    pub(super) const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
+    /// 1/k!, k = 13 down to 2.
+    pub(super) const C: [f64; 12] = [
         1.0 / 6_227_020_800.0,
         1.0 / 479_001_600.0,
         1.0 / 39_916_800.0,
@@ -584,15 +695,6 @@ fn exp_nonpositive(x: f64) -> f64 {
         1.0 / 6.0,
         0.5,
     ];
-    let mut p = C[0];
-    for c in &C[1..] {
-        p = p.mul_add(r, *c);
-    }
-    let p = p.mul_add(r, 1.0).mul_add(r, 1.0);
-    // t's low mantissa bits hold n (two's complement): 2^n = (n + 1023) << 52.
-    let n_int = t.to_bits().wrapping_sub(MAGIC.to_bits());
-    let scale = f64::from_bits(n_int.wrapping_add(1023) << 52);
-    p * scale
 }
 
 #[cfg(test)]
@@ -757,30 +859,31 @@ mod tests {
         let st = NewtonSettings::default();
         // Points inside the lattice's hull (cold and warm solves), near its edge and outside
         // (a failing solve), and neighbourhoods of every padding length.
-        let mut cases: Vec<(Vector<3>, usize)> = vec![
-            (Vector::<3>::new(0.13, -0.21, 0.07), 339),
-            (Vector::<3>::new(-1.2, 0.9, 1.1), 339),
+        // gamma = 30 puts the far nodes' exponents below exp's floor of -708.
+        let mut cases: Vec<(Vector<3>, usize, f64)> = vec![
+            (Vector::<3>::new(0.13, -0.21, 0.07), 339, 1.8),
+            (Vector::<3>::new(-1.2, 0.9, 1.1), 339, 1.8),
+            (Vector::<3>::new(0.13, -0.21, 0.07), 342, 30.0),
         ];
         for i in 0..24 {
             let t = i as f64;
             let x = Vector::<3>::new((t * 0.61).sin(), (t * 0.37).cos(), (t * 0.23).sin()) * 1.4;
-            cases.push((x, 339 - i % 4));
+            cases.push((x, 339 - i % 4, if i % 5 == 0 { 30.0 } else { 1.8 }));
         }
-        for (x, len) in cases {
+        let mut floored = false;
+        for (x, len, gamma) in cases {
             let run = |avx: bool| {
                 let mut n = vec![0.0; nodes.len()];
                 let mut g = vec![Vector::<3>::zeros(); nodes.len()];
                 let mut mu = Vector::<3>::zeros();
                 let mut s = Scratch::default();
+                s.load(&x, &nodes, &nbrs[..len]);
                 // SAFETY: AVX2 and FMA are available (checked above).
                 let out = if avx {
                     unsafe {
                         evaluate_avx2(
-                            &x,
-                            &nodes,
-                            &nbrs[..len],
                             0.5,
-                            1.8,
+                            gamma,
                             &st,
                             &mut mu,
                             &mut n[..len],
@@ -790,11 +893,8 @@ mod tests {
                     }
                 } else {
                     evaluate_impl::<3, false>(
-                        &x,
-                        &nodes,
-                        &nbrs[..len],
                         0.5,
-                        1.8,
+                        gamma,
                         &st,
                         &mut mu,
                         &mut n[..len],
@@ -807,6 +907,7 @@ mod tests {
             let (oa, na, ga, ma) = run(true);
             let (op, np, gp, mp) = run(false);
             assert!(oa.converged || x.norm() > 1.0, "{x:?}: {oa:?}");
+            floored |= gamma > 2.0 && oa.converged && na.iter().any(|&v| v > 0.0 && v < 1e-300);
             assert_eq!(oa.iterations, op.iterations);
             assert_eq!(oa.converged, op.converged);
             assert_eq!(oa.residual.to_bits(), op.residual.to_bits());
@@ -814,6 +915,7 @@ mod tests {
             assert!(na.iter().zip(&np).all(|(a, b)| a.to_bits() == b.to_bits()));
             assert!(ga.iter().zip(&gp).all(|(a, b)| a == b));
         }
+        assert!(floored, "no converged case reached exp's floor");
     }
 
     #[test]

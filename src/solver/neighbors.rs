@@ -153,13 +153,24 @@ pub fn cutoff_factor(gamma: f64, tolerance: f64) -> f64 {
     ((1.0 / tolerance).ln() / gamma).sqrt()
 }
 
-/// MP -> node adjacency and its transpose.
+/// MP -> node adjacency, and its transpose built when first asked for
+/// ([`Adjacency::transpose`]: only the consistent integration and the nodal-average volume
+/// update read it; a step that rewrites the lists (a rebuild, a widened neighbourhood) does not
+/// pay for it otherwise).
 #[derive(Clone, Debug, Default)]
 pub struct Adjacency {
     /// `offsets[p]..offsets[p + 1]` are MP p's slots.
     pub offsets: Vec<usize>,
     /// Node index of each slot.
     pub nodes: Vec<u32>,
+    /// Number of nodes the indices refer to.
+    node_count: usize,
+    transpose: std::sync::OnceLock<Transpose>,
+}
+
+/// The node -> MP side of an [`Adjacency`].
+#[derive(Clone, Debug)]
+pub struct Transpose {
     /// MP index of each slot.
     pub slot_point: Vec<u32>,
     /// `t_offsets[a]..t_offsets[a + 1]` index `t_slots`: node a's slots.
@@ -178,30 +189,48 @@ impl Adjacency {
         offsets.push(0);
         let total: usize = lists.iter().map(Vec::len).sum();
         let mut nodes = Vec::with_capacity(total);
-        let mut slot_point = Vec::with_capacity(total);
-        for (p, l) in lists.into_iter().enumerate() {
-            slot_point.extend(std::iter::repeat_n(p as u32, l.len()));
+        for l in lists {
             nodes.extend(l);
             offsets.push(nodes.len());
         }
-        Self::from_csr(offsets, nodes, slot_point, node_count)
+        Self::from_csr(offsets, nodes, node_count)
     }
 
-    /// Builds from the MP -> node CSR arrays (each MP's nodes ascending), adding the transpose.
-    ///
-    /// A counting sort by node, stable (slots come out ascending within each node), in parallel
-    /// over blocks of slots: each block counts its nodes, the per-node start of every block
-    /// follows from the counts of the blocks before it, and each block then writes its own slots
-    /// there. The result does not depend on the blocking (nor on the thread count): it is the
-    /// serial counting sort's, element for element.
-    fn from_csr(
-        offsets: Vec<usize>,
-        nodes: Vec<u32>,
-        slot_point: Vec<u32>,
-        node_count: usize,
-    ) -> Self {
+    /// Builds from the MP -> node CSR arrays (each MP's nodes ascending).
+    fn from_csr(offsets: Vec<usize>, nodes: Vec<u32>, node_count: usize) -> Self {
+        assert!(
+            u32::try_from(nodes.len()).is_ok(),
+            "slot indices fit in u32"
+        );
+        debug_assert!(nodes.iter().all(|&a| (a as usize) < node_count));
+        Self {
+            offsets,
+            nodes,
+            node_count,
+            transpose: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The transpose, built on the first call (call it outside parallel tasks: the build is
+    /// itself parallel).
+    pub fn transpose(&self) -> &Transpose {
+        self.transpose
+            .get_or_init(|| Transpose::of(&self.offsets, &self.nodes, self.node_count))
+    }
+}
+
+impl Transpose {
+    /// A counting sort of the slots by node, stable (slots come out ascending within each
+    /// node), in parallel over blocks of slots: each block counts its nodes, the per-node start
+    /// of every block follows from the counts of the blocks before it, and each block then
+    /// writes its own slots there. The result does not depend on the blocking (nor on the
+    /// thread count): it is the serial counting sort's, element for element.
+    fn of(offsets: &[usize], nodes: &[u32], node_count: usize) -> Self {
         let total = nodes.len();
-        assert!(u32::try_from(total).is_ok(), "slot indices fit in u32");
+        let mut slot_point = Vec::with_capacity(total);
+        for p in 0..offsets.len().saturating_sub(1) {
+            slot_point.extend(std::iter::repeat_n(p as u32, offsets[p + 1] - offsets[p]));
+        }
         let block = total.div_ceil(TRANSPOSE_BLOCKS).max(TRANSPOSE_MIN_BLOCK);
         // Per block: how many of its slots each node has.
         let mut starts: Vec<Vec<u32>> = nodes
@@ -250,15 +279,15 @@ impl Adjacency {
                 });
         }
         Self {
-            offsets,
-            nodes,
             slot_point,
             t_offsets,
             t_slots,
             t_position,
         }
     }
+}
 
+impl Adjacency {
     /// The same adjacency with the lists of some MPs replaced (`replaced` ascending in MP, each
     /// list ascending); the other MPs keep theirs, slot for slot in the same order.
     pub fn with_replaced(&self, replaced: &[(usize, Vec<u32>)], node_count: usize) -> Self {
@@ -269,7 +298,6 @@ impl Adjacency {
         let mut offsets = Vec::with_capacity(m + 1);
         offsets.push(0);
         let mut nodes = Vec::with_capacity(total);
-        let mut slot_point = Vec::with_capacity(total);
         let mut next = replaced.iter().peekable();
         for p in 0..m {
             let list = match next.peek() {
@@ -280,10 +308,9 @@ impl Adjacency {
                 _ => self.of(p),
             };
             nodes.extend_from_slice(list);
-            slot_point.extend(std::iter::repeat_n(p as u32, list.len()));
             offsets.push(nodes.len());
         }
-        Self::from_csr(offsets, nodes, slot_point, node_count)
+        Self::from_csr(offsets, nodes, node_count)
     }
 
     /// Number of MPs.
@@ -420,6 +447,21 @@ pub fn kth_distance<const D: usize>(
 ) -> f64 {
     buf.clear();
     buf.extend(nbrs.iter().map(|&a| (x - nodes[a as usize]).norm_squared()));
+    kth_distance_of(x, nodes, nbrs, buf, k, hint)
+}
+
+/// [`kth_distance`] from the squared distances `d2[i] = |x - x_{nbrs[i]}|^2` already at hand
+/// (the shape stage's, gathered once for the spacing and the shape functions).
+pub fn kth_distance_of<const D: usize>(
+    x: &Vector<D>,
+    nodes: &[Vector<D>],
+    nbrs: &[u32],
+    d2: &[f64],
+    k: usize,
+    hint: f64,
+) -> f64 {
+    assert_eq!(d2.len(), nbrs.len(), "one squared distance per neighbour");
+    let buf = d2;
     if buf.is_empty() {
         return 0.0;
     }
@@ -457,7 +499,7 @@ pub fn kth_distance<const D: usize>(
     let kth = if k <= SMALL_K {
         kth_smallest(buf, k)
     } else {
-        let mut copy = buf.clone();
+        let mut copy = buf.to_vec();
         let (_, kth, _) = copy.select_nth_unstable_by(k - 1, f64::total_cmp);
         *kth
     };
@@ -619,17 +661,16 @@ pub fn build_adjacency<const D: usize>(
     let mut offsets = Vec::with_capacity(points.len() + 1);
     offsets.push(0);
     let mut nodes = Vec::with_capacity(total);
-    let mut slot_point = Vec::with_capacity(total);
-    let mut p = 0u32;
     for (flat, lens) in chunks {
+        let start = nodes.len();
         nodes.extend_from_slice(&flat);
+        let mut end = start;
         for l in lens {
-            slot_point.extend(std::iter::repeat_n(p, l as usize));
-            offsets.push(slot_point.len());
-            p += 1;
+            end += l as usize;
+            offsets.push(end);
         }
     }
-    Adjacency::from_csr(offsets, nodes, slot_point, node_count)
+    Adjacency::from_csr(offsets, nodes, node_count)
 }
 
 /// The neighbour lists of the MPs `which` (ascending) from the tree, in parallel: the lists
@@ -768,9 +809,9 @@ mod tests {
         let b = build_adjacency(&tree, &points, 4, 2.77, nodes.len());
         assert_eq!(a.offsets, b.offsets);
         assert_eq!(a.nodes, b.nodes);
-        assert_eq!(a.slot_point, b.slot_point);
-        assert_eq!(a.t_offsets, b.t_offsets);
-        assert_eq!(a.t_slots, b.t_slots);
+        assert_eq!(a.transpose().slot_point, b.transpose().slot_point);
+        assert_eq!(a.transpose().t_offsets, b.transpose().t_offsets);
+        assert_eq!(a.transpose().t_slots, b.transpose().t_slots);
     }
 
     /// Replacing some MPs' lists (a partial rebuild) gives exactly the adjacency built from the
@@ -793,11 +834,12 @@ mod tests {
         let got = old.with_replaced(&fresh, nodes.len());
         assert_eq!(got.offsets, want.offsets);
         assert_eq!(got.nodes, want.nodes);
-        assert_eq!(got.slot_point, want.slot_point);
-        assert_eq!(got.t_offsets, want.t_offsets);
-        assert_eq!(got.t_slots, want.t_slots);
-        for (i, &slot) in got.t_slots.iter().enumerate() {
-            assert_eq!(got.t_position[slot as usize] as usize, i);
+        assert_eq!(got.transpose().slot_point, want.transpose().slot_point);
+        assert_eq!(got.transpose().t_offsets, want.transpose().t_offsets);
+        assert_eq!(got.transpose().t_slots, want.transpose().t_slots);
+        let t = got.transpose();
+        for (i, &slot) in t.t_slots.iter().enumerate() {
+            assert_eq!(t.t_position[slot as usize] as usize, i);
         }
     }
 
@@ -837,10 +879,11 @@ mod tests {
                 want_slots[fill[a as usize]] = slot as u32;
                 fill[a as usize] += 1;
             }
-            assert_eq!(adj.t_offsets, want_offsets);
-            assert_eq!(adj.t_slots, want_slots);
-            for (i, &slot) in adj.t_slots.iter().enumerate() {
-                assert_eq!(adj.t_position[slot as usize] as usize, i);
+            let t = adj.transpose();
+            assert_eq!(t.t_offsets, want_offsets);
+            assert_eq!(t.t_slots, want_slots);
+            for (i, &slot) in t.t_slots.iter().enumerate() {
+                assert_eq!(t.t_position[slot as usize] as usize, i);
             }
         }
     }
@@ -849,13 +892,14 @@ mod tests {
     fn transpose_is_consistent() {
         let lists = vec![vec![0, 2, 3], vec![1, 2], vec![0, 3]];
         let adj = Adjacency::from_lists(lists, 4);
+        let t = adj.transpose();
         for a in 0..4 {
-            for &s in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+            for &s in &t.t_slots[t.t_offsets[a]..t.t_offsets[a + 1]] {
                 assert_eq!(adj.nodes[s as usize] as usize, a);
             }
         }
-        assert_eq!(adj.t_slots.len(), adj.nodes.len());
-        assert_eq!(adj.slot_point, vec![0, 0, 0, 1, 1, 2, 2]);
+        assert_eq!(t.t_slots.len(), adj.nodes.len());
+        assert_eq!(t.slot_point, vec![0, 0, 0, 1, 1, 2, 2]);
     }
 
     #[test]

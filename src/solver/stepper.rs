@@ -372,68 +372,66 @@ fn shape_stage<const D: usize>(
     let results: Vec<(Vector<D>, f64, f64, Outcome)> = slices
         .into_par_iter()
         .enumerate()
-        .map_init(
-            || (Scratch::<D>::default(), Vec::new()),
-            |(scratch, buf), (p, (n_out, g_out))| {
-                let nbrs = adj.of(p);
-                let x = &points[p];
-                // The spacing of a step ago as the hint (speed only; the result is the same).
-                let hint = h0.map_or(f64::NAN, |h0| h0[p]);
-                let h = neighbors::kth_distance(x, nodes, nbrs, k, buf, hint);
-                // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
-                let gamma = match plan {
-                    Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
-                    None => gamma,
-                };
-                // mu = lambda h: the warm start's lambda at the new spacing.
-                let scale = match h0.map(|h0| h0[p]) {
-                    Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
-                        h / h_old
-                    }
-                    _ => 1.0,
-                };
-                // The warm start extrapolated linearly from the last two steps' multipliers
-                // (both in this frame and spacing): the multiplier drifts smoothly with the
-                // nodes' motion relative to the MP, and the extrapolation starts Newton nearer
-                // to the solution than the last one alone (bucket to t = 3: 2.98 -> 2.32 Newton
-                // iterations per solve). Where it does not converge, the last multiplier, then the
-                // cold start.
-                let last = mu0[p] * scale;
-                let first = if mu_prev[p] == Vector::<D>::zeros() {
-                    last
-                } else {
-                    (mu0[p] * 2.0 - mu_prev[p]) * scale
-                };
-                // A warm start from a far-off multiplier (that of a widened support, or of an MP
-                // that was outside its nodes' hull) can leave Newton where the weights sit on one
-                // node; the cold start is the one the solve is sure of.
-                let cold = (mu0[p] != Vector::<D>::zeros()).then(Vector::<D>::zeros);
-                let mut mu = first;
-                let mut out = max_ent::evaluate(
-                    x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
-                );
-                for start in [(first != last).then_some(last), cold]
-                    .into_iter()
-                    .flatten()
-                {
-                    if out.converged {
-                        break;
-                    }
-                    let iterations = out.iterations;
-                    mu = start;
-                    out = max_ent::evaluate(
-                        x, nodes, nbrs, h, gamma, &newton, &mut mu, n_out, g_out, scratch,
-                    );
-                    out.iterations += iterations;
+        .map_init(Scratch::<D>::default, |scratch, (p, (n_out, g_out))| {
+            let nbrs = adj.of(p);
+            let x = &points[p];
+            // The MP's differences to its nodes, gathered once for the spacing and for
+            // every solve below.
+            scratch.load(x, nodes, nbrs);
+            // The spacing of a step ago as the hint (speed only; the result is the same).
+            let hint = h0.map_or(f64::NAN, |h0| h0[p]);
+            let h =
+                neighbors::kth_distance_of(x, nodes, nbrs, scratch.squared_distances(), k, hint);
+            // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
+            let gamma = match plan {
+                Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
+                None => gamma,
+            };
+            // mu = lambda h: the warm start's lambda at the new spacing.
+            let scale = match h0.map(|h0| h0[p]) {
+                Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
+                    h / h_old
                 }
-                if !out.converged {
-                    // A failed solve writes no outputs; its slots read as zeros.
-                    n_out.fill(0.0);
-                    g_out.fill(Vector::<D>::zeros());
+                _ => 1.0,
+            };
+            // The warm start extrapolated linearly from the last two steps' multipliers
+            // (both in this frame and spacing): the multiplier drifts smoothly with the
+            // nodes' motion relative to the MP, and the extrapolation starts Newton nearer
+            // to the solution than the last one alone (bucket to t = 3: 2.98 -> 2.32 Newton
+            // iterations per solve). Where it does not converge, the last multiplier, then the
+            // cold start.
+            let last = mu0[p] * scale;
+            let first = if mu_prev[p] == Vector::<D>::zeros() {
+                last
+            } else {
+                (mu0[p] * 2.0 - mu_prev[p]) * scale
+            };
+            // A warm start from a far-off multiplier (that of a widened support, or of an MP
+            // that was outside its nodes' hull) can leave Newton where the weights sit on one
+            // node; the cold start is the one the solve is sure of.
+            let cold = (mu0[p] != Vector::<D>::zeros()).then(Vector::<D>::zeros);
+            let mut mu = first;
+            let mut out =
+                max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
+            for start in [(first != last).then_some(last), cold]
+                .into_iter()
+                .flatten()
+            {
+                if out.converged {
+                    break;
                 }
-                (mu, h, gamma, out)
-            },
-        )
+                let iterations = out.iterations;
+                mu = start;
+                out = max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
+                out.iterations += iterations;
+            }
+            if !out.converged {
+                // A failed solve writes no outputs; its slots read as zeros.
+                n_out.fill(0.0);
+                g_out.fill(Vector::<D>::zeros());
+            }
+            (mu, h, gamma, out)
+        })
         .collect();
     let mut mu = Vec::with_capacity(points.len());
     let mut h = Vec::with_capacity(points.len());
@@ -1350,6 +1348,7 @@ fn consistent_correction<const D: usize>(
     container: &super::container::Container<D>,
     boundary: &[usize],
 ) -> Vec<Vector<D>> {
+    let t = adj.transpose();
     let mut slots: Vec<(f64, Vector<D>)> = vec![(0.0, Vector::<D>::zeros()); adj.nodes.len()];
     {
         let out = SlotWriter(slots.as_mut_ptr());
@@ -1357,8 +1356,8 @@ fn consistent_correction<const D: usize>(
         (0..volumes.len()).into_par_iter().for_each(|p| {
             let vp = volumes[p];
             for slot in adj.offsets[p]..adj.offsets[p + 1] {
-                let i = adj.t_position[slot] as usize;
-                // SAFETY: `t_position` is a permutation of the slots (from_csr), so every index is
+                let i = t.t_position[slot] as usize;
+                // SAFETY: `t_position` is a permutation of the slots (`Transpose::of`), so every index is
                 // written by exactly one slot, hence one task; `slots` has that length.
                 unsafe {
                     *out.0.add(i) = (vp * shape.n[slot], shape.grad[slot] * vp);
@@ -1376,7 +1375,7 @@ fn consistent_correction<const D: usize>(
         .map(|a| {
             let mut va = 0.0;
             let mut sa = Vector::<D>::zeros();
-            for &(vn, vg) in &slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+            for &(vn, vg) in &slots[t.t_offsets[a]..t.t_offsets[a + 1]] {
                 va += vn;
                 sa += vg;
             }
@@ -1800,14 +1799,15 @@ fn nodal_average_jacobian<const D: usize>(
     volumes: &[f64],
     updated: &[(Vector<D>, Matrix<D>, f64)],
 ) -> Vec<f64> {
-    let node_count = adj.t_offsets.len() - 1;
+    let t = adj.transpose();
+    let node_count = t.t_offsets.len() - 1;
     let j_node: Vec<f64> = (0..node_count)
         .into_par_iter()
         .map(|a| {
             let (mut num, mut den) = (0.0, 0.0);
-            for &slot in &adj.t_slots[adj.t_offsets[a]..adj.t_offsets[a + 1]] {
+            for &slot in &t.t_slots[t.t_offsets[a]..t.t_offsets[a + 1]] {
                 let slot = slot as usize;
-                let p = adj.slot_point[slot] as usize;
+                let p = t.slot_point[slot] as usize;
                 let w = volumes[p] * n[slot];
                 num += w * updated[p].2;
                 den += w;

@@ -468,15 +468,14 @@ pub fn kth_distance_of<const D: usize>(
     let k = k.min(buf.len()).max(1);
     if k <= SMALL_K && hint > 0.0 && hint.is_finite() {
         let within = (HINT_MARGIN * hint) * (HINT_MARGIN * hint);
-        let mut near = [(0.0, 0u32); HINT_CAP];
+        // Branch-free (whether a neighbour is near is a coin toss the branch predictor loses):
+        // every candidate is written at `near[count]` and kept by counting it; past the cap
+        // they go to the last entry, which is never read.
+        let mut near = [(0.0, 0u32); HINT_CAP + 1];
         let mut count = 0;
         for (&a, &d2) in nbrs.iter().zip(buf.iter()) {
-            if d2 <= within {
-                if count < HINT_CAP {
-                    near[count] = (d2, a);
-                }
-                count += 1;
-            }
+            near[count.min(HINT_CAP)] = (d2, a);
+            count += usize::from(d2 <= within);
         }
         if (k..=HINT_CAP).contains(&count) {
             let near = &mut near[..count];

@@ -562,7 +562,7 @@ fn diffusion<const D: usize>(
     interruption(s)?;
     let failed_solves = failed.len();
     if !failed.is_empty() {
-        shape = fallback(s, nodes, points, shape, &failed)?;
+        shape = fallback(s, nodes, points, spacing, shape, &failed)?;
     }
     times.shape_functions += started.elapsed().as_secs_f64();
 
@@ -1519,11 +1519,16 @@ fn velocities<const D: usize>(
 /// largest s in [0, 1] for which Newton converges (bisection; at the MP's spacing, or where the
 /// centroid itself fails there, at the first widened spacing of (2) where it converges), and use those shape functions in
 /// the incremental update: an affine extrapolation of the step map that keeps consistency (an MP
-/// genuinely outside its nodes' hull).
+/// genuinely outside its nodes' hull); where the centroid fails at every one of those spacings
+/// (the list degenerate: all its nodes a tight coplanar cluster on a wall, with the MP a
+/// round-off outside the plane, as a hollow-cylinder node run met at t = 38 s), the same
+/// bisection over the nodes within 1-8 times the mesh's median node spacing, a list that holds
+/// nodes off the plane (test `a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood`).
 fn fallback<const D: usize>(
     s: &mut Solver<D>,
     nodes: &[Vector<D>],
     points: &[Vector<D>],
+    spacing: &[f64],
     shape: ShapeStage<D>,
     failed: &[usize],
 ) -> Result<ShapeStage<D>, SolverError> {
@@ -1600,90 +1605,156 @@ fn fallback<const D: usize>(
             None => still_failed.push(p),
         }
     }
-    let mut shape = if fixed.is_empty() {
-        shape
-    } else {
-        // The new adjacency, and the shape functions moved into its slots: those of the fixed
-        // MPs from their fix, every other MP's as they were (nothing is evaluated again).
-        let old = &s.work.adjacency;
-        let lists: Vec<(usize, Vec<u32>)> = fixed
-            .iter()
-            .enumerate()
-            .filter_map(|(q, f)| f.as_ref().map(|f| (q, f.list.clone())))
-            .collect();
-        let adjacency = old.with_replaced(&lists, nodes.len());
-        let total = adjacency.nodes.len();
-        let mut n = Vec::with_capacity(total);
-        let mut grad = Vec::with_capacity(total);
-        let mut shape = shape;
-        for (q, fix) in fixed.into_iter().enumerate() {
-            match fix {
-                Some(f) => {
-                    n.extend_from_slice(&f.n);
-                    grad.extend_from_slice(&f.grad);
-                    shape.h[q] = f.h;
-                    shape.mu[q] = f.mu;
-                    shape.outcomes[q] = f.outcome;
-                }
-                None => {
-                    let r = old.offsets[q]..old.offsets[q + 1];
-                    n.extend_from_slice(&shape.n[r.clone()]);
-                    grad.extend_from_slice(&shape.grad[r]);
-                }
-            }
-        }
-        shape.n = n;
-        shape.grad = grad;
-        s.work.adjacency = adjacency;
-        shape
-    };
+    let mut shape = apply_fixes(s, nodes.len(), shape, fixed);
     interruption(s)?;
-    // (3) The centroid bisection, one task per MP still failing.
+    // (3) The centroid bisection, one task per MP still failing; where even the centroid of its
+    // list fails (the list degenerate: a cluster of nodes on a wall, coplanar, was all an MP
+    // saw), the centroid of the neighbourhood at the mesh's typical node spacing, which holds
+    // nodes off that plane (a replaced list, as in (1)).
     still_failed.retain(|&p| !shape.outcomes[p].converged);
-    let centred: Vec<Option<(PointShape<D>, f64)>> = {
+    if still_failed.is_empty() {
+        return Ok(shape);
+    }
+    let typical = median(
+        spacing
+            .iter()
+            .copied()
+            .filter(|h| h.is_finite() && *h > 0.0),
+    );
+    let centred: Vec<Option<Centred<D>>> = {
         let adjacency = &s.work.adjacency;
         let h_mp = &shape.h;
         still_failed
             .par_iter()
             .map_init(Scratch::<D>::default, |scratch, &p| {
-                centroid_shape(
-                    &points[p],
-                    nodes,
-                    adjacency.of(p),
-                    h_mp[p],
-                    gamma,
-                    &newton,
-                    scratch,
-                )
+                let x = &points[p];
+                let own = adjacency.of(p);
+                if let Some(found) = centroid_shape(x, nodes, own, h_mp[p], gamma, &newton, scratch)
+                {
+                    return Some(Centred::Own(found));
+                }
+                (0..=3)
+                    .map(|g| typical * f64::from(1u32 << g))
+                    .filter(|hw| *hw > 0.0 && hw.is_finite())
+                    .find_map(|hw| {
+                        let list = tree.within_capped(x, hw * factor, MAX_FALLBACK_NEIGHBORS);
+                        if list.len() <= own.len() {
+                            return None;
+                        }
+                        let ((n, grad, mu), h) =
+                            centroid_shape(x, nodes, &list, hw, gamma, &newton, scratch)?;
+                        Some(Centred::Widened(Fix {
+                            list,
+                            h,
+                            n,
+                            grad,
+                            mu,
+                            // Set from the failed solve's below.
+                            outcome: Outcome {
+                                iterations: 0,
+                                converged: true,
+                                residual: 0.0,
+                            },
+                        }))
+                    })
             })
             .collect()
     };
-    for (p, found) in still_failed.into_iter().zip(centred) {
-        let Some(((n, gr, mu), h)) = found else {
-            return Err(SolverError::StepFailed {
-                step: s.report.step,
-                time: s.time,
-                attempts: 1,
-                dt: 0.0,
-                reason: format!(
-                    "shape functions of material point {p} failed even at the centroid of its {} \
-                     neighbours (degenerate neighbourhood; residual {:e} after {} iterations)",
-                    s.work.adjacency.of(p).len(),
-                    shape.outcomes[p].residual,
-                    shape.outcomes[p].iterations
-                ),
-            });
-        };
-        let off = s.work.adjacency.offsets[p];
-        let k = n.len();
-        shape.n[off..off + k].copy_from_slice(&n);
-        shape.grad[off..off + k].copy_from_slice(&gr);
-        shape.mu[p] = mu;
-        shape.h[p] = h;
-        shape.outcomes[p].converged = true;
+    let mut widened: Vec<Option<Fix<D>>> = Vec::new();
+    for (&p, found) in still_failed.iter().zip(centred) {
+        match found {
+            Some(Centred::Own(((n, gr, mu), h))) => {
+                let off = s.work.adjacency.offsets[p];
+                let k = n.len();
+                shape.n[off..off + k].copy_from_slice(&n);
+                shape.grad[off..off + k].copy_from_slice(&gr);
+                shape.mu[p] = mu;
+                shape.h[p] = h;
+                shape.outcomes[p].converged = true;
+            }
+            Some(Centred::Widened(mut f)) => {
+                f.outcome = Outcome {
+                    converged: true,
+                    ..shape.outcomes[p]
+                };
+                if widened.is_empty() {
+                    widened.resize_with(points.len(), || None);
+                }
+                widened[p] = Some(f);
+                s.report.neighborhood_growths += 1;
+            }
+            None => {
+                return Err(SolverError::StepFailed {
+                    step: s.report.step,
+                    time: s.time,
+                    attempts: 1,
+                    dt: 0.0,
+                    reason: format!(
+                        "shape functions of material point {p} failed even at the centroid of \
+                         its {} neighbours and of the nodes within the mesh's spacing \
+                         (degenerate neighbourhood; residual {:e} after {} iterations)",
+                        s.work.adjacency.of(p).len(),
+                        shape.outcomes[p].residual,
+                        shape.outcomes[p].iterations
+                    ),
+                });
+            }
+        }
         s.report.newton_fallbacks += 1;
     }
-    Ok(shape)
+    Ok(apply_fixes(s, nodes.len(), shape, widened))
+}
+
+/// What the centroid bisection of (3) in [`fallback`] found for an MP: shape functions on its
+/// own list, or on a wider one.
+enum Centred<const D: usize> {
+    Own((PointShape<D>, f64)),
+    Widened(Fix<D>),
+}
+
+/// The adjacency with the fixed MPs' lists replaced and the shape functions moved into its
+/// slots: those of the fixed MPs from their fix, every other MP's as they were (nothing is
+/// evaluated again). `fixed` is empty or holds one entry per MP.
+fn apply_fixes<const D: usize>(
+    s: &mut Solver<D>,
+    node_count: usize,
+    shape: ShapeStage<D>,
+    fixed: Vec<Option<Fix<D>>>,
+) -> ShapeStage<D> {
+    if fixed.is_empty() {
+        return shape;
+    }
+    let old = &s.work.adjacency;
+    let lists: Vec<(usize, Vec<u32>)> = fixed
+        .iter()
+        .enumerate()
+        .filter_map(|(q, f)| f.as_ref().map(|f| (q, f.list.clone())))
+        .collect();
+    let adjacency = old.with_replaced(&lists, node_count);
+    let total = adjacency.nodes.len();
+    let mut n = Vec::with_capacity(total);
+    let mut grad = Vec::with_capacity(total);
+    let mut shape = shape;
+    for (q, fix) in fixed.into_iter().enumerate() {
+        match fix {
+            Some(f) => {
+                n.extend_from_slice(&f.n);
+                grad.extend_from_slice(&f.grad);
+                shape.h[q] = f.h;
+                shape.mu[q] = f.mu;
+                shape.outcomes[q] = f.outcome;
+            }
+            None => {
+                let r = old.offsets[q]..old.offsets[q + 1];
+                n.extend_from_slice(&shape.n[r.clone()]);
+                grad.extend_from_slice(&shape.grad[r]);
+            }
+        }
+    }
+    shape.n = n;
+    shape.grad = grad;
+    s.work.adjacency = adjacency;
+    shape
 }
 
 /// A failed MP's shape functions from a larger neighbourhood or a wider support.
@@ -1855,5 +1926,70 @@ mod tests {
         // Without walls: nothing removed.
         let free = Container::<3>::Unbounded;
         assert_eq!(sliding_velocity(&free, &on_wall, &v, 0.0), v);
+    }
+
+    /// An MP whose whole list is a tight cluster of coplanar nodes on the mesh's bottom face,
+    /// the MP a hair below that face (outside every node's hull): every solve fails, and so
+    /// does the centroid of its own list (coplanar: J singular); the last resort, the centroid
+    /// bisection over the nodes within the mesh's typical spacing, gives it shape functions on
+    /// a replaced list, and the step goes on (before it, the step failed).
+    #[test]
+    fn a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood() {
+        use crate::solver::{Advection, Discretisation, Settings, Setup};
+        let mut nodes = Vec::new();
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..3 {
+                    nodes.push(Vector::<3>::new(f64::from(i), f64::from(j), f64::from(k)));
+                }
+            }
+        }
+        let c = Vector::<3>::new(2.3, 2.4, 0.0);
+        let e = 1e-6;
+        let cluster = [(0.0, 0.0), (e, 0.0), (0.0, e), (e, e * 1.3)];
+        for (dx, dy) in cluster {
+            nodes.push(c + Vector::<3>::new(dx, dy, 0.0));
+        }
+        let stuck = c + Vector::<3>::new(0.4 * e, 0.5 * e, -1e-9);
+        let points = vec![
+            Vector::<3>::new(1.5, 1.5, 1.0),
+            stuck,
+            Vector::<3>::new(2.5, 2.5, 1.5),
+        ];
+        let mut s = Solver::new(Setup {
+            discretisation: Discretisation {
+                nodes: nodes.clone(),
+                points: points.clone(),
+                volumes: vec![1.0; points.len()],
+                boundary: Vec::new(),
+            },
+            density: 1.0,
+            kappa: 0.01,
+            container: Container::Unbounded,
+            advection: Advection::None,
+            settings: Settings::default(),
+        })
+        .unwrap();
+        let tree = NodeTree::new(&nodes);
+        rebuild(&mut s, &tree);
+        let own: Vec<u32> = s.work.adjacency.of(1).to_vec();
+        assert_eq!(own.len(), 4, "the stuck MP sees the cluster alone: {own:?}");
+        let mut scratch = Scratch::default();
+        let newton = s.settings.newton;
+        assert!(
+            centroid_shape(&stuck, &nodes, &own, 1e-6, 1.8, &newton, &mut scratch).is_none(),
+            "the cluster's own centroid must fail (coplanar)"
+        );
+        let spacing = node_spacing(&tree, &nodes);
+        let mut times = crate::solver::StageTimes::default();
+        let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
+            .expect("the widened centroid repairs the step");
+        assert!(d.shape.outcomes.iter().all(|o| o.converged));
+        let list = s.work.adjacency.of(1);
+        assert!(list.len() > 4, "replaced list: {list:?}");
+        let r = s.work.adjacency.offsets[1]..s.work.adjacency.offsets[2];
+        let sum: f64 = d.shape.n[r].iter().sum();
+        assert!((sum - 1.0).abs() < 1e-12, "partition of unity: {sum}");
+        assert!(s.report.newton_fallbacks >= 1 && s.report.neighborhood_growths >= 1);
     }
 }

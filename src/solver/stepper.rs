@@ -281,6 +281,61 @@ struct ShapeStage<const D: usize> {
     /// fixed: every MP has `settings.gamma`).
     gamma_p: Vec<f64>,
     outcomes: Vec<Outcome>,
+    /// The flux stage's per-block partial sums ([`FluxBlocks`]), accumulated MP by MP right
+    /// after each MP's solve while its shape functions are in cache.
+    partials: Vec<NodeSums<D>>,
+}
+
+/// Per node: `sum m_p N_a`, `sum m_p kappa grad N_a`, `min h_p` over the MPs that see it.
+type NodeSums<const D: usize> = (f64, Vector<D>, f64);
+
+/// The flux stage's blocks: the MPs cut into `count` blocks of `per_block` consecutive MPs (a
+/// fixed count, whatever the thread count); each block sums into its own dense row of per-node
+/// partials, MP by MP in ascending order, and each node adds its rows in block order. The order
+/// of every sum is fixed by the MP order alone: bitwise independent of the thread count.
+#[derive(Clone, Copy)]
+struct FluxBlocks {
+    count: usize,
+    per_block: usize,
+}
+
+impl FluxBlocks {
+    fn new(points: usize) -> Self {
+        let count = FLUX_BLOCKS.min(points).max(1);
+        Self {
+            count,
+            per_block: points.div_ceil(count).max(1),
+        }
+    }
+
+    /// The MPs of block `b`.
+    fn range(&self, b: usize, points: usize) -> std::ops::Range<usize> {
+        (b * self.per_block).min(points)..((b + 1) * self.per_block).min(points)
+    }
+
+    /// What a row starts as.
+    fn empty<const D: usize>() -> NodeSums<D> {
+        (0.0, Vector::<D>::zeros(), f64::INFINITY)
+    }
+}
+
+/// Adds one MP's slots to its block's row (the flux stage's sums, [`FluxBlocks`]).
+#[inline(always)]
+fn accumulate<const D: usize>(
+    row: &mut [NodeSums<D>],
+    nbrs: &[u32],
+    n: &[f64],
+    grad: &[Vector<D>],
+    mass: f64,
+    mass_kappa: f64,
+    h: f64,
+) {
+    for ((&a, &na), ga) in nbrs.iter().zip(n).zip(grad) {
+        let e = &mut row[a as usize];
+        e.0 += mass * na;
+        e.1 += ga * mass_kappa;
+        e.2 = e.2.min(h);
+    }
 }
 
 /// The width schedule of one step (`BetaSchedule::Diffusion`): the unclipped `beta` of the
@@ -342,6 +397,7 @@ fn shape_stage<const D: usize>(
     mu_prev: &[Vector<D>],
     h0: Option<&[f64]>,
     spare: (Vec<f64>, Vec<Vector<D>>),
+    partials: Vec<NodeSums<D>>,
     plan: Option<BetaPlan>,
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
@@ -369,70 +425,104 @@ fn shape_stage<const D: usize>(
     }
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
-    let results: Vec<(Vector<D>, f64, f64, Outcome)> = slices
+    let solve = |scratch: &mut Scratch<D>, p: usize, n_out: &mut [f64], g_out: &mut [Vector<D>]| {
+        let nbrs = adj.of(p);
+        let x = &points[p];
+        // The MP's differences to its nodes, gathered once for the spacing and for
+        // every solve below.
+        scratch.load(x, nodes, nbrs);
+        // The spacing of a step ago as the hint (speed only; the result is the same).
+        let hint = h0.map_or(f64::NAN, |h0| h0[p]);
+        let h = neighbors::kth_distance_of(x, nodes, nbrs, scratch.squared_distances(), k, hint);
+        // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
+        let gamma = match plan {
+            Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
+            None => gamma,
+        };
+        // mu = lambda h: the warm start's lambda at the new spacing.
+        let scale = match h0.map(|h0| h0[p]) {
+            Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
+                h / h_old
+            }
+            _ => 1.0,
+        };
+        // The warm start extrapolated linearly from the last two steps' multipliers
+        // (both in this frame and spacing): the multiplier drifts smoothly with the
+        // nodes' motion relative to the MP, and the extrapolation starts Newton nearer
+        // to the solution than the last one alone (bucket to t = 3: 2.98 -> 2.32 Newton
+        // iterations per solve). Where it does not converge, the last multiplier, then the
+        // cold start.
+        let last = mu0[p] * scale;
+        let first = if mu_prev[p] == Vector::<D>::zeros() {
+            last
+        } else {
+            (mu0[p] * 2.0 - mu_prev[p]) * scale
+        };
+        // A warm start from a far-off multiplier (that of a widened support, or of an MP
+        // that was outside its nodes' hull) can leave Newton where the weights sit on one
+        // node; the cold start is the one the solve is sure of.
+        let cold = (mu0[p] != Vector::<D>::zeros()).then(Vector::<D>::zeros);
+        let mut mu = first;
+        let mut out = max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
+        for start in [(first != last).then_some(last), cold]
+            .into_iter()
+            .flatten()
+        {
+            if out.converged {
+                break;
+            }
+            let iterations = out.iterations;
+            mu = start;
+            out = max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
+            out.iterations += iterations;
+        }
+        if !out.converged {
+            // A failed solve writes no outputs; its slots read as zeros.
+            n_out.fill(0.0);
+            g_out.fill(Vector::<D>::zeros());
+        }
+        (mu, h, gamma, out)
+    };
+    // One task per flux block (`FluxBlocks`): its MPs solved in order, each added to the
+    // block's row right after its solve, while its shape functions are in cache (before, a
+    // separate pass read them all back: 5.9 MB a hollow-cylinder step).
+    let blocks = FluxBlocks::new(points.len());
+    let node_count = nodes.len().max(1);
+    let mut partials = partials;
+    partials.resize(blocks.count * node_count, FluxBlocks::empty());
+    partials.truncate(blocks.count * node_count);
+    let mut per_block: Vec<Vec<(&mut [f64], &mut [Vector<D>])>> = Vec::with_capacity(blocks.count);
+    {
+        let mut it = slices.into_iter();
+        for b in 0..blocks.count {
+            per_block.push(
+                it.by_ref()
+                    .take(blocks.range(b, points.len()).len())
+                    .collect(),
+            );
+        }
+    }
+    let (masses, kappa) = (&s.masses, s.kappa);
+    let results: Vec<Vec<(Vector<D>, f64, f64, Outcome)>> = per_block
         .into_par_iter()
+        .zip(partials.par_chunks_mut(node_count))
         .enumerate()
-        .map_init(Scratch::<D>::default, |scratch, (p, (n_out, g_out))| {
-            let nbrs = adj.of(p);
-            let x = &points[p];
-            // The MP's differences to its nodes, gathered once for the spacing and for
-            // every solve below.
-            scratch.load(x, nodes, nbrs);
-            // The spacing of a step ago as the hint (speed only; the result is the same).
-            let hint = h0.map_or(f64::NAN, |h0| h0[p]);
-            let h =
-                neighbors::kth_distance_of(x, nodes, nbrs, scratch.squared_distances(), k, hint);
-            // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
-            let gamma = match plan {
-                Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),
-                None => gamma,
-            };
-            // mu = lambda h: the warm start's lambda at the new spacing.
-            let scale = match h0.map(|h0| h0[p]) {
-                Some(h_old) if h_old > 0.0 && h > 0.0 && h.is_finite() && h_old.is_finite() => {
-                    h / h_old
-                }
-                _ => 1.0,
-            };
-            // The warm start extrapolated linearly from the last two steps' multipliers
-            // (both in this frame and spacing): the multiplier drifts smoothly with the
-            // nodes' motion relative to the MP, and the extrapolation starts Newton nearer
-            // to the solution than the last one alone (bucket to t = 3: 2.98 -> 2.32 Newton
-            // iterations per solve). Where it does not converge, the last multiplier, then the
-            // cold start.
-            let last = mu0[p] * scale;
-            let first = if mu_prev[p] == Vector::<D>::zeros() {
-                last
-            } else {
-                (mu0[p] * 2.0 - mu_prev[p]) * scale
-            };
-            // A warm start from a far-off multiplier (that of a widened support, or of an MP
-            // that was outside its nodes' hull) can leave Newton where the weights sit on one
-            // node; the cold start is the one the solve is sure of.
-            let cold = (mu0[p] != Vector::<D>::zeros()).then(Vector::<D>::zeros);
-            let mut mu = first;
-            let mut out =
-                max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
-            for start in [(first != last).then_some(last), cold]
-                .into_iter()
-                .flatten()
-            {
-                if out.converged {
-                    break;
-                }
-                let iterations = out.iterations;
-                mu = start;
-                out = max_ent::evaluate_loaded(h, gamma, &newton, &mut mu, n_out, g_out, scratch);
-                out.iterations += iterations;
-            }
-            if !out.converged {
-                // A failed solve writes no outputs; its slots read as zeros.
-                n_out.fill(0.0);
-                g_out.fill(Vector::<D>::zeros());
-            }
-            (mu, h, gamma, out)
+        .map(|(b, (mps, row))| {
+            let mut scratch = Scratch::<D>::default();
+            row.fill(FluxBlocks::empty());
+            blocks
+                .range(b, points.len())
+                .zip(mps)
+                .map(|(p, (n_out, g_out))| {
+                    let r = solve(&mut scratch, p, n_out, g_out);
+                    let mp = masses[p];
+                    accumulate(row, adj.of(p), n_out, g_out, mp, mp * kappa, r.1);
+                    r
+                })
+                .collect()
         })
         .collect();
+    let results = results.into_iter().flatten();
     let mut mu = Vec::with_capacity(points.len());
     let mut h = Vec::with_capacity(points.len());
     let mut gamma_p = Vec::with_capacity(if plan.is_some() { points.len() } else { 0 });
@@ -452,6 +542,7 @@ fn shape_stage<const D: usize>(
         h,
         gamma_p,
         outcomes,
+        partials,
     }
 }
 
@@ -545,6 +636,7 @@ fn diffusion<const D: usize>(
         std::mem::take(&mut s.work.spare_n),
         std::mem::take(&mut s.work.spare_grad),
     );
+    let partials = std::mem::take(&mut s.work.flux_partials);
     let mut shape = shape_stage(
         s,
         &s.work.adjacency,
@@ -554,6 +646,7 @@ fn diffusion<const D: usize>(
         &s.mu_prev,
         s.work.h.as_deref(),
         spare,
+        partials,
         plan,
     );
     let failed: Vec<usize> = (0..points.len())
@@ -571,41 +664,43 @@ fn diffusion<const D: usize>(
     let adj = &s.work.adjacency;
     let kappa = s.kappa;
     let masses = &s.masses;
-    let h_mp = &shape.h;
     // Per node: M_a = sum_p m_p N_a(x_p), f_a = kappa sum_p m_p grad N_a(x_p) and the smallest
-    // h_p of the MPs that see it. The MPs are cut into FLUX_BLOCKS blocks of consecutive MPs
-    // (a fixed count, whatever the thread count); each block sums into its own dense row of
-    // per-node partials, MP by MP in ascending order (a row is small and stays in cache: 29 kB
-    // for the bucket's 724 nodes), then each node adds its rows in block order. The order of
-    // every sum is fixed by the MP order alone: bitwise independent of the thread count. (Before:
-    // each slot written into node order through the transpose and summed there, a random scatter
-    // over K x 40 bytes per MP, 9 % of a bucket step and 200 MB a step at 1e5 MPs.)
+    // h_p of the MPs that see it, by blocks of MPs (`FluxBlocks`): the rows were summed by the
+    // shape stage; the blocks that hold an MP the fallback changed (its list, shape functions
+    // or spacing) are summed again from the final slots, in the same order. (Before the block
+    // sums: each slot written into node order through the transpose and summed there, a random
+    // scatter over K x 40 bytes per MP, 9 % of a bucket step and 200 MB a step at 1e5 MPs.)
     let node_count = nodes.len();
-    let blocks = FLUX_BLOCKS.min(points.len()).max(1);
-    let per_block = points.len().div_ceil(blocks).max(1);
-    let empty = (0.0, Vector::<D>::zeros(), f64::INFINITY);
-    let mut major: Vec<(f64, Vector<D>, f64)> = std::mem::take(&mut s.work.flux_partials);
-    if major.len() != blocks * node_count {
-        major.clear();
-        major.resize(blocks * node_count, empty);
+    let blocks = FluxBlocks::new(points.len());
+    let mut major = std::mem::take(&mut shape.partials);
+    let mut redo = vec![false; blocks.count];
+    for &p in &failed {
+        redo[p / blocks.per_block] = true;
     }
-    major
-        .par_chunks_mut(node_count.max(1))
-        .enumerate()
-        .for_each(|(b, row)| {
-            row.fill(empty);
-            for p in (b * per_block)..((b + 1) * per_block).min(points.len()) {
-                let mp = masses[p];
-                let hp = h_mp[p];
-                let mk = mp * kappa;
-                for slot in adj.offsets[p]..adj.offsets[p + 1] {
-                    let e = &mut row[adj.nodes[slot] as usize];
-                    e.0 += mp * shape.n[slot];
-                    e.1 += shape.grad[slot] * mk;
-                    e.2 = e.2.min(hp);
+    if redo.iter().any(|&r| r) {
+        let (n, grad, hs) = (&shape.n, &shape.grad, &shape.h);
+        major
+            .par_chunks_mut(node_count.max(1))
+            .enumerate()
+            .filter(|(b, _)| redo[*b])
+            .for_each(|(b, row)| {
+                row.fill(FluxBlocks::empty());
+                for p in blocks.range(b, points.len()) {
+                    let r = adj.offsets[p]..adj.offsets[p + 1];
+                    let mp = masses[p];
+                    accumulate(
+                        row,
+                        &adj.nodes[r.clone()],
+                        &n[r.clone()],
+                        &grad[r],
+                        mp,
+                        mp * kappa,
+                        hs[p],
+                    );
                 }
-            }
-        });
+            });
+    }
+    let blocks = blocks.count;
     let gathered: Vec<(f64, Vector<D>, f64)> = (0..node_count)
         .into_par_iter()
         .map(|a| {

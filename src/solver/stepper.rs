@@ -85,6 +85,9 @@ pub(super) struct Work<const D: usize> {
     spare_grad: Vec<Vector<D>>,
     /// The flux stage's per-block, per-node partial sums (`FLUX_BLOCKS` rows), reused.
     flux_partials: Vec<(f64, Vector<D>, f64)>,
+    /// The arrays a relayout of the shape functions (`apply_fixes`) writes into, reused.
+    relayout_n: Vec<f64>,
+    relayout_grad: Vec<Vector<D>>,
     pub(super) nodal_mass: Vec<f64>,
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
@@ -1827,27 +1830,52 @@ fn apply_fixes<const D: usize>(
         .collect();
     let adjacency = old.with_replaced(&lists, node_count);
     let total = adjacency.nodes.len();
-    let mut n = Vec::with_capacity(total);
-    let mut grad = Vec::with_capacity(total);
+    // Into reused arrays (every slot is written below), MP by MP in parallel: a copy of all
+    // the shape functions (5.9 MB a hollow-cylinder step), which the node pays about once a
+    // step on that scene, from cold caches (3.5 % of its solver threads' time, serial before).
+    let mut n = std::mem::take(&mut s.work.relayout_n);
+    let mut grad = std::mem::take(&mut s.work.relayout_grad);
+    n.resize(total, 0.0);
+    n.truncate(total);
+    grad.resize(total, Vector::<D>::zeros());
+    grad.truncate(total);
+    {
+        let mut dst: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(fixed.len());
+        let (mut rn, mut rg) = (&mut n[..], &mut grad[..]);
+        for q in 0..fixed.len() {
+            let len = adjacency.offsets[q + 1] - adjacency.offsets[q];
+            let (a, b) = rn.split_at_mut(len);
+            let (c, d) = rg.split_at_mut(len);
+            dst.push((a, c));
+            rn = b;
+            rg = d;
+        }
+        let (old_n, old_grad) = (&shape.n, &shape.grad);
+        dst.into_par_iter()
+            .zip(&fixed)
+            .enumerate()
+            .for_each(|(q, ((dn, dg), fix))| match fix {
+                Some(f) => {
+                    dn.copy_from_slice(&f.n);
+                    dg.copy_from_slice(&f.grad);
+                }
+                None => {
+                    let r = old.offsets[q]..old.offsets[q + 1];
+                    dn.copy_from_slice(&old_n[r.clone()]);
+                    dg.copy_from_slice(&old_grad[r]);
+                }
+            });
+    }
     let mut shape = shape;
-    for (q, fix) in fixed.into_iter().enumerate() {
-        match fix {
-            Some(f) => {
-                n.extend_from_slice(&f.n);
-                grad.extend_from_slice(&f.grad);
-                shape.h[q] = f.h;
-                shape.mu[q] = f.mu;
-                shape.outcomes[q] = f.outcome;
-            }
-            None => {
-                let r = old.offsets[q]..old.offsets[q + 1];
-                n.extend_from_slice(&shape.n[r.clone()]);
-                grad.extend_from_slice(&shape.grad[r]);
-            }
+    for (q, f) in fixed.into_iter().enumerate() {
+        if let Some(f) = f {
+            shape.h[q] = f.h;
+            shape.mu[q] = f.mu;
+            shape.outcomes[q] = f.outcome;
         }
     }
-    shape.n = n;
-    shape.grad = grad;
+    s.work.relayout_n = std::mem::replace(&mut shape.n, n);
+    s.work.relayout_grad = std::mem::replace(&mut shape.grad, grad);
     s.work.adjacency = adjacency;
     shape
 }

@@ -1618,10 +1618,11 @@ fn velocities<const D: usize>(
 /// centroid itself fails there, at the first widened spacing of (2) where it converges), and use those shape functions in
 /// the incremental update: an affine extrapolation of the step map that keeps consistency (an MP
 /// genuinely outside its nodes' hull); where the centroid fails at every one of those spacings
-/// (the list degenerate: all its nodes a tight coplanar cluster on a wall, with the MP a
-/// round-off outside the plane, as a hollow-cylinder node run met at t = 38 s), the same
-/// bisection over the nodes within 1-8 times the mesh's median node spacing, a list that holds
-/// nodes off the plane (test `a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood`).
+/// (the list degenerate: all its nodes on one wall, coplanar, the MP off that plane: a
+/// hollow-cylinder node run met an MP 0.7 mm under the top wall whose 16 nearest nodes all lay
+/// on it, the nearest interior node 0.14 m away), the same bisection over wider and wider
+/// neighbourhoods (radius doubling from 32 h_p to the whole node cloud), the first whose
+/// centroid converges (test `a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood`).
 fn fallback<const D: usize>(
     s: &mut Solver<D>,
     nodes: &[Vector<D>],
@@ -1706,13 +1707,23 @@ fn fallback<const D: usize>(
     let mut shape = apply_fixes(s, nodes.len(), shape, fixed);
     interruption(s)?;
     // (3) The centroid bisection, one task per MP still failing; where even the centroid of its
-    // list fails (the list degenerate: a cluster of nodes on a wall, coplanar, was all an MP
-    // saw), the centroid of the neighbourhood at the mesh's typical node spacing, which holds
-    // nodes off that plane (a replaced list, as in (1)).
+    // list fails (the list degenerate: nodes on a wall, coplanar, were all an MP saw), the
+    // centroid of wider and wider neighbourhoods, until one holds nodes off that plane (a
+    // replaced list, as in (1)).
     still_failed.retain(|&p| !shape.outcomes[p].converged);
     if still_failed.is_empty() {
         return Ok(shape);
     }
+    // The node cloud's extent: the widening below stops once its neighbourhood is all of it.
+    let extent = {
+        let lo = nodes
+            .iter()
+            .fold(Vector::<D>::repeat(f64::INFINITY), |m, x| m.inf(x));
+        let hi = nodes
+            .iter()
+            .fold(Vector::<D>::repeat(f64::NEG_INFINITY), |m, x| m.sup(x));
+        (hi - lo).norm()
+    };
     let typical = median(
         spacing
             .iter()
@@ -1731,30 +1742,48 @@ fn fallback<const D: usize>(
                 {
                     return Some(Centred::Own(found));
                 }
-                (0..=3)
-                    .map(|g| typical * f64::from(1u32 << g))
-                    .filter(|hw| *hw > 0.0 && hw.is_finite())
-                    .find_map(|hw| {
-                        let list = tree.within_capped(x, hw * factor, MAX_FALLBACK_NEIGHBORS);
-                        if list.len() <= own.len() {
-                            return None;
+                // Wider and wider, from past the supports (2) tried to the whole cloud: the
+                // first neighbourhood whose centroid converges (an MP under a wall's layer of
+                // nodes needs the interior nodes below it, which can be many spacings away).
+                let mut hw = if h_mp[p] > 0.0 && h_mp[p].is_finite() {
+                    32.0 * h_mp[p]
+                } else {
+                    typical
+                };
+                let mut seen = own.len();
+                for _ in 0..64 {
+                    if !(hw > 0.0 && hw.is_finite()) {
+                        break;
+                    }
+                    let list = tree.within_capped(x, hw * factor, MAX_FALLBACK_NEIGHBORS);
+                    let whole = list.len() >= nodes.len().min(MAX_FALLBACK_NEIGHBORS)
+                        || hw * factor > 2.0 * extent;
+                    if list.len() > seen {
+                        seen = list.len();
+                        if let Some(((n, grad, mu), h)) =
+                            centroid_shape(x, nodes, &list, hw, gamma, &newton, scratch)
+                        {
+                            return Some(Centred::Widened(Fix {
+                                list,
+                                h,
+                                n,
+                                grad,
+                                mu,
+                                // Set from the failed solve's below.
+                                outcome: Outcome {
+                                    iterations: 0,
+                                    converged: true,
+                                    residual: 0.0,
+                                },
+                            }));
                         }
-                        let ((n, grad, mu), h) =
-                            centroid_shape(x, nodes, &list, hw, gamma, &newton, scratch)?;
-                        Some(Centred::Widened(Fix {
-                            list,
-                            h,
-                            n,
-                            grad,
-                            mu,
-                            // Set from the failed solve's below.
-                            outcome: Outcome {
-                                iterations: 0,
-                                converged: true,
-                                residual: 0.0,
-                            },
-                        }))
-                    })
+                    }
+                    if whole {
+                        break;
+                    }
+                    hw *= 2.0;
+                }
+                None
             })
             .collect()
     };
@@ -1789,8 +1818,8 @@ fn fallback<const D: usize>(
                     dt: 0.0,
                     reason: format!(
                         "shape functions of material point {p} failed even at the centroid of \
-                         its {} neighbours and of the nodes within the mesh's spacing \
-                         (degenerate neighbourhood; residual {:e} after {} iterations)",
+                         its {} neighbours and of every wider neighbourhood (degenerate \
+                         neighbourhood; residual {:e} after {} iterations)",
                         s.work.adjacency.of(p).len(),
                         shape.outcomes[p].residual,
                         shape.outcomes[p].iterations
@@ -2054,8 +2083,8 @@ mod tests {
     /// An MP whose whole list is a tight cluster of coplanar nodes on the mesh's bottom face,
     /// the MP a hair below that face (outside every node's hull): every solve fails, and so
     /// does the centroid of its own list (coplanar: J singular); the last resort, the centroid
-    /// bisection over the nodes within the mesh's typical spacing, gives it shape functions on
-    /// a replaced list, and the step goes on (before it, the step failed).
+    /// bisection over a wider neighbourhood, gives it shape functions on a replaced list, and
+    /// the step goes on (before it, the step failed).
     #[test]
     fn a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood() {
         use crate::solver::{Advection, Discretisation, Settings, Setup};
@@ -2114,5 +2143,70 @@ mod tests {
         let sum: f64 = d.shape.n[r].iter().sum();
         assert!((sum - 1.0).abs() < 1e-12, "partition of unity: {sum}");
         assert!(s.report.newton_fallbacks >= 1 && s.report.neighborhood_growths >= 1);
+    }
+
+    /// The case a hollow-cylinder node run met at t = 40 s: an MP 0.7 mm under a wall whose
+    /// dense layer of nodes is all it sees, the nearest interior nodes 100 layer spacings away.
+    /// No support the fallback's first stages try reaches them, nor does the mesh's median
+    /// node spacing (that of the layer); the widening to the whole cloud does.
+    #[test]
+    fn an_mp_under_a_wall_layer_of_nodes_reaches_the_interior_nodes() {
+        use crate::solver::{Advection, Discretisation, Settings, Setup};
+        let mut nodes = Vec::new();
+        for i in 0..=20 {
+            for j in 0..=20 {
+                nodes.push(Vector::<3>::new(
+                    0.45 + 0.005 * f64::from(i),
+                    0.45 + 0.005 * f64::from(j),
+                    0.0,
+                ));
+            }
+        }
+        for i in 0..=4 {
+            for j in 0..=4 {
+                for k in 1..=2 {
+                    nodes.push(Vector::<3>::new(
+                        0.25 * f64::from(i),
+                        0.25 * f64::from(j),
+                        -0.5 * f64::from(k),
+                    ));
+                }
+            }
+        }
+        let stuck = Vector::<3>::new(0.5012, 0.4987, -2e-4);
+        let points = vec![stuck, Vector::<3>::new(0.5, 0.5, -0.6)];
+        let mut s = Solver::new(Setup {
+            discretisation: Discretisation {
+                nodes: nodes.clone(),
+                points: points.clone(),
+                volumes: vec![1.0; points.len()],
+                boundary: Vec::new(),
+            },
+            density: 1.0,
+            kappa: 0.01,
+            container: Container::Unbounded,
+            advection: Advection::None,
+            settings: Settings::default(),
+        })
+        .unwrap();
+        let tree = NodeTree::new(&nodes);
+        rebuild(&mut s, &tree);
+        assert!(
+            s.work
+                .adjacency
+                .of(0)
+                .iter()
+                .all(|&a| nodes[a as usize][2] == 0.0),
+            "the stuck MP sees the layer alone"
+        );
+        let spacing = node_spacing(&tree, &nodes);
+        let mut times = crate::solver::StageTimes::default();
+        let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
+            .expect("the widening reaches the interior nodes");
+        let list = s.work.adjacency.of(0);
+        assert!(list.iter().any(|&a| nodes[a as usize][2] < 0.0), "{list:?}");
+        let r = s.work.adjacency.offsets[0]..s.work.adjacency.offsets[1];
+        let sum: f64 = d.shape.n[r].iter().sum();
+        assert!((sum - 1.0).abs() < 1e-12, "partition of unity: {sum}");
     }
 }

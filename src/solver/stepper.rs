@@ -413,19 +413,7 @@ fn shape_stage<const D: usize>(
     n.truncate(total);
     grad.resize(total, Vector::<D>::zeros());
     grad.truncate(total);
-    // Per-MP disjoint output slices.
-    let mut slices: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(points.len());
-    {
-        let (mut rn, mut rg) = (&mut n[..], &mut grad[..]);
-        for p in 0..points.len() {
-            let len = adj.offsets[p + 1] - adj.offsets[p];
-            let (a, b) = rn.split_at_mut(len);
-            let (c, d) = rg.split_at_mut(len);
-            slices.push((a, c));
-            rn = b;
-            rg = d;
-        }
-    }
+    let slices = per_mp_slices(&adj.offsets, &mut n, &mut grad);
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
     let solve = |scratch: &mut Scratch<D>, p: usize, n_out: &mut [f64], g_out: &mut [Vector<D>]| {
@@ -1839,6 +1827,25 @@ enum Centred<const D: usize> {
     Widened(Fix<D>),
 }
 
+/// The per-MP disjoint slices of the per-slot arrays `n` and `grad` (`offsets` as in
+/// [`Adjacency::offsets`]; the arrays hold exactly its slots).
+fn per_mp_slices<'a, const D: usize>(
+    offsets: &[usize],
+    n: &'a mut [f64],
+    grad: &'a mut [Vector<D>],
+) -> Vec<(&'a mut [f64], &'a mut [Vector<D>])> {
+    let mut slices = Vec::with_capacity(offsets.len().saturating_sub(1));
+    let (mut rn, mut rg) = (n, grad);
+    for w in offsets.windows(2) {
+        let (a, b) = rn.split_at_mut(w[1] - w[0]);
+        let (c, d) = rg.split_at_mut(w[1] - w[0]);
+        slices.push((a, c));
+        rn = b;
+        rg = d;
+    }
+    slices
+}
+
 /// The adjacency with the fixed MPs' lists replaced and the shape functions moved into its
 /// slots: those of the fixed MPs from their fix, every other MP's as they were (nothing is
 /// evaluated again). `fixed` is empty or holds one entry per MP.
@@ -1869,18 +1876,9 @@ fn apply_fixes<const D: usize>(
     grad.resize(total, Vector::<D>::zeros());
     grad.truncate(total);
     {
-        let mut dst: Vec<(&mut [f64], &mut [Vector<D>])> = Vec::with_capacity(fixed.len());
-        let (mut rn, mut rg) = (&mut n[..], &mut grad[..]);
-        for q in 0..fixed.len() {
-            let len = adjacency.offsets[q + 1] - adjacency.offsets[q];
-            let (a, b) = rn.split_at_mut(len);
-            let (c, d) = rg.split_at_mut(len);
-            dst.push((a, c));
-            rn = b;
-            rg = d;
-        }
         let (old_n, old_grad) = (&shape.n, &shape.grad);
-        dst.into_par_iter()
+        per_mp_slices(&adjacency.offsets, &mut n, &mut grad)
+            .into_par_iter()
             .zip(&fixed)
             .enumerate()
             .for_each(|(q, ((dn, dg), fix))| match fix {

@@ -2078,6 +2078,29 @@ mod tests {
         assert_eq!(sliding_velocity(&free, &on_wall, &v, 0.0), v);
     }
 
+    /// A solver on `nodes` and `points` (unit volumes, kappa 0.01, no walls, no advection) with
+    /// its neighbour lists built, and the tree they were built from.
+    fn free_solver(nodes: &[Vector<3>], points: &[Vector<3>]) -> (Solver<3>, NodeTree<3>) {
+        use crate::solver::{Advection, Discretisation, Settings, Setup};
+        let mut s = Solver::new(Setup {
+            discretisation: Discretisation {
+                nodes: nodes.to_vec(),
+                points: points.to_vec(),
+                volumes: vec![1.0; points.len()],
+                boundary: Vec::new(),
+            },
+            density: 1.0,
+            kappa: 0.01,
+            container: Container::Unbounded,
+            advection: Advection::None,
+            settings: Settings::default(),
+        })
+        .unwrap();
+        let tree = NodeTree::new(nodes);
+        rebuild(&mut s, &tree);
+        (s, tree)
+    }
+
     /// An MP whose whole list is a tight cluster of coplanar nodes on the mesh's bottom face,
     /// the MP a hair below that face (outside every node's hull): every solve fails, and so
     /// does the centroid of its own list (coplanar: J singular); the last resort, the centroid
@@ -2085,7 +2108,6 @@ mod tests {
     /// the step goes on (before it, the step failed).
     #[test]
     fn a_coplanar_cluster_on_the_hull_gets_a_wider_neighbourhood() {
-        use crate::solver::{Advection, Discretisation, Settings, Setup};
         let mut nodes = Vec::new();
         for i in 0..5 {
             for j in 0..5 {
@@ -2106,22 +2128,7 @@ mod tests {
             stuck,
             Vector::<3>::new(2.5, 2.5, 1.5),
         ];
-        let mut s = Solver::new(Setup {
-            discretisation: Discretisation {
-                nodes: nodes.clone(),
-                points: points.clone(),
-                volumes: vec![1.0; points.len()],
-                boundary: Vec::new(),
-            },
-            density: 1.0,
-            kappa: 0.01,
-            container: Container::Unbounded,
-            advection: Advection::None,
-            settings: Settings::default(),
-        })
-        .unwrap();
-        let tree = NodeTree::new(&nodes);
-        rebuild(&mut s, &tree);
+        let (mut s, tree) = free_solver(&nodes, &points);
         let own: Vec<u32> = s.work.adjacency.of(1).to_vec();
         assert_eq!(own.len(), 4, "the stuck MP sees the cluster alone: {own:?}");
         let mut scratch = Scratch::default();
@@ -2149,7 +2156,6 @@ mod tests {
     /// node spacing (that of the layer); the widening to the whole cloud does.
     #[test]
     fn an_mp_under_a_wall_layer_of_nodes_reaches_the_interior_nodes() {
-        use crate::solver::{Advection, Discretisation, Settings, Setup};
         let mut nodes = Vec::new();
         for i in 0..=20 {
             for j in 0..=20 {
@@ -2173,22 +2179,7 @@ mod tests {
         }
         let stuck = Vector::<3>::new(0.5012, 0.4987, -2e-4);
         let points = vec![stuck, Vector::<3>::new(0.5, 0.5, -0.6)];
-        let mut s = Solver::new(Setup {
-            discretisation: Discretisation {
-                nodes: nodes.clone(),
-                points: points.clone(),
-                volumes: vec![1.0; points.len()],
-                boundary: Vec::new(),
-            },
-            density: 1.0,
-            kappa: 0.01,
-            container: Container::Unbounded,
-            advection: Advection::None,
-            settings: Settings::default(),
-        })
-        .unwrap();
-        let tree = NodeTree::new(&nodes);
-        rebuild(&mut s, &tree);
+        let (mut s, tree) = free_solver(&nodes, &points);
         assert!(
             s.work
                 .adjacency

@@ -965,7 +965,8 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         // 6-7. Nodes moved and projected, MPs updated.
         let started = Instant::now();
         let moved = move_nodes(&s.container, &adv, &d.velocity, dt);
-        let updated = update_points(
+        let (updated, spill) = update_points(
+            &s.container,
             &s.work.adjacency,
             &d.shape,
             d.xi.as_deref(),
@@ -997,7 +998,17 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             dt_wall,
             rejected: tries.rejected,
         };
-        commit(s, d, adv, moved, updated, &volume_factor, limits, times);
+        commit(
+            s,
+            d,
+            adv,
+            moved,
+            updated,
+            spill,
+            &volume_factor,
+            limits,
+            times,
+        );
         return Ok(());
     }
 }
@@ -1152,18 +1163,29 @@ fn move_nodes<const D: usize>(
 /// Stage 7: the incremental MP update `x_p += sum_a N_a dx_a` and the step map's gradient
 /// `F = I + sum_a dx_a (x) Q grad N_a`, with det F. One entry per MP.
 fn update_points<const D: usize>(
+    container: &super::container::Container<D>,
     adj: &Adjacency,
     shape: &ShapeStage<D>,
     xi: Option<&[Vector<D>]>,
     dx: &[Vector<D>],
     adv: &Advected<D>,
-) -> Vec<(Vector<D>, Matrix<D>, f64)> {
-    (0..adv.points.len())
+) -> (Vec<(Vector<D>, Matrix<D>, f64)>, f64) {
+    // The spill of eq. 47 (`walls::spill_ratio`) rides along: the MPs near a concave wall also
+    // sum `N_a curved_part(x_a - x_p)` over their slots, in slot order as that function does.
+    let concave = container.min_concave_radius().is_some();
+    let (updated, spill): (Vec<_>, Vec<f64>) = (0..adv.points.len())
         .into_par_iter()
         .map(|p| {
+            let x = &adv.points[p];
+            let probe = if concave {
+                super::walls::spill_probe(container, x, shape.h[p])
+            } else {
+                None
+            };
             let r = adj.offsets[p]..adj.offsets[p + 1];
             let mut disp = Vector::<D>::zeros();
             let mut g = Matrix::<D>::zeros();
+            let mut s2 = 0.0;
             for slot in r {
                 let a = adj.nodes[slot] as usize;
                 let d = dx[a];
@@ -1173,14 +1195,20 @@ fn update_points<const D: usize>(
                     Some(xi) => g += d * (shape.grad[slot] + xi[a] * shape.n[slot]).transpose(),
                     None => g += d * shape.grad[slot].transpose(),
                 }
+                if probe.is_some() {
+                    s2 += shape.n[slot] * super::walls::curved_part(container, &(adv.nodes[a] - x));
+                }
             }
             let f = match &adv.rotation {
                 Some(q) => Matrix::<D>::identity() + g * q.transpose(),
                 None => Matrix::<D>::identity() + g,
             };
-            (adv.points[p] + disp, f, det(&f))
+            let spill = probe.map_or(0.0, |r| super::walls::spill_depth(r, s2, shape.h[p]));
+            ((x + disp, f, det(&f)), spill)
         })
-        .collect()
+        .unzip();
+    // The largest, as `spill_ratio`'s reduce: max is order-independent.
+    (updated, spill.into_iter().fold(0.0, f64::max))
 }
 
 /// Stage 8, positions: an MP that would invert or leave the reals rejects the attempt.
@@ -1235,6 +1263,7 @@ fn commit<const D: usize>(
     adv: Advected<D>,
     moved: Moved<D>,
     updated: Vec<(Vector<D>, Matrix<D>, f64)>,
+    spill: f64,
     volume_factor: &[f64],
     limits: StepLimits,
     times: super::StageTimes,
@@ -1364,16 +1393,9 @@ fn commit<const D: usize>(
     r.neighbors_mean = s.work.adjacency.nodes.len() as f64 / s.points.len() as f64;
     r.neighbors_max = s.work.adjacency.max_size();
     r.failed_solves = failed_solves;
-    // walls.rs: eq. 47 (predicted spill depth). Eq. 48 is a dt limit like the others.
-    r.spill_ratio = super::walls::spill_ratio(
-        &s.container,
-        &adv.points,
-        &adv.nodes,
-        &s.work.adjacency.offsets,
-        &s.work.adjacency.nodes,
-        &shape.n,
-        &shape.h,
-    );
+    // walls.rs: eq. 47 (predicted spill depth, summed in `update_points`). Eq. 48 is a dt limit
+    // like the others.
+    r.spill_ratio = spill;
     r.under_resolved = super::walls::under_resolved(r.spill_ratio);
     r.dt_limit_wall = dt_wall;
     r.dt_limited_by = if rejected {
@@ -2197,5 +2219,47 @@ mod tests {
         let r = s.work.adjacency.offsets[0]..s.work.adjacency.offsets[1];
         let sum: f64 = d.shape.n[r].iter().sum();
         assert!((sum - 1.0).abs() < 1e-12, "partition of unity: {sum}");
+    }
+
+    /// The spill ratio of eq. 47 summed inside the update pass is `walls::spill_ratio` over the
+    /// step's shape functions, bit for bit: on the paper's hollow cylinder (its concave inner
+    /// wall; advection off so that the shape functions stand where the step began), over steps
+    /// long enough for the MPs to come near that wall.
+    #[test]
+    fn the_update_pass_reports_the_spill_ratio_of_the_walls_module() {
+        let mut scene =
+            crate::config::scene::Scene::load("config/scenes/hollow_cylinder.yaml").unwrap();
+        scene.file.kappa = 0.01;
+        scene.file.advection = crate::config::model::Field::None;
+        let crate::solver::AnySolver::D3(mut s) = scene.build().unwrap() else {
+            panic!("the hollow cylinder is 3-D");
+        };
+        let mut seen = 0;
+        while s.time() < 1.0 {
+            let (points, nodes) = (s.points().to_vec(), s.nodes().to_vec());
+            s.step().unwrap();
+            let adj = &s.work.adjacency;
+            let n: Vec<f64> = (0..points.len())
+                .flat_map(|p| s.shape_functions(p).1.to_vec())
+                .collect();
+            let h = s.work.h.as_deref().unwrap();
+            let reference = crate::solver::walls::spill_ratio(
+                s.container(),
+                &points,
+                &nodes,
+                &adj.offsets,
+                &adj.nodes,
+                &n,
+                h,
+            );
+            assert_eq!(
+                s.report().spill_ratio.to_bits(),
+                reference.to_bits(),
+                "t = {}",
+                s.time()
+            );
+            seen += usize::from(reference > 0.0);
+        }
+        assert!(seen > 0, "no MP came near the inner wall");
     }
 }

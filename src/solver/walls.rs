@@ -153,7 +153,7 @@ fn concave_distance<const D: usize>(c: &Container<D>, x: &Vector<D>) -> Option<(
 
 /// The part of `d` that the concave wall's curvature acts on: the radial plane (x, y) of the
 /// cylinders, everything for the annulus.
-fn curved_part<const D: usize>(c: &Container<D>, d: &Vector<D>) -> f64 {
+pub(super) fn curved_part<const D: usize>(c: &Container<D>, d: &Vector<D>) -> f64 {
     match c {
         Container::SquareRing { .. } => d[0] * d[0] + d[1] * d[1],
         _ => d.norm_squared(),
@@ -190,23 +190,38 @@ pub fn spill_ratio<const D: usize>(
         .into_par_iter()
         .map(|p| {
             let x = &points[p];
-            let Some((dist, r)) = concave_distance(container, x) else {
+            let Some(r) = spill_probe(container, x, h[p]) else {
                 return 0.0;
             };
-            if !(h[p].is_finite() && h[p] > 0.0) || dist > NEAR_WALL_SPACINGS * h[p] {
-                return 0.0;
-            }
             let range = offsets[p]..offsets[p + 1];
             let s2: f64 = slots[range.clone()]
                 .iter()
                 .zip(&n[range])
                 .map(|(&a, &w)| w * curved_part(container, &(nodes[a as usize] - x)))
                 .sum();
-            // s^2 >= R^2 would mean the support wraps round the whole hole: depth R.
-            let depth = r - (r * r - s2).max(0.0).sqrt();
-            depth / h[p]
+            spill_depth(r, s2, h[p])
         })
         .reduce(|| 0.0, f64::max)
+}
+
+/// The MPs [`spill_ratio`] checks: the concave wall's radius R when the MP at `x`, of support
+/// spacing `h`, lies within `NEAR_WALL_SPACINGS h` of it; `None` otherwise. (The stepper sums
+/// `s^2 = sum_a N_a curved_part(x_a - x)` of such an MP in its update pass and takes
+/// [`spill_depth`]: the same value as [`spill_ratio`], bit for bit, without a second pass over
+/// the shape functions.)
+pub(super) fn spill_probe<const D: usize>(c: &Container<D>, x: &Vector<D>, h: f64) -> Option<f64> {
+    let (dist, r) = concave_distance(c, x)?;
+    if !(h.is_finite() && h > 0.0) || dist > NEAR_WALL_SPACINGS * h {
+        return None;
+    }
+    Some(r)
+}
+
+/// The predicted spill depth over the support spacing, `(R - sqrt(R^2 - s^2)) / h`.
+pub(super) fn spill_depth(r: f64, s2: f64, h: f64) -> f64 {
+    // s^2 >= R^2 would mean the support wraps round the whole hole: depth R.
+    let depth = r - (r * r - s2).max(0.0).sqrt();
+    depth / h
 }
 
 /// Whether a step with this predicted spill ratio (from [`spill_ratio`]) under-resolves the

@@ -94,6 +94,30 @@ impl<const D: usize> NodeTree<D> {
         }
     }
 
+    /// The two smallest squared distances from `x` to the nodes within `radius` of it (closed
+    /// ball), ascending, when there are at least two such nodes: then they are those of the two
+    /// nearest nodes, the values [`Self::nearest_sq`]`(x, 2)` gives (one distance function).
+    pub fn two_nearest_within(&self, x: &Vector<D>, radius: f64) -> Option<(f64, f64)> {
+        let q: [f64; D] = (*x).into();
+        let (mut first, mut second) = (f64::INFINITY, f64::INFINITY);
+        let mut count = 0usize;
+        self.tree
+            .query(&q)
+            .within::<SquaredEuclidean<f64>>(radius * radius)
+            .unsorted()
+            .visit(|r| {
+                count += 1;
+                let d = r.distance;
+                if d < first {
+                    second = first;
+                    first = d;
+                } else if d < second {
+                    second = d;
+                }
+            });
+        (count >= 2).then_some((first, second))
+    }
+
     /// Indices of the nodes within `radius` of `x` (closed ball), ascending.
     pub fn within(&self, x: &Vector<D>, radius: f64) -> Vec<u32> {
         let mut v = Vec::new();

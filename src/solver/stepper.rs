@@ -92,6 +92,9 @@ pub(super) struct Work<const D: usize> {
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
     h: Option<Vec<f64>>,
+    /// Nearest-node distance of each node at the last neighbour stage (`node_spacing`'s hint;
+    /// speed only).
+    node_spacing: Vec<f64>,
     /// Estimates from the last accepted step, for the next step's first dt.
     dt_diffusive: Option<f64>,
     dt_displacement: Option<f64>,
@@ -157,7 +160,7 @@ fn advective_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
     } else {
         // An open-ended step: a Courant step on the mean spacing keeps snapshots meaningful.
         let tree = NodeTree::new(&s.nodes);
-        let spacing = node_spacing(&tree, &s.nodes);
+        let spacing = node_spacing(&tree, &s.nodes, None);
         let h = median(spacing.iter().copied().filter(|h| h.is_finite()));
         let speed = s.advection.max_speed(
             &s.container.center(),
@@ -244,10 +247,31 @@ fn check_finite<const D: usize>(nodes: &[Vector<D>], points: &[Vector<D>]) -> Re
 /// Nearest distinct-node distance of every node \[m\] (infinite for an isolated node).
 /// Coincident nodes (closer than 1e-12 of the spacing) are skipped (docs/numerics.md#meshes, coincident nodes):
 /// eq. 46 on twins gives dt = 0.
-fn node_spacing<const D: usize>(tree: &NodeTree<D>, nodes: &[Vector<D>]) -> Vec<f64> {
-    nodes
-        .par_iter()
-        .map(|x| {
+fn node_spacing<const D: usize>(
+    tree: &NodeTree<D>,
+    nodes: &[Vector<D>],
+    hint: Option<&[f64]>,
+) -> Vec<f64> {
+    let hint = hint.filter(|h| h.len() == nodes.len());
+    (0..nodes.len())
+        .into_par_iter()
+        .map(|a| {
+            let x = &nodes[a];
+            // The node's spacing a step ago as a hint: when two nodes (itself and its nearest)
+            // lie within SPACING_HINT_MARGIN of it, those are the two nearest, and the rule
+            // below decides on them alone; otherwise the k-nearest search (speed only: the
+            // same values either way).
+            if let Some(h) = hint.map(|h| h[a]).filter(|h| h.is_finite() && *h > 0.0)
+                && let Some((d0, d1)) = tree.two_nearest_within(x, SPACING_HINT_MARGIN * h)
+            {
+                let floor = 1e-24 * d1.max(f64::MIN_POSITIVE);
+                if d0 > floor {
+                    return d0.sqrt();
+                }
+                if d1 > floor {
+                    return d1.sqrt();
+                }
+            }
             let mut n = 2;
             loop {
                 let d2 = tree.nearest_sq(x, n.min(nodes.len()));
@@ -263,6 +287,9 @@ fn node_spacing<const D: usize>(tree: &NodeTree<D>, nodes: &[Vector<D>]) -> Vec<
         })
         .collect()
 }
+
+/// [`node_spacing`]'s hint: the search ball's radius over the node's spacing a step ago.
+const SPACING_HINT_MARGIN: f64 = 1.25;
 
 fn median(it: impl Iterator<Item = f64>) -> f64 {
     let mut v: Vec<f64> = it.collect();
@@ -1051,7 +1078,8 @@ fn neighbor_stage<const D: usize>(s: &mut Solver<D>, times: &mut super::StageTim
     } else {
         rebuild_distorted(s, &tree);
     }
-    let spacing = node_spacing(&tree, &s.nodes);
+    let spacing = node_spacing(&tree, &s.nodes, Some(&s.work.node_spacing));
+    s.work.node_spacing.clone_from(&spacing);
     times.neighbors = started.elapsed().as_secs_f64();
     spacing
 }
@@ -2159,7 +2187,7 @@ mod tests {
             centroid_shape(&stuck, &nodes, &own, 1e-6, 1.8, &newton, &mut scratch).is_none(),
             "the cluster's own centroid must fail (coplanar)"
         );
-        let spacing = node_spacing(&tree, &nodes);
+        let spacing = node_spacing(&tree, &nodes, None);
         let mut times = crate::solver::StageTimes::default();
         let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
             .expect("the widened centroid repairs the step");
@@ -2210,7 +2238,7 @@ mod tests {
                 .all(|&a| nodes[a as usize][2] == 0.0),
             "the stuck MP sees the layer alone"
         );
-        let spacing = node_spacing(&tree, &nodes);
+        let spacing = node_spacing(&tree, &nodes, None);
         let mut times = crate::solver::StageTimes::default();
         let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
             .expect("the widening reaches the interior nodes");
@@ -2261,5 +2289,66 @@ mod tests {
             seen += usize::from(reference > 0.0);
         }
         assert!(seen > 0, "no MP came near the inner wall");
+    }
+
+    /// `node_spacing` with a hint (the spacings of a step ago) gives the values it gives without
+    /// one, bit for bit, whatever the hint: on a scattered cloud with coincident twins and close
+    /// pairs, after the nodes moved, with hints that are right, stale, far too small, far too
+    /// large and NaN.
+    #[test]
+    fn node_spacing_is_the_same_with_any_hint() {
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut nodes: Vec<Vector<3>> = (0..600)
+            .map(|_| Vector::<3>::new(rnd(), rnd(), rnd()))
+            .collect();
+        for i in 0..20 {
+            // Coincident twins (the rule looks past them), pairs 1e-13 and 1e-3 apart.
+            nodes.push(nodes[i]);
+            nodes.push(nodes[20 + i] + Vector::<3>::new(1e-13, 0.0, 0.0));
+            nodes.push(nodes[40 + i] + Vector::<3>::new(0.0, 1e-3, 0.0));
+        }
+        let tree = NodeTree::new(&nodes);
+        let before = node_spacing(&tree, &nodes, None);
+        // A smooth displacement: the twins stay twins.
+        let moved: Vec<Vector<3>> = nodes
+            .iter()
+            .map(|x| {
+                x + Vector::<3>::new((3.0 * x[1]).sin(), (2.0 * x[2]).cos(), x[0].sin()) * 0.01
+            })
+            .collect();
+        let moved_tree = NodeTree::new(&moved);
+        let exact = node_spacing(&moved_tree, &moved, None);
+        let hints = [
+            before.clone(),
+            exact.clone(),
+            before.iter().map(|h| h * 1e-6).collect(),
+            before.iter().map(|h| h * 1e3).collect(),
+            vec![f64::NAN; moved.len()],
+        ];
+        for hint in &hints {
+            let hinted = node_spacing(&moved_tree, &moved, Some(hint));
+            assert!(
+                hinted
+                    .iter()
+                    .zip(&exact)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "a hint changed the spacing"
+            );
+        }
+        // The twins were looked past (their spacing is that of a third node), the close pairs not.
+        for h in [&before, &exact] {
+            assert!(h[..20].iter().all(|&h| h > 1e-3));
+            assert!(
+                h[600..]
+                    .chunks(3)
+                    .all(|c| c[0] > 1e-3 && c[1] < 1e-12 && c[2] < 1.1e-3)
+            );
+        }
     }
 }

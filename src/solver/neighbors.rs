@@ -493,12 +493,14 @@ pub fn kth_distance_of<const D: usize>(
     if k <= SMALL_K && hint > 0.0 && hint.is_finite() {
         let within = (HINT_MARGIN * hint) * (HINT_MARGIN * hint);
         // Branch-free (whether a neighbour is near is a coin toss the branch predictor loses):
-        // every candidate is written at `near[count]` and kept by counting it; past the cap
-        // they go to the last entry, which is never read.
-        let mut near = [(0.0, 0u32); HINT_CAP + 1];
+        // every candidate is written at `near[count]` and kept by counting it. The index is
+        // wrapped by a mask, one instruction on the loop's chain (count -> index -> store):
+        // while count <= HINT_CAP every write lands at count itself (HINT_MASK >= HINT_CAP),
+        // and past the cap the entries are not read.
+        let mut near = [(0.0, 0u32); HINT_MASK + 1];
         let mut count = 0;
         for (&a, &d2) in nbrs.iter().zip(buf.iter()) {
-            near[count.min(HINT_CAP)] = (d2, a);
+            near[count & HINT_MASK] = (d2, a);
             count += usize::from(d2 <= within);
         }
         if (k..=HINT_CAP).contains(&count) {
@@ -573,6 +575,9 @@ const NEAR_FIRST: f64 = 4.0;
 const HINT_MARGIN: f64 = 1.25;
 /// [`kth_distance`]: the most candidates the hint's path takes (on the stack).
 const HINT_CAP: usize = 32;
+/// [`kth_distance`]: the mask of the hint pass's write index (`2^m - 1 >= HINT_CAP`).
+const HINT_MASK: usize = 63;
+const _: () = assert!(HINT_MASK >= HINT_CAP && (HINT_MASK + 1).is_power_of_two());
 
 /// Whether the nodes within the k-th squared distance `kth` (`(node, squared distance)` in
 /// neighbour order) make a clustered neighbourhood: more than 8 of them, or two that count as

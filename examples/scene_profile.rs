@@ -8,7 +8,9 @@
 //! the wall time of each stage, the mean neighbourhood size, Newton iterations, growths and
 //! rebuilds. `OTM_NEWTON_TOL=1e-10` sets the shape functions' Newton tolerance (an experiment);
 //! `OTM_PAUSE_MS=25` idles that long before each step (as the node between ticks) and then
-//! reports the stepping time alone.
+//! reports the stepping time alone; `OTM_PAUSE_SPIN=main` busy-waits the pause on this thread
+//! instead of sleeping, `all` on two threads (no vCPU halts), `warm` sleeps and busy-waits two
+//! threads for the last `OTM_PAUSE_WARM_MS` (default 2) of it (docs/ros_performance.md).
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
@@ -44,10 +46,35 @@ fn main() -> anyhow::Result<()> {
         .map(|v| v.parse::<f64>())
         .transpose()?
         .map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3));
+    let spin = std::env::var("OTM_PAUSE_SPIN").ok();
     let mut stepping = std::time::Duration::ZERO;
     while solver.time() < until {
         if let Some(p) = pause {
-            std::thread::sleep(p);
+            match spin.as_deref() {
+                // Busy-wait on this thread only, or on every solver thread (no core halts).
+                Some("main") => spin_for(p),
+                Some("all") => std::thread::scope(|sc| {
+                    sc.spawn(|| spin_for(p));
+                    spin_for(p);
+                }),
+                // Sleep, then spin every thread for the last `OTM_PAUSE_WARM_MS`.
+                Some("warm") => {
+                    let warm = std::time::Duration::from_secs_f64(
+                        std::env::var("OTM_PAUSE_WARM_MS")
+                            .ok()
+                            .and_then(|v| v.parse::<f64>().ok())
+                            .unwrap_or(2.0)
+                            * 1e-3,
+                    )
+                    .min(p);
+                    std::thread::sleep(p - warm);
+                    std::thread::scope(|sc| {
+                        sc.spawn(|| spin_for(warm));
+                        spin_for(warm);
+                    });
+                }
+                _ => std::thread::sleep(p),
+            }
         }
         let began = std::time::Instant::now();
         let r = solver.step_until(until)?;
@@ -101,4 +128,13 @@ fn main() -> anyhow::Result<()> {
         r.occupied_volume
     );
     Ok(())
+}
+
+/// Busy-waits for `d` (the `OTM_PAUSE_SPIN` experiment: a pause during which the core never
+/// halts).
+fn spin_for(d: std::time::Duration) {
+    let until = std::time::Instant::now() + d;
+    while std::time::Instant::now() < until {
+        std::hint::spin_loop();
+    }
 }

@@ -1201,6 +1201,17 @@ fn update_points<const D: usize>(
     // The spill of eq. 47 (`walls::spill_ratio`) rides along: the MPs near a concave wall also
     // sum `N_a curved_part(x_a - x_p)` over their slots, in slot order as that function does.
     let concave = container.min_concave_radius().is_some();
+    // The nodal displacements padded to 4 lanes for the AVX2 sums (`simd::gathered_gradient`),
+    // where the CPU has AVX2 and D fits a register.
+    #[cfg(target_arch = "x86_64")]
+    let dx4: Option<Vec<[f64; 4]>> =
+        (D <= 4 && std::arch::is_x86_feature_detected!("avx2")).then(|| {
+            dx.iter()
+                .map(|d| std::array::from_fn(|c| if c < D { d[c] } else { 0.0 }))
+                .collect()
+        });
+    #[cfg(not(target_arch = "x86_64"))]
+    let dx4: Option<Vec<[f64; 4]>> = None;
     let (updated, spill): (Vec<_>, Vec<f64>) = (0..adv.points.len())
         .into_par_iter()
         .map(|p| {
@@ -1211,19 +1222,41 @@ fn update_points<const D: usize>(
                 None
             };
             let r = adj.offsets[p]..adj.offsets[p + 1];
-            let mut disp = Vector::<D>::zeros();
-            let mut g = Matrix::<D>::zeros();
-            let mut s2 = 0.0;
-            for slot in r {
-                let a = adj.nodes[slot] as usize;
-                let d = dx[a];
-                disp += d * shape.n[slot];
-                match xi {
-                    // The consistent gradient grad N_a + N_a xi_a (`consistent_correction`).
-                    Some(xi) => g += d * (shape.grad[slot] + xi[a] * shape.n[slot]).transpose(),
-                    None => g += d * shape.grad[slot].transpose(),
+            let (disp, g) = match (xi, &dx4) {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `dx4` exists only where AVX2 was detected (above); the slices are the
+                // MP's slots and the nodes they index.
+                (None, Some(dx4)) => unsafe {
+                    simd::gathered_gradient(
+                        &adj.nodes[r.clone()],
+                        &shape.n[r.clone()],
+                        &shape.grad[r.clone()],
+                        dx4,
+                    )
+                },
+                _ => {
+                    let mut disp = Vector::<D>::zeros();
+                    let mut g = Matrix::<D>::zeros();
+                    for slot in r.clone() {
+                        let a = adj.nodes[slot] as usize;
+                        let d = dx[a];
+                        disp += d * shape.n[slot];
+                        match xi {
+                            // The consistent gradient grad N_a + N_a xi_a
+                            // (`consistent_correction`).
+                            Some(xi) => {
+                                g += d * (shape.grad[slot] + xi[a] * shape.n[slot]).transpose()
+                            }
+                            None => g += d * shape.grad[slot].transpose(),
+                        }
+                    }
+                    (disp, g)
                 }
-                if probe.is_some() {
+            };
+            let mut s2 = 0.0;
+            if probe.is_some() {
+                for slot in r {
+                    let a = adj.nodes[slot] as usize;
                     s2 += shape.n[slot] * super::walls::curved_part(container, &(adv.nodes[a] - x));
                 }
             }
@@ -1237,6 +1270,48 @@ fn update_points<const D: usize>(
         .unzip();
     // The largest, as `spill_ratio`'s reduce: max is order-independent.
     (updated, spill.into_iter().fold(0.0, f64::max))
+}
+
+/// The update pass's sums in AVX2.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::{Matrix, Vector};
+    use std::arch::x86_64::*;
+
+    /// `sum_a N_a dx_a` and `sum_a dx_a grad N_a^T` over an MP's slots (`nodes`, `n`, `grad`
+    /// its slot arrays; `dx4` the nodal displacements padded to 4 lanes), each component as
+    /// the scalar loop of `update_points` forms it: `disp_c += dx_c N`, `g_cj += dx_c grad_j`
+    /// (a multiply, then an add, slot after slot). The bits of that loop, four components a
+    /// register (the lanes past D are zeros and unused).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn gathered_gradient<const D: usize>(
+        nodes: &[u32],
+        n: &[f64],
+        grad: &[Vector<D>],
+        dx4: &[[f64; 4]],
+    ) -> (Vector<D>, Matrix<D>) {
+        assert!(D <= 4 && n.len() == nodes.len() && grad.len() == nodes.len());
+        let mut disp = _mm256_setzero_pd();
+        let mut g = [_mm256_setzero_pd(); D];
+        for ((&a, &w), gr) in nodes.iter().zip(n).zip(grad) {
+            // SAFETY: dx4[a] holds 4 doubles (indexing checks a).
+            let d = unsafe { _mm256_loadu_pd(dx4[a as usize].as_ptr()) };
+            disp = _mm256_add_pd(disp, _mm256_mul_pd(d, _mm256_set1_pd(w)));
+            for j in 0..D {
+                g[j] = _mm256_add_pd(g[j], _mm256_mul_pd(d, _mm256_set1_pd(gr[j])));
+            }
+        }
+        let mut out = [0.0; 4];
+        // SAFETY: out holds 4 doubles.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), disp) };
+        let disp = Vector::<D>::from_fn(|c, _| out[c]);
+        let mut cols = [[0.0; 4]; D];
+        for j in 0..D {
+            // SAFETY: as above.
+            unsafe { _mm256_storeu_pd(cols[j].as_mut_ptr(), g[j]) };
+        }
+        (disp, Matrix::<D>::from_fn(|c, j| cols[j][c]))
+    }
 }
 
 /// Stage 8, positions: an MP that would invert or leave the reals rejects the attempt.
@@ -2350,5 +2425,58 @@ mod tests {
                     .all(|c| c[0] > 1e-3 && c[1] < 1e-12 && c[2] < 1.1e-3)
             );
         }
+    }
+
+    /// The AVX2 sums of the update pass give the scalar loop's bits, in 3-D and 2-D.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_update_sums_are_the_scalar_ones() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        fn check<const D: usize>() {
+            let mut seed = 11u64;
+            let mut rnd = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            };
+            let dx: Vec<Vector<D>> = (0..50)
+                .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 1e-3))
+                .collect();
+            let dx4: Vec<[f64; 4]> = dx
+                .iter()
+                .map(|d| std::array::from_fn(|c| if c < D { d[c] } else { 0.0 }))
+                .collect();
+            for k in [0usize, 1, 7, 77] {
+                let nodes: Vec<u32> = (0..k).map(|i| ((i * 37) % 50) as u32).collect();
+                let n: Vec<f64> = (0..k).map(|_| rnd().abs()).collect();
+                let grad: Vec<Vector<D>> = (0..k)
+                    .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
+                    .collect();
+                let mut disp = Vector::<D>::zeros();
+                let mut g = Matrix::<D>::zeros();
+                for i in 0..k {
+                    let d = dx[nodes[i] as usize];
+                    disp += d * n[i];
+                    g += d * grad[i].transpose();
+                }
+                // SAFETY: AVX2 is available (checked above).
+                let (sd, sg) = unsafe { simd::gathered_gradient(&nodes, &n, &grad, &dx4) };
+                assert!(
+                    sd.iter()
+                        .zip(disp.iter())
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                );
+                assert!(
+                    sg.iter()
+                        .zip(g.iter())
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+                );
+            }
+        }
+        check::<3>();
+        check::<2>();
     }
 }

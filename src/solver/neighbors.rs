@@ -137,7 +137,7 @@ impl<const D: usize> NodeTree<D> {
             .within::<SquaredEuclidean<f64>>(radius * radius)
             .unsorted()
             .visit(|r| out.push(r.item));
-        out[start..].sort_unstable();
+        sort_indices(&mut out[start..], self.positions.len());
     }
 
     /// [`Self::within`], but at most the `cap` nearest of those nodes (ascending indices): the
@@ -354,6 +354,46 @@ impl Adjacency {
             .max()
             .unwrap_or(0)
     }
+}
+
+/// Sorts distinct node indices (`< node_count`) ascending: through a bitmap of the nodes where
+/// it is short against the list (one bit set per index, then the set bits in order: the
+/// ascending list, as a sort gives it), by `sort_unstable` otherwise. The sort was 1.8 % of a
+/// bucket step's samples; with the bitmap (K = 77 of 724 nodes: 12 words) the bucket's
+/// neighbour stage to t = 10 takes 0.25 s instead of 0.27 s. At 1e5 MPs (19,238 nodes, K = 47)
+/// the sort stays: 301 words per list measured no faster there.
+fn sort_indices(v: &mut [u32], node_count: usize) {
+    let words = node_count.div_ceil(64);
+    if v.len() < 16 || words > BITMAP_WORDS_PER_INDEX * v.len() {
+        v.sort_unstable();
+        return;
+    }
+    BITMAP.with_borrow_mut(|bits| {
+        if bits.len() < words {
+            bits.resize(words, 0);
+        }
+        for &a in v.iter() {
+            bits[(a >> 6) as usize] |= 1u64 << (a & 63);
+        }
+        let mut i = 0;
+        for (w, word) in bits[..words].iter_mut().enumerate() {
+            let mut x = std::mem::take(word);
+            while x != 0 {
+                v[i] = (w * 64) as u32 + x.trailing_zeros();
+                i += 1;
+                x &= x - 1;
+            }
+        }
+        assert_eq!(i, v.len(), "node indices are distinct");
+    });
+}
+
+/// [`sort_indices`] takes the bitmap while it has at most this many words per index sorted.
+const BITMAP_WORDS_PER_INDEX: usize = 2;
+
+thread_local! {
+    /// [`sort_indices`]'s bitmap, all zeros between calls (one per worker thread).
+    static BITMAP: std::cell::RefCell<Vec<u64>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// Whether two nodes at squared distances `da2 <= db2` from the MP, `ab2` apart, count as one
@@ -787,6 +827,10 @@ mod tests {
             Vector::<3>::new(0.95, 0.95, 0.95),
         ] {
             assert_eq!(tree.within(&q, r), brute(&nodes, &q, r));
+        }
+        // Radii whose balls hold a few nodes (sorted) to most of them (the bitmap).
+        for r in [0.05, 0.2, 0.6, 1.5, 4.0] {
+            assert_eq!(tree.within(&x, r), brute(&nodes, &x, r), "r = {r}");
         }
         let got = tree.within(&x, r);
         let n = nodes.len() as u32;

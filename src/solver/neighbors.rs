@@ -613,10 +613,12 @@ const NEAR_FIRST: f64 = 4.0;
 
 /// [`kth_distance`]: the hint's candidates lie within this factor of the hinted distance.
 const HINT_MARGIN: f64 = 1.25;
-/// [`kth_distance`]: the most candidates the hint's path takes (on the stack).
-const HINT_CAP: usize = 32;
+/// [`kth_distance`]: the most candidates the hint's path takes (on the stack; 31 with a
+/// 32-entry array, which the pass writes and the stack frame zeroes for every MP: 32 entries
+/// and a mask of 63 were 2-3 % slower on the bucket's shape stage).
+const HINT_CAP: usize = 31;
 /// [`kth_distance`]: the mask of the hint pass's write index (`2^m - 1 >= HINT_CAP`).
-const HINT_MASK: usize = 63;
+const HINT_MASK: usize = 31;
 const _: () = assert!(HINT_MASK >= HINT_CAP && (HINT_MASK + 1).is_power_of_two());
 
 /// Whether the nodes within the k-th squared distance `kth` (`(node, squared distance)` in

@@ -511,13 +511,13 @@ pub fn kth_distance<const D: usize>(
 ) -> f64 {
     buf.clear();
     buf.extend(nbrs.iter().map(|&a| (x - nodes[a as usize]).norm_squared()));
-    kth_distance_of(x, nodes, nbrs, buf, k, hint)
+    kth_distance_of(nodes, nbrs, buf, k, hint)
 }
 
 /// [`kth_distance`] from the squared distances `d2[i] = |x - x_{nbrs[i]}|^2` already at hand
-/// (the shape stage's, gathered once for the spacing and the shape functions).
+/// (the shape stage's, gathered once for the spacing and the shape functions), bitwise
+/// `(x - x_a).norm_squared()` as [`kth_distance`] forms them.
 pub fn kth_distance_of<const D: usize>(
-    x: &Vector<D>,
     nodes: &[Vector<D>],
     nbrs: &[u32],
     d2: &[f64],
@@ -552,7 +552,7 @@ pub fn kth_distance_of<const D: usize>(
             // Every candidate at or below the k-th distance is among `near` (kth <= within),
             // in neighbour order: the same k-th value and the same clustered test as below.
             let kth = kth_smallest(&values[..count], k);
-            if !clustered(x, nodes, near.iter().map(|&(d2, a)| (a, d2)), kth) {
+            if !clustered(nodes, near.iter().map(|&(d2, a)| (a, d2)), kth) {
                 return kth.sqrt();
             }
             near.sort_unstable_by(by_distance);
@@ -568,7 +568,7 @@ pub fn kth_distance_of<const D: usize>(
         let (_, kth, _) = copy.select_nth_unstable_by(k - 1, f64::total_cmp);
         *kth
     };
-    if !clustered(x, nodes, nbrs.iter().copied().zip(buf.iter().copied()), kth) {
+    if !clustered(nodes, nbrs.iter().copied().zip(buf.iter().copied()), kth) {
         return kth.sqrt();
     }
     CANDIDATES.with_borrow_mut(|sorted| {
@@ -626,29 +626,29 @@ const _: () = assert!(HINT_MASK >= HINT_CAP && (HINT_MASK + 1).is_power_of_two()
 /// one ([`same_node`]). The fast path's test (k = D + 1: at most 6 pairs); only a clustered
 /// neighbourhood takes the sorted greedy count.
 fn clustered<const D: usize>(
-    x: &Vector<D>,
     nodes: &[Vector<D>],
     candidates: impl Iterator<Item = (u32, f64)>,
     kth: f64,
 ) -> bool {
-    let mut near = [0u32; 8];
+    // The candidates' squared distances are `(x - x_a).norm_squared()` ([`kth_distance_of`]'s
+    // contract), used as they come.
+    let mut near = [(0u32, 0.0); 8];
     let mut m = 0;
     for (a, d2) in candidates {
         if d2 <= kth {
             if m == near.len() {
                 return true;
             }
-            near[m] = a;
+            near[m] = (a, d2);
             m += 1;
         }
     }
     for i in 0..m {
-        let xi = nodes[near[i] as usize];
-        let di = (x - xi).norm_squared();
-        for &b in &near[i + 1..m] {
+        let (ai, di) = near[i];
+        let xi = nodes[ai as usize];
+        for &(b, db) in &near[i + 1..m] {
             let xb = nodes[b as usize];
-            let far = di.max((x - xb).norm_squared());
-            if same_node((xi - xb).norm_squared(), far) {
+            if same_node((xi - xb).norm_squared(), di.max(db)) {
                 return true;
             }
         }

@@ -451,7 +451,7 @@ fn shape_stage<const D: usize>(
         scratch.load(x, nodes, nbrs);
         // The spacing of a step ago as the hint (speed only; the result is the same).
         let hint = h0.map_or(f64::NAN, |h0| h0[p]);
-        let h = neighbors::kth_distance_of(x, nodes, nbrs, scratch.squared_distances(), k, hint);
+        let h = neighbors::kth_distance_of(nodes, nbrs, scratch.squared_distances(), k, hint);
         // BetaSchedule::Diffusion: beta_p = clip(beta, gamma / h^2, gamma_max / h^2).
         let gamma = match plan {
             Some(b) => (b.beta * h * h).clamp(gamma, b.gamma_max),

@@ -238,6 +238,8 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         ),
     };
     let mut solver = scene.build_with(&physics)?;
+    // The CSV's h_min column: the per-node search only this run asks for.
+    solver.set_report_node_spacing(args.diagnostics_csv.is_some());
     let mut csv = match &args.diagnostics_csv {
         Some(p) => {
             let mut w = csv::Writer::from_path(p)

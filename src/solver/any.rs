@@ -71,6 +71,10 @@ impl AnySolver {
     pub fn container_volume(&self) -> f64 {
         both!(self, s => s.container().volume())
     }
+    /// See [`Solver::set_report_node_spacing`].
+    pub fn set_report_node_spacing(&mut self, on: bool) {
+        both!(self, s => s.set_report_node_spacing(on))
+    }
     /// See [`Solver::kappa`].
     pub fn kappa(&self) -> f64 {
         both!(self, s => s.kappa())

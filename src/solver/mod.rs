@@ -256,6 +256,13 @@ impl<const D: usize> Solver<D> {
     pub fn shape_functions(&self, p: usize) -> (&[u32], &[f64], &[Vector<D>]) {
         self.work.shape_functions(p)
     }
+    /// Whether each step's report carries `h_min`, the smallest nearest-node distance of the
+    /// mass-carrying nodes (a diagnostic: a per-node search that the step itself needs only for a
+    /// non-rigid field or the `diffusion` width schedule). Off by default (`h_min` NaN);
+    /// `otm_sim headless --diagnostics-csv` turns it on.
+    pub fn set_report_node_spacing(&mut self, on: bool) {
+        self.work.report_spacing = on;
+    }
     /// Lumped nodal masses and nodal fluxes from the last diffusive step.
     pub fn nodal_mass_and_flux(&self) -> (&[f64], &[Vector<D>]) {
         (&self.work.nodal_mass, &self.work.flux)

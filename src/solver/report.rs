@@ -71,6 +71,8 @@ pub struct StepReport {
     /// The bound that set the last step's dt.
     pub dt_limited_by: DtLimit,
     /// Smallest distance between two mass-carrying nodes \[m\] (eq. 46's Delta x).
+    /// NaN unless asked for (`Solver::set_report_node_spacing`): a per-node search that the step
+    /// itself does not need on most scenes.
     pub h_min: f64,
     /// Smallest max-ent support spacing h_p over the MPs \[m\] (the length of the diffusive limit).
     pub h_support_min: f64,

@@ -92,9 +92,12 @@ pub(super) struct Work<const D: usize> {
     pub(super) flux: Vec<Vector<D>>,
     /// Support spacing h_p of each MP at the last accepted step, to rescale the warm start.
     h: Option<Vec<f64>>,
-    /// Nearest-node distance of each node at the last neighbour stage (`node_spacing`'s hint;
-    /// speed only).
+    /// Nearest-node distance of each node where a step last computed it (`node_spacing`'s
+    /// hint; speed only).
     node_spacing: Vec<f64>,
+    /// Whether the report carries `h_min` (`Solver::set_report_node_spacing`): the node
+    /// spacings are computed only where a step reads them.
+    pub(super) report_spacing: bool,
     /// Estimates from the last accepted step, for the next step's first dt.
     dt_diffusive: Option<f64>,
     dt_displacement: Option<f64>,
@@ -382,7 +385,11 @@ struct BetaPlan {
 /// The schedule's plan for the coming step, or None for `BetaSchedule::Fixed`. The midpoint is
 /// that of the planned step `min(remaining, dt_cap)`; a step that the other limits cut shorter
 /// uses a width a little wider than its own midpoint's (never outside the clip range).
-fn beta_plan<const D: usize>(s: &Solver<D>, remaining: f64, spacing: &[f64]) -> Option<BetaPlan> {
+fn beta_plan<const D: usize>(
+    s: &Solver<D>,
+    remaining: f64,
+    spacing: &Spacing<D>,
+) -> Option<BetaPlan> {
     let BetaSchedule::Diffusion {
         width,
         gamma_max,
@@ -394,6 +401,7 @@ fn beta_plan<const D: usize>(s: &Solver<D>, remaining: f64, spacing: &[f64]) -> 
     let kappa = s.kappa;
     let k = s.work.diffused;
     let h0 = spacing
+        .get()
         .iter()
         .copied()
         .filter(|h| h.is_finite() && *h > 0.0)
@@ -569,7 +577,7 @@ fn shape_stage<const D: usize>(
 /// updates only when the distortion of a local neighborhood reaches a certain prespecified
 /// tolerance"); the others keep theirs. Every list is what a full rebuild would give that MP at
 /// the time it was built.
-fn rebuild_distorted<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
+fn rebuild_distorted<const D: usize>(s: &mut Solver<D>, spacing: &Spacing<D>) {
     let tolerance = s.settings.rebuild_tolerance;
     let distortions: Vec<f64> = s.stretch.par_iter().map(distortion).collect();
     if !distortions.iter().any(|&d| d > tolerance) {
@@ -584,6 +592,7 @@ fn rebuild_distorted<const D: usize>(s: &mut Solver<D>, tree: &NodeTree<D>) {
         .filter(|(_, d)| **d > REBUILD_ALONG * tolerance)
         .map(|(p, _)| p)
         .collect();
+    let tree = spacing.tree();
     if stale.len() * 2 > s.points.len() {
         return rebuild(s, tree);
     }
@@ -644,7 +653,7 @@ fn diffusion<const D: usize>(
     s: &mut Solver<D>,
     nodes: &[Vector<D>],
     points: &[Vector<D>],
-    spacing: &[f64],
+    spacing: &Spacing<D>,
     plan: Option<BetaPlan>,
     times: &mut super::StageTimes,
 ) -> Result<Diffusion<D>, SolverError> {
@@ -766,10 +775,17 @@ fn diffusion<const D: usize>(
     // 5. Time-step limits from the nodes that carry mass.
     let mean_mass = s.report.total_mass / nodes.len() as f64;
     let carrying = |a: usize| nodal_mass[a] > CARRYING_FRACTION * mean_mass;
-    let h_min = (0..nodes.len())
-        .filter(|&a| carrying(a))
-        .map(|a| spacing[a])
-        .fold(f64::INFINITY, f64::min);
+    // A diagnostic (eq. 46's literal Delta x, not what the limit below takes): computed when
+    // asked for (`Solver::set_report_node_spacing`), NaN otherwise.
+    let h_min = if s.work.report_spacing {
+        let spacing = spacing.get();
+        (0..nodes.len())
+            .filter(|&a| carrying(a))
+            .map(|a| spacing[a])
+            .fold(f64::INFINITY, f64::min)
+    } else {
+        f64::NAN
+    };
     // eq. 46 with Delta x the smallest LME support spacing h_p (distance from an MP to its
     // (D+1)-th nearest node): the shape-function gradients, hence the stiffness of the
     // discrete diffusion, scale as 1/h_p. The smallest node-node distance (the paper's
@@ -933,7 +949,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         // state needs a finite dt before the limits exist; eq. 46 on the node spacing as a first
         // guess (the limits below then shorten it). Without this, chi_{t -> inf} is NaN and
         // halving inf stays inf.
-        let h = spacing.iter().copied().fold(f64::INFINITY, f64::min);
+        let h = spacing.get().iter().copied().fold(f64::INFINITY, f64::min);
         dt = s.settings.dt_factor * h * h / s.kappa;
     }
     let mut tries = Attempts {
@@ -1036,6 +1052,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
             limits,
             times,
         );
+        s.work.node_spacing = spacing.into_hint();
         return Ok(());
     }
 }
@@ -1070,27 +1087,64 @@ struct StepLimits {
 
 /// Neighbour lists: rebuilt when invalid or too distorted. The tree of the current nodes also
 /// gives the node spacings of the time-step limits, which are returned.
-fn neighbor_stage<const D: usize>(s: &mut Solver<D>, times: &mut super::StageTimes) -> Vec<f64> {
+fn neighbor_stage<const D: usize>(s: &mut Solver<D>, times: &mut super::StageTimes) -> Spacing<D> {
     let started = Instant::now();
-    let tree = NodeTree::new(&s.nodes);
+    let spacing = Spacing::new(&s.nodes, std::mem::take(&mut s.work.node_spacing));
     if !s.work.valid || s.work.adjacency.point_count() != s.points.len() {
-        rebuild(s, &tree);
+        rebuild(s, spacing.tree());
     } else {
-        rebuild_distorted(s, &tree);
+        rebuild_distorted(s, &spacing);
     }
-    let spacing = node_spacing(&tree, &s.nodes, Some(&s.work.node_spacing));
-    s.work.node_spacing.clone_from(&spacing);
     times.neighbors = started.elapsed().as_secs_f64();
     spacing
 }
 
+/// The node spacings of a step's starting configuration ([`node_spacing`]) and the tree over its
+/// nodes, each built on first use: a step whose scene reads neither (no list to rebuild, no
+/// non-rigid field, no width schedule, no fallback's last resort, no `h_min` asked for) pays
+/// for neither (bucket: 2.6 % of a step was the spacing, another ~1 % the tree).
+struct Spacing<const D: usize> {
+    nodes: Vec<Vector<D>>,
+    /// The spacings of a step ago (the hint; speed only).
+    hint: Vec<f64>,
+    tree: std::sync::OnceLock<NodeTree<D>>,
+    values: std::sync::OnceLock<Vec<f64>>,
+}
+
+impl<const D: usize> Spacing<D> {
+    fn new(nodes: &[Vector<D>], hint: Vec<f64>) -> Self {
+        Self {
+            nodes: nodes.to_vec(),
+            hint,
+            tree: std::sync::OnceLock::new(),
+            values: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The tree over the nodes.
+    fn tree(&self) -> &NodeTree<D> {
+        self.tree.get_or_init(|| NodeTree::new(&self.nodes))
+    }
+
+    /// Every node's spacing.
+    fn get(&self) -> &[f64] {
+        self.values
+            .get_or_init(|| node_spacing(self.tree(), &self.nodes, Some(&self.hint)))
+    }
+
+    /// The spacings if computed, else the old hint: the next step's hint.
+    fn into_hint(self) -> Vec<f64> {
+        self.values.into_inner().unwrap_or(self.hint)
+    }
+}
+
 /// Courant limit of a non-rigid field (rigid motions commute with the diffusive step up to the
 /// wall and are exact for any dt: rotation + diffusion = diffusion alone to round-off).
-fn advective_limit<const D: usize>(s: &Solver<D>, spacing: &[f64]) -> f64 {
+fn advective_limit<const D: usize>(s: &Solver<D>, spacing: &Spacing<D>) -> f64 {
     if s.advection.is_none() || s.advection.is_rigid() {
         return f64::INFINITY;
     }
-    let h_med = median(spacing.iter().copied().filter(|h| h.is_finite()));
+    let h_med = median(spacing.get().iter().copied().filter(|h| h.is_finite()));
     let speed = s.advection.max_speed(
         &s.container.center(),
         s.report.max_node_radius.max(s.report.max_point_radius),
@@ -1740,7 +1794,7 @@ fn fallback<const D: usize>(
     s: &mut Solver<D>,
     nodes: &[Vector<D>],
     points: &[Vector<D>],
-    spacing: &[f64],
+    spacing: &Spacing<D>,
     shape: ShapeStage<D>,
     failed: &[usize],
 ) -> Result<ShapeStage<D>, SolverError> {
@@ -1839,6 +1893,7 @@ fn fallback<const D: usize>(
     };
     let typical = median(
         spacing
+            .get()
             .iter()
             .copied()
             .filter(|h| h.is_finite() && *h > 0.0),
@@ -2204,8 +2259,8 @@ mod tests {
     }
 
     /// A solver on `nodes` and `points` (unit volumes, kappa 0.01, no walls, no advection) with
-    /// its neighbour lists built, and the tree they were built from.
-    fn free_solver(nodes: &[Vector<3>], points: &[Vector<3>]) -> (Solver<3>, NodeTree<3>) {
+    /// its neighbour lists built.
+    fn free_solver(nodes: &[Vector<3>], points: &[Vector<3>]) -> Solver<3> {
         use crate::solver::{Advection, Discretisation, Settings, Setup};
         let mut s = Solver::new(Setup {
             discretisation: Discretisation {
@@ -2221,9 +2276,8 @@ mod tests {
             settings: Settings::default(),
         })
         .unwrap();
-        let tree = NodeTree::new(nodes);
-        rebuild(&mut s, &tree);
-        (s, tree)
+        rebuild(&mut s, &NodeTree::new(nodes));
+        s
     }
 
     /// An MP whose whole list is a tight cluster of coplanar nodes on the mesh's bottom face,
@@ -2253,7 +2307,7 @@ mod tests {
             stuck,
             Vector::<3>::new(2.5, 2.5, 1.5),
         ];
-        let (mut s, tree) = free_solver(&nodes, &points);
+        let mut s = free_solver(&nodes, &points);
         let own: Vec<u32> = s.work.adjacency.of(1).to_vec();
         assert_eq!(own.len(), 4, "the stuck MP sees the cluster alone: {own:?}");
         let mut scratch = Scratch::default();
@@ -2262,7 +2316,7 @@ mod tests {
             centroid_shape(&stuck, &nodes, &own, 1e-6, 1.8, &newton, &mut scratch).is_none(),
             "the cluster's own centroid must fail (coplanar)"
         );
-        let spacing = node_spacing(&tree, &nodes, None);
+        let spacing = Spacing::new(&nodes, Vec::new());
         let mut times = crate::solver::StageTimes::default();
         let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
             .expect("the widened centroid repairs the step");
@@ -2304,7 +2358,7 @@ mod tests {
         }
         let stuck = Vector::<3>::new(0.5012, 0.4987, -2e-4);
         let points = vec![stuck, Vector::<3>::new(0.5, 0.5, -0.6)];
-        let (mut s, tree) = free_solver(&nodes, &points);
+        let mut s = free_solver(&nodes, &points);
         assert!(
             s.work
                 .adjacency
@@ -2313,7 +2367,7 @@ mod tests {
                 .all(|&a| nodes[a as usize][2] == 0.0),
             "the stuck MP sees the layer alone"
         );
-        let spacing = node_spacing(&tree, &nodes, None);
+        let spacing = Spacing::new(&nodes, Vec::new());
         let mut times = crate::solver::StageTimes::default();
         let d = diffusion(&mut s, &nodes, &points, &spacing, None, &mut times)
             .expect("the widening reaches the interior nodes");
@@ -2478,5 +2532,54 @@ mod tests {
         }
         check::<3>();
         check::<2>();
+    }
+
+    /// The node spacings are computed only where read: asking for the report's `h_min` changes
+    /// nothing in the state, step for step (bucket, 30 steps, its rebuilds and widened
+    /// neighbourhoods), and `h_min` is NaN unless asked for, the smallest nearest-node distance
+    /// of the mass-carrying nodes when asked for.
+    #[test]
+    fn the_node_spacing_diagnostic_changes_nothing_else() {
+        let scene = crate::config::scene::Scene::load("config/scenes/bucket.yaml").unwrap();
+        let build = || {
+            let crate::solver::AnySolver::D3(s) = scene.build().unwrap() else {
+                panic!("the bucket is 3-D");
+            };
+            s
+        };
+        let (mut off, mut on) = (build(), build());
+        on.set_report_node_spacing(true);
+        for _ in 0..30 {
+            let start = on.nodes().to_vec();
+            off.step().unwrap();
+            on.step().unwrap();
+            assert_eq!(off.points(), on.points());
+            assert_eq!(off.nodes(), on.nodes());
+            assert!(
+                off.volumes()
+                    .iter()
+                    .zip(on.volumes())
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            assert!(off.report().h_min.is_nan());
+            // The mass-carrying nodes of this step, and their nearest other node at its start.
+            let (mass, _) = on.nodal_mass_and_flux();
+            let mean = on.report().total_mass / start.len() as f64;
+            let expected = (0..start.len())
+                .filter(|&a| mass[a] > CARRYING_FRACTION * mean)
+                .map(|a| {
+                    (0..start.len())
+                        .filter(|&b| b != a)
+                        .map(|b| (start[a] - start[b]).norm())
+                        .fold(f64::INFINITY, f64::min)
+                })
+                .fold(f64::INFINITY, f64::min);
+            let h_min = on.report().h_min;
+            assert!(
+                (h_min - expected).abs() <= 1e-12 * expected,
+                "{h_min} vs {expected}"
+            );
+        }
+        assert!(on.report().rebuilds > 0);
     }
 }

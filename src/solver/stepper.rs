@@ -1307,13 +1307,17 @@ fn update_points<const D: usize>(
                     (disp, g)
                 }
             };
-            let mut s2 = 0.0;
-            if probe.is_some() {
-                for slot in r {
-                    let a = adj.nodes[slot] as usize;
-                    s2 += shape.n[slot] * super::walls::curved_part(container, &(adv.nodes[a] - x));
-                }
-            }
+            let s2 = if probe.is_some() {
+                super::walls::curved_sum(
+                    container,
+                    &adv.nodes,
+                    x,
+                    &adj.nodes[r.clone()],
+                    &shape.n[r],
+                )
+            } else {
+                0.0
+            };
             let f = match &adv.rotation {
                 Some(q) => Matrix::<D>::identity() + g * q.transpose(),
                 None => Matrix::<D>::identity() + g,

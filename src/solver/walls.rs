@@ -153,10 +153,31 @@ fn concave_distance<const D: usize>(c: &Container<D>, x: &Vector<D>) -> Option<(
 
 /// The part of `d` that the concave wall's curvature acts on: the radial plane (x, y) of the
 /// cylinders, everything for the annulus.
-pub(super) fn curved_part<const D: usize>(c: &Container<D>, d: &Vector<D>) -> f64 {
+fn curved_part<const D: usize>(c: &Container<D>, d: &Vector<D>) -> f64 {
     match c {
         Container::SquareRing { .. } => d[0] * d[0] + d[1] * d[1],
         _ => d.norm_squared(),
+    }
+}
+
+/// `s^2 = sum_a N_a curved_part(x_a - x)` over an MP's slots (`slots` its node indices, `n` its
+/// shape functions), summed in slot order; the container's case chosen once, not per slot.
+pub(super) fn curved_sum<const D: usize>(
+    c: &Container<D>,
+    nodes: &[Vector<D>],
+    x: &Vector<D>,
+    slots: &[u32],
+    n: &[f64],
+) -> f64 {
+    let sum = |part: fn(&Vector<D>) -> f64| {
+        slots
+            .iter()
+            .zip(n)
+            .fold(0.0, |s, (&a, &w)| s + w * part(&(nodes[a as usize] - x)))
+    };
+    match c {
+        Container::SquareRing { .. } => sum(|d| d[0] * d[0] + d[1] * d[1]),
+        _ => sum(|d| d.norm_squared()),
     }
 }
 
@@ -194,11 +215,11 @@ pub fn spill_ratio<const D: usize>(
                 return 0.0;
             };
             let range = offsets[p]..offsets[p + 1];
-            let s2: f64 = slots[range.clone()]
+            let s2 = slots[range.clone()]
                 .iter()
                 .zip(&n[range])
                 .map(|(&a, &w)| w * curved_part(container, &(nodes[a as usize] - x)))
-                .sum();
+                .fold(0.0, |s, t| s + t);
             spill_depth(r, s2, h[p])
         })
         .reduce(|| 0.0, f64::max)

@@ -84,7 +84,7 @@ pub(super) struct Work<const D: usize> {
     spare_n: Vec<f64>,
     spare_grad: Vec<Vector<D>>,
     /// The flux stage's per-block, per-node partial sums (`FLUX_BLOCKS` rows), reused.
-    flux_partials: Vec<(f64, Vector<D>, f64)>,
+    flux_partials: Vec<NodeSums>,
     /// The arrays a relayout of the shape functions (`apply_fixes`) writes into, reused.
     relayout_n: Vec<f64>,
     relayout_grad: Vec<Vector<D>>,
@@ -316,11 +316,16 @@ struct ShapeStage<const D: usize> {
     outcomes: Vec<Outcome>,
     /// The flux stage's per-block partial sums ([`FluxBlocks`]), accumulated MP by MP right
     /// after each MP's solve while its shape functions are in cache.
-    partials: Vec<NodeSums<D>>,
+    partials: Vec<NodeSums>,
 }
 
-/// Per node: `sum m_p N_a`, `sum m_p kappa grad N_a`, `min h_p` over the MPs that see it.
-type NodeSums<const D: usize> = (f64, Vector<D>, f64);
+/// Per node: `sum m_p N_a` in lane 0 of `mf` and `sum m_p kappa grad N_a` in lanes 1..=D (one
+/// AVX2 register: [`accumulate`]), `min h_p` over the MPs that see it (D <= 3).
+#[derive(Clone, Copy, Debug)]
+struct NodeSums {
+    mf: [f64; 4],
+    h: f64,
+}
 
 /// The flux stage's blocks: the MPs cut into `count` blocks of `per_block` consecutive MPs (a
 /// fixed count, whatever the thread count); each block sums into its own dense row of per-node
@@ -347,15 +352,43 @@ impl FluxBlocks {
     }
 
     /// What a row starts as.
-    fn empty<const D: usize>() -> NodeSums<D> {
-        (0.0, Vector::<D>::zeros(), f64::INFINITY)
+    fn empty() -> NodeSums {
+        NodeSums {
+            mf: [0.0; 4],
+            h: f64::INFINITY,
+        }
     }
 }
 
 /// Adds one MP's slots to its block's row (the flux stage's sums, [`FluxBlocks`]).
 #[inline(always)]
 fn accumulate<const D: usize>(
-    row: &mut [NodeSums<D>],
+    row: &mut [NodeSums],
+    nbrs: &[u32],
+    n: &[f64],
+    grad: &[Vector<D>],
+    mass: f64,
+    mass_kappa: f64,
+    h: f64,
+) {
+    const {
+        assert!(
+            D <= 3,
+            "NodeSums holds the mass and up to 3 flux components"
+        )
+    };
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 detected just above.
+        unsafe { simd::accumulate(row, nbrs, n, grad, mass, mass_kappa, h) };
+        return;
+    }
+    accumulate_scalar(row, nbrs, n, grad, mass, mass_kappa, h);
+}
+
+/// [`accumulate`] without AVX2 (the same values).
+fn accumulate_scalar<const D: usize>(
+    row: &mut [NodeSums],
     nbrs: &[u32],
     n: &[f64],
     grad: &[Vector<D>],
@@ -365,9 +398,11 @@ fn accumulate<const D: usize>(
 ) {
     for ((&a, &na), ga) in nbrs.iter().zip(n).zip(grad) {
         let e = &mut row[a as usize];
-        e.0 += mass * na;
-        e.1 += ga * mass_kappa;
-        e.2 = e.2.min(h);
+        e.mf[0] += mass * na;
+        for c in 0..D {
+            e.mf[1 + c] += ga[c] * mass_kappa;
+        }
+        e.h = e.h.min(h);
     }
 }
 
@@ -435,7 +470,7 @@ fn shape_stage<const D: usize>(
     mu_prev: &[Vector<D>],
     h0: Option<&[f64]>,
     spare: (Vec<f64>, Vec<Vector<D>>),
-    partials: Vec<NodeSums<D>>,
+    partials: Vec<NodeSums>,
     plan: Option<BetaPlan>,
 ) -> ShapeStage<D> {
     let k = s.settings.spacing_neighbor.unwrap_or(D + 1);
@@ -735,10 +770,12 @@ fn diffusion<const D: usize>(
             let mut f = Vector::<D>::zeros();
             let mut h = f64::INFINITY;
             for b in 0..blocks {
-                let (mn, mg, hp) = major[b * node_count + a];
-                m += mn;
-                f += mg;
-                h = h.min(hp);
+                let e = &major[b * node_count + a];
+                m += e.mf[0];
+                for c in 0..D {
+                    f[c] += e.mf[1 + c];
+                }
+                h = h.min(e.h);
             }
             (m, f, h)
         })
@@ -1369,6 +1406,40 @@ mod simd {
             unsafe { _mm256_storeu_pd(cols[j].as_mut_ptr(), g[j]) };
         }
         (disp, Matrix::<D>::from_fn(|c, j| cols[j][c]))
+    }
+
+    /// [`accumulate`](super::accumulate) a node's sums at a time: `[N, grad N] * [m, m kappa,
+    /// ...]` added to the row's `mf` in one register (lane by lane the scalar loop's multiply
+    /// and add), then the spacing's minimum.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn accumulate<const D: usize>(
+        row: &mut [super::NodeSums],
+        nbrs: &[u32],
+        n: &[f64],
+        grad: &[Vector<D>],
+        mass: f64,
+        mass_kappa: f64,
+        h: f64,
+    ) {
+        assert!(D <= 3);
+        let scale = _mm256_set_pd(mass_kappa, mass_kappa, mass_kappa, mass);
+        for ((&a, &na), ga) in nbrs.iter().zip(n).zip(grad) {
+            let mut v = [0.0; 4];
+            v[0] = na;
+            for c in 0..D {
+                v[1 + c] = ga[c];
+            }
+            let e = &mut row[a as usize];
+            // SAFETY: v and e.mf hold 4 doubles.
+            unsafe {
+                let sum = _mm256_add_pd(
+                    _mm256_loadu_pd(e.mf.as_ptr()),
+                    _mm256_mul_pd(_mm256_loadu_pd(v.as_ptr()), scale),
+                );
+                _mm256_storeu_pd(e.mf.as_mut_ptr(), sum);
+            }
+            e.h = e.h.min(h);
+        }
     }
 }
 
@@ -2532,6 +2603,49 @@ mod tests {
                         .zip(g.iter())
                         .all(|(a, b)| a.to_bits() == b.to_bits())
                 );
+            }
+        }
+        check::<3>();
+        check::<2>();
+    }
+
+    /// The AVX2 flux sums give the scalar loop's bits, in 3-D and 2-D, over MPs that share
+    /// nodes (the same entry added to again).
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_flux_sums_are_the_scalar_ones() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        fn check<const D: usize>() {
+            let mut seed = 5u64;
+            let mut rnd = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            };
+            let mut a = vec![FluxBlocks::empty(); 40];
+            let mut b = a.clone();
+            for p in 0..30 {
+                let k = 1 + p % 9;
+                let nbrs: Vec<u32> = (0..k).map(|i| ((p * 7 + i * 13) % 40) as u32).collect();
+                let n: Vec<f64> = (0..k).map(|_| rnd().abs()).collect();
+                let grad: Vec<Vector<D>> = (0..k)
+                    .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
+                    .collect();
+                let (m, h) = (0.5 + rnd().abs(), 0.01 + rnd().abs());
+                // SAFETY: AVX2 is available (checked above).
+                unsafe { simd::accumulate(&mut a, &nbrs, &n, &grad, m, m * 0.0075, h) };
+                accumulate_scalar(&mut b, &nbrs, &n, &grad, m, m * 0.0075, h);
+            }
+            for (x, y) in a.iter().zip(&b) {
+                assert!(
+                    x.mf.iter()
+                        .zip(&y.mf)
+                        .all(|(u, v)| u.to_bits() == v.to_bits())
+                );
+                assert_eq!(x.h.to_bits(), y.h.to_bits());
             }
         }
         check::<3>();

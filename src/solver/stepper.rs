@@ -1139,7 +1139,7 @@ fn neighbor_stage<const D: usize>(s: &mut Solver<D>, times: &mut super::StageTim
 /// The node spacings of a step's starting configuration ([`node_spacing`]) and the tree over its
 /// nodes, each built on first use: a step whose scene reads neither (no list to rebuild, no
 /// non-rigid field, no width schedule, no fallback's last resort, no `h_min` asked for) pays
-/// for neither (bucket: 2.6 % of a step was the spacing, another ~1 % the tree).
+/// for neither (bucket: 2.6 % of a step was the spacing, 0.5 % the tree).
 struct Spacing<const D: usize> {
     nodes: Vec<Vector<D>>,
     /// The spacings of a step ago (the hint; speed only).
@@ -2355,6 +2355,30 @@ mod tests {
         s
     }
 
+    /// The paper's ball (radius 0.125, the scenes' graded mesh of 625 surface points, seed 1)
+    /// at `center` in `container`, diffusing at `kappa`, no advection, default settings: the
+    /// bucket and the hollow cylinder of config/scenes without their rotation.
+    fn paper_scene(container: Container<3>, center: Vector<3>, kappa: f64) -> Solver<3> {
+        use crate::solver::{Advection, Settings, Setup};
+        let kind = crate::mesh::BallMesh::Graded {
+            surface_points: 625,
+            interior_spacing: 0.03875,
+            margin: 0.6,
+        };
+        let mut discretisation = crate::mesh::ball::<3>(center, 0.125, &kind, 1).unwrap();
+        super::super::walls::fit_initial_nodes(&container, &mut discretisation.nodes, 0.0025)
+            .unwrap();
+        Solver::new(Setup {
+            discretisation,
+            density: 1.0,
+            kappa,
+            container,
+            advection: Advection::None,
+            settings: Settings::default(),
+        })
+        .unwrap()
+    }
+
     /// An MP whose whole list is a tight cluster of coplanar nodes on the mesh's bottom face,
     /// the MP a hair below that face (outside every node's hull): every solve fails, and so
     /// does the centroid of its own list (coplanar: J singular); the last resort, the centroid
@@ -2455,17 +2479,20 @@ mod tests {
 
     /// The spill ratio of eq. 47 summed inside the update pass is `walls::spill_ratio` over the
     /// step's shape functions, bit for bit: on the paper's hollow cylinder (its concave inner
-    /// wall; advection off so that the shape functions stand where the step began), over steps
+    /// wall; no advection, so that the shape functions stand where the step began), over steps
     /// long enough for the MPs to come near that wall.
     #[test]
     fn the_update_pass_reports_the_spill_ratio_of_the_walls_module() {
-        let mut scene =
-            crate::config::scene::Scene::load("config/scenes/hollow_cylinder.yaml").unwrap();
-        scene.file.kappa = 0.01;
-        scene.file.advection = crate::config::model::Field::None;
-        let crate::solver::AnySolver::D3(mut s) = scene.build().unwrap() else {
-            panic!("the hollow cylinder is 3-D");
-        };
+        let mut s = paper_scene(
+            Container::SquareRing {
+                inner_radius: 0.25,
+                outer_radius: 0.5,
+                z_min: -0.125,
+                z_max: 0.125,
+            },
+            Vector::<3>::new(0.375, 0.0, 0.0),
+            0.01,
+        );
         let mut seen = 0;
         while s.time() < 1.0 {
             let (points, nodes) = (s.points().to_vec(), s.nodes().to_vec());
@@ -2653,17 +2680,21 @@ mod tests {
     }
 
     /// The node spacings are computed only where read: asking for the report's `h_min` changes
-    /// nothing in the state, step for step (bucket, 30 steps, its rebuilds and widened
-    /// neighbourhoods), and `h_min` is NaN unless asked for, the smallest nearest-node distance
-    /// of the mass-carrying nodes when asked for.
+    /// nothing in the state, step for step (the bucket without its rotation, 30 steps with
+    /// rebuilds), and `h_min` is NaN unless asked for, the smallest nearest-node distance of the
+    /// mass-carrying nodes when asked for.
     #[test]
     fn the_node_spacing_diagnostic_changes_nothing_else() {
-        let scene = crate::config::scene::Scene::load("config/scenes/bucket.yaml").unwrap();
         let build = || {
-            let crate::solver::AnySolver::D3(s) = scene.build().unwrap() else {
-                panic!("the bucket is 3-D");
-            };
-            s
+            paper_scene(
+                Container::Cylinder {
+                    radius: 0.5,
+                    z_min: -0.125,
+                    z_max: 0.125,
+                },
+                Vector::<3>::new(0.25, 0.0, 0.0),
+                0.0075,
+            )
         };
         let (mut off, mut on) = (build(), build());
         on.set_report_node_spacing(true);

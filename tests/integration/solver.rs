@@ -159,6 +159,8 @@ fn coincident_nodes_do_not_stall_the_step() {
         disc.nodes.push(x);
     }
     let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
+    // h_min (the report's smallest nearest-node distance) skips the twins.
+    s.set_report_node_spacing(true);
     s.advance(0.05).unwrap();
     let r = s.report();
     // Same dt as without twins within a factor 2 (eq. 46 over distinct positions).
@@ -179,6 +181,8 @@ fn material_point_outside_the_hull_uses_the_fallback() {
     disc.points.push(Vector::<3>::new(r_max + 0.1, 0.0, 0.0));
     disc.volumes.push(1e-3);
     let mut s = Solver::new(sphere_setup(disc, 1.0, Settings::default())).unwrap();
+    // h_min (the report's smallest nearest-node distance) skips the twins.
+    s.set_report_node_spacing(true);
     s.advance(0.05).unwrap();
     let r = s.report();
     assert!(r.newton_fallbacks + r.neighborhood_growths >= 1, "{r:?}");

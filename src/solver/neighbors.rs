@@ -804,13 +804,7 @@ mod tests {
     #[test]
     fn within_matches_brute_force_at_the_edge() {
         let mut nodes = Vec::new();
-        let mut s = 12345u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = super::super::types::uniform_sequence(12345);
         for _ in 0..2000 {
             nodes.push(Vector::<3>::new(rnd(), rnd(), rnd()));
         }

@@ -2528,13 +2528,7 @@ mod tests {
     /// large and NaN.
     #[test]
     fn node_spacing_is_the_same_with_any_hint() {
-        let mut seed = 7u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rnd = super::super::types::uniform_sequence(7);
         let mut nodes: Vec<Vector<3>> = (0..600)
             .map(|_| Vector::<3>::new(rnd(), rnd(), rnd()))
             .collect();
@@ -2591,13 +2585,7 @@ mod tests {
             return;
         }
         fn check<const D: usize>() {
-            let mut seed = 11u64;
-            let mut rnd = || {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut rnd = super::super::types::uniform_sequence(11);
             let dx: Vec<Vector<D>> = (0..50)
                 .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 1e-3))
                 .collect();
@@ -2645,13 +2633,7 @@ mod tests {
             return;
         }
         fn check<const D: usize>() {
-            let mut seed = 5u64;
-            let mut rnd = || {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut rnd = super::super::types::uniform_sequence(5);
             let mut a = vec![FluxBlocks::empty(); 40];
             let mut b = a.clone();
             for p in 0..30 {

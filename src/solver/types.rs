@@ -79,3 +79,16 @@ pub enum SolverError {
     #[error("could not start the solver's thread pool: {0}")]
     ThreadPool(String),
 }
+
+/// The core's tests' random numbers: uniform in [-1, 1) from Knuth's MMIX linear congruential
+/// generator seeded with `seed` (reproducible, no dependency).
+#[cfg(test)]
+pub(crate) fn uniform_sequence(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}

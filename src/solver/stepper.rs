@@ -1325,24 +1325,13 @@ fn update_points<const D: usize>(
                         dx4,
                     )
                 },
-                _ => {
-                    let mut disp = Vector::<D>::zeros();
-                    let mut g = Matrix::<D>::zeros();
-                    for slot in r.clone() {
-                        let a = adj.nodes[slot] as usize;
-                        let d = dx[a];
-                        disp += d * shape.n[slot];
-                        match xi {
-                            // The consistent gradient grad N_a + N_a xi_a
-                            // (`consistent_correction`).
-                            Some(xi) => {
-                                g += d * (shape.grad[slot] + xi[a] * shape.n[slot]).transpose()
-                            }
-                            None => g += d * shape.grad[slot].transpose(),
-                        }
-                    }
-                    (disp, g)
-                }
+                _ => gathered_gradient_scalar(
+                    &adj.nodes[r.clone()],
+                    &shape.n[r.clone()],
+                    &shape.grad[r.clone()],
+                    xi,
+                    dx,
+                ),
             };
             let s2 = if probe.is_some() {
                 super::walls::curved_sum(
@@ -1365,6 +1354,30 @@ fn update_points<const D: usize>(
         .unzip();
     // The largest, as `spill_ratio`'s reduce: max is order-independent.
     (updated, spill.into_iter().fold(0.0, f64::max))
+}
+
+/// `sum_a N_a dx_a` and `sum_a dx_a grad N_a^T` over an MP's slots (`nodes`, `n`, `grad` its
+/// slot arrays), with the consistent gradient `grad N_a + N_a xi_a` where `xi` is given
+/// (`consistent_correction`): the update pass without AVX2 (or with `xi`).
+fn gathered_gradient_scalar<const D: usize>(
+    nodes: &[u32],
+    n: &[f64],
+    grad: &[Vector<D>],
+    xi: Option<&[Vector<D>]>,
+    dx: &[Vector<D>],
+) -> (Vector<D>, Matrix<D>) {
+    let mut disp = Vector::<D>::zeros();
+    let mut g = Matrix::<D>::zeros();
+    for ((&a, &na), ga) in nodes.iter().zip(n).zip(grad) {
+        let a = a as usize;
+        let d = dx[a];
+        disp += d * na;
+        match xi {
+            Some(xi) => g += d * (ga + xi[a] * na).transpose(),
+            None => g += d * ga.transpose(),
+        }
+    }
+    (disp, g)
 }
 
 /// The update pass's sums in AVX2.
@@ -2577,7 +2590,31 @@ mod tests {
         }
     }
 
-    /// The AVX2 sums of the update pass give the scalar loop's bits, in 3-D and 2-D.
+    /// Random slot data for the AVX2 tests: `k` shape-function values in [0, 1) and gradients
+    /// in [-30, 30)^D.
+    fn random_slots<const D: usize>(
+        rnd: &mut impl FnMut() -> f64,
+        k: usize,
+    ) -> (Vec<f64>, Vec<Vector<D>>) {
+        let n = (0..k).map(|_| rnd().abs()).collect();
+        let grad = (0..k)
+            .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
+            .collect();
+        (n, grad)
+    }
+
+    /// Whether two runs of numbers are equal bit for bit.
+    fn same_bits<'a>(
+        a: impl IntoIterator<Item = &'a f64>,
+        b: impl IntoIterator<Item = &'a f64>,
+    ) -> bool {
+        a.into_iter()
+            .zip(b)
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// The AVX2 sums of the update pass give the scalar loop's bits (`gathered_gradient_scalar`),
+    /// in 3-D and 2-D.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_avx2_update_sums_are_the_scalar_ones() {
@@ -2595,29 +2632,12 @@ mod tests {
                 .collect();
             for k in [0usize, 1, 7, 77] {
                 let nodes: Vec<u32> = (0..k).map(|i| ((i * 37) % 50) as u32).collect();
-                let n: Vec<f64> = (0..k).map(|_| rnd().abs()).collect();
-                let grad: Vec<Vector<D>> = (0..k)
-                    .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
-                    .collect();
-                let mut disp = Vector::<D>::zeros();
-                let mut g = Matrix::<D>::zeros();
-                for i in 0..k {
-                    let d = dx[nodes[i] as usize];
-                    disp += d * n[i];
-                    g += d * grad[i].transpose();
-                }
+                let (n, grad) = random_slots::<D>(&mut rnd, k);
+                let (disp, g) = gathered_gradient_scalar(&nodes, &n, &grad, None, &dx);
                 // SAFETY: AVX2 is available (checked above).
                 let (sd, sg) = unsafe { simd::gathered_gradient(&nodes, &n, &grad, &dx4) };
-                assert!(
-                    sd.iter()
-                        .zip(disp.iter())
-                        .all(|(a, b)| a.to_bits() == b.to_bits())
-                );
-                assert!(
-                    sg.iter()
-                        .zip(g.iter())
-                        .all(|(a, b)| a.to_bits() == b.to_bits())
-                );
+                assert!(same_bits(sd.iter(), disp.iter()));
+                assert!(same_bits(sg.iter(), g.iter()));
             }
         }
         check::<3>();
@@ -2639,21 +2659,14 @@ mod tests {
             for p in 0..30 {
                 let k = 1 + p % 9;
                 let nbrs: Vec<u32> = (0..k).map(|i| ((p * 7 + i * 13) % 40) as u32).collect();
-                let n: Vec<f64> = (0..k).map(|_| rnd().abs()).collect();
-                let grad: Vec<Vector<D>> = (0..k)
-                    .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
-                    .collect();
+                let (n, grad) = random_slots::<D>(&mut rnd, k);
                 let (m, h) = (0.5 + rnd().abs(), 0.01 + rnd().abs());
                 // SAFETY: AVX2 is available (checked above).
                 unsafe { simd::accumulate(&mut a, &nbrs, &n, &grad, m, m * 0.0075, h) };
                 accumulate_scalar(&mut b, &nbrs, &n, &grad, m, m * 0.0075, h);
             }
             for (x, y) in a.iter().zip(&b) {
-                assert!(
-                    x.mf.iter()
-                        .zip(&y.mf)
-                        .all(|(u, v)| u.to_bits() == v.to_bits())
-                );
+                assert!(same_bits(&x.mf, &y.mf));
                 assert_eq!(x.h.to_bits(), y.h.to_bits());
             }
         }

@@ -155,6 +155,65 @@ fn radial<const D: usize>(x: &Vector<D>) -> f64 {
     if D >= 2 { x[0].hypot(x[1]) } else { x[0].abs() }
 }
 
+/// The square of [`radial`]'s distance, rounded (for [`Side`]).
+fn radial_squared<const D: usize>(x: &Vector<D>) -> f64 {
+    if D >= 2 {
+        x[0] * x[0] + x[1] * x[1]
+    } else {
+        x[0] * x[0]
+    }
+}
+
+/// Which side of a radius `r` a distance lies on, decided from its rounded square `s` where
+/// that is unambiguous, and from the distance itself (`exact`: [`norm`] or [`radial`], the
+/// `hypot` chain that `project` uses) only within a relative `1e-12` of `r`. So `contains`
+/// answers exactly as comparing `exact()` with `r` would, bit for bit, without a `hypot` for the
+/// points away from the wall (the disc's `contains` was 6 % of a disc_2d step, mostly `hypot`).
+///
+/// Why the shortcut cannot disagree: `s` (at most 3 squares summed) is within `4e-16` relative
+/// of the true squared distance and `r * r` within `1.2e-16` of `r^2`; so `s <= r^2 (1 - 1e-12)`
+/// puts the true distance below `r (1 - 4e-13)`, and the `hypot` chain (at most 3 roundings of
+/// under 1 ulp each, `7e-16`) cannot lift it to `r`; the other side likewise. Requires a normal
+/// `r * r` (no underflow to subnormals, no overflow) and a finite `s`; otherwise, and for NaN,
+/// the exact comparison.
+struct Side {
+    s: f64,
+}
+
+impl Side {
+    const MARGIN: f64 = 1e-12;
+
+    /// `exact() <= r`.
+    #[inline]
+    fn at_most(&self, r: f64, exact: impl FnOnce() -> f64) -> bool {
+        let r2 = r * r;
+        if r2.is_normal() && self.s.is_finite() {
+            if self.s <= r2 * (1.0 - Self::MARGIN) {
+                return true;
+            }
+            if self.s >= r2 * (1.0 + Self::MARGIN) {
+                return false;
+            }
+        }
+        exact() <= r
+    }
+
+    /// `exact() >= r`.
+    #[inline]
+    fn at_least(&self, r: f64, exact: impl FnOnce() -> f64) -> bool {
+        let r2 = r * r;
+        if r2.is_normal() && self.s.is_finite() {
+            if self.s >= r2 * (1.0 + Self::MARGIN) {
+                return true;
+            }
+            if self.s <= r2 * (1.0 - Self::MARGIN) {
+                return false;
+            }
+        }
+        exact() >= r
+    }
+}
+
 /// The z coordinate (0 below 3-D, where the 3-D-only shapes are rejected by `validate`).
 fn z_of<const D: usize>(x: &Vector<D>) -> f64 {
     if D >= 3 { x[2] } else { 0.0 }
@@ -325,14 +384,25 @@ impl<const D: usize> Container<D> {
     pub fn contains(&self, x: &Vector<D>) -> bool {
         match self {
             Container::Unbounded => true,
-            Container::Ball { center, radius } => norm(&(x - center)) <= *radius,
+            Container::Ball { center, radius } => {
+                let d = x - center;
+                Side {
+                    s: d.norm_squared(),
+                }
+                .at_most(*radius, || norm(&d))
+            }
             Container::Cylinder {
                 radius,
                 z_min,
                 z_max,
             } => {
                 let z = z_of(x);
-                radial(x) <= *radius && *z_min <= z && z <= *z_max
+                *z_min <= z
+                    && z <= *z_max
+                    && Side {
+                        s: radial_squared(x),
+                    }
+                    .at_most(*radius, || radial(x))
             }
             Container::SquareRing {
                 inner_radius,
@@ -340,16 +410,26 @@ impl<const D: usize> Container<D> {
                 z_min,
                 z_max,
             } => {
-                let (r, z) = (radial(x), z_of(x));
-                *inner_radius <= r && r <= *outer_radius && *z_min <= z && z <= *z_max
+                let z = z_of(x);
+                let side = Side {
+                    s: radial_squared(x),
+                };
+                *z_min <= z
+                    && z <= *z_max
+                    && side.at_least(*inner_radius, || radial(x))
+                    && side.at_most(*outer_radius, || radial(x))
             }
             Container::Annulus {
                 center,
                 inner_radius,
                 outer_radius,
             } => {
-                let r = norm(&(x - center));
-                *inner_radius <= r && r <= *outer_radius
+                let d = x - center;
+                let side = Side {
+                    s: d.norm_squared(),
+                };
+                side.at_least(*inner_radius, || norm(&d))
+                    && side.at_most(*outer_radius, || norm(&d))
             }
             Container::Box { min, max } => (0..D).all(|k| min[k] <= x[k] && x[k] <= max[k]),
         }
@@ -788,6 +868,64 @@ mod tests {
             }
         }
         out
+    }
+
+    /// `contains`'s shortcut from the squared distance answers as the `hypot` comparison does:
+    /// at distances a few ulps to `1e-11` relative from the radius on both sides, exactly on
+    /// it, far inside and outside, for radii from 1e-150 to 1e150 and points whose squares
+    /// underflow, overflow or are NaN.
+    #[test]
+    fn the_squared_shortcut_decides_as_the_exact_distance() {
+        let mut state = 0x2545_F491_4F6C_DD1D_u64;
+        let mut next = || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            (state.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let rel = [
+            0.0, 1e-16, 2e-16, 5e-16, 1e-15, 1e-14, 1e-13, 5e-13, 1e-12, 2e-12, 1e-11, 0.5,
+        ];
+        let mut checked = 0;
+        for r in [1e-150, 1e-20, 0.0375, 0.5, 1.0, 3.0, 1e20, 1e150] {
+            for _ in 0..400 {
+                let u = Vector::<3>::from_fn(|_, _| 2.0 * next() - 1.0);
+                let u = u / norm(&u);
+                for e in rel {
+                    for sign in [-1.0, 1.0] {
+                        let v = u * (r * (1.0 + sign * e));
+                        let side = Side {
+                            s: v.norm_squared(),
+                        };
+                        assert_eq!(side.at_most(r, || norm(&v)), norm(&v) <= r, "{v:?} {r}");
+                        assert_eq!(side.at_least(r, || norm(&v)), norm(&v) >= r, "{v:?} {r}");
+                        let w = Vector::<2>::new(v[0], v[1]);
+                        let side = Side {
+                            s: radial_squared(&w),
+                        };
+                        let exact = radial(&w);
+                        assert_eq!(side.at_most(r, || exact), exact <= r);
+                        assert_eq!(side.at_least(r, || exact), exact >= r);
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 70_000);
+        for v in [
+            Vector::<3>::new(1e-170, 0.0, 0.0),
+            Vector::<3>::new(1e170, 1e170, 0.0),
+            Vector::<3>::new(f64::NAN, 0.0, 0.0),
+            Vector::<3>::new(f64::INFINITY, 0.0, 0.0),
+        ] {
+            for r in [1e-160, 1e-150, 1.0, 1e150, 1e160] {
+                let side = Side {
+                    s: v.norm_squared(),
+                };
+                assert_eq!(side.at_most(r, || norm(&v)), norm(&v) <= r, "{v:?} {r}");
+                assert_eq!(side.at_least(r, || norm(&v)), norm(&v) >= r, "{v:?} {r}");
+            }
+        }
     }
 
     fn vec3(scale: f64) -> impl Strategy<Value = Vector<3>> {

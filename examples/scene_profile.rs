@@ -11,6 +11,9 @@
 //! reports the stepping time alone; `OTM_PAUSE_SPIN=main` busy-waits the pause on this thread
 //! instead of sleeping, `all` on two threads (no vCPU halts), `warm` sleeps and busy-waits two
 //! threads for the last `OTM_PAUSE_WARM_MS` (default 2) of it (docs/ros_performance.md).
+//! `OTM_STEP_TIMES=1` prints every step's wall time to stderr (the steady state apart from the
+//! first steps, which touch their memory for the first time); `OTM_MAX_STEPS=N` stops after N
+//! steps (`tools/flatness.sh`).
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {
@@ -47,8 +50,14 @@ fn main() -> anyhow::Result<()> {
         .transpose()?
         .map(|ms| std::time::Duration::from_secs_f64(ms * 1e-3));
     let spin = std::env::var("OTM_PAUSE_SPIN").ok();
+    let step_times = std::env::var_os("OTM_STEP_TIMES").is_some();
+    let max_steps: u64 = std::env::var("OTM_MAX_STEPS")
+        .ok()
+        .map(|v| v.parse())
+        .transpose()?
+        .unwrap_or(u64::MAX);
     let mut stepping = std::time::Duration::ZERO;
-    while solver.time() < until {
+    while solver.time() < until && steps < max_steps {
         if let Some(p) = pause {
             match spin.as_deref() {
                 // Busy-wait on this thread only, or on every solver thread (no core halts).
@@ -78,8 +87,18 @@ fn main() -> anyhow::Result<()> {
         }
         let began = std::time::Instant::now();
         let r = solver.step_until(until)?;
-        stepping += began.elapsed();
+        let took = began.elapsed();
+        stepping += took;
         steps += 1;
+        if step_times {
+            eprintln!(
+                "step {steps}: t = {:.4}, {:.1} ms, K mean {:.1}, rebuilds {}",
+                r.time,
+                took.as_secs_f64() * 1e3,
+                r.neighbors_mean,
+                r.rebuilds
+            );
+        }
         let s = &r.stage_seconds;
         st.advection += s.advection;
         st.neighbors += s.neighbors;
@@ -101,7 +120,8 @@ fn main() -> anyhow::Result<()> {
     let n = steps as f64;
     let staged = st.advection + st.neighbors + st.shape_functions + st.fluxes + st.update;
     println!(
-        "{path} to t = {until}: {steps} steps, {:.3} s wall, {:.2} ms/step, {:.2} us/MP-step ({} MPs, {} nodes)",
+        "{path} to t = {}: {steps} steps, {:.3} s wall, {:.2} ms/step, {:.2} us/MP-step ({} MPs, {} nodes)",
+        r.time,
         wall,
         1e3 * wall / n,
         1e6 * wall / (n * r.point_count as f64),

@@ -876,20 +876,14 @@ mod tests {
     /// underflow, overflow or are NaN.
     #[test]
     fn the_squared_shortcut_decides_as_the_exact_distance() {
-        let mut state = 0x2545_F491_4F6C_DD1D_u64;
-        let mut next = || {
-            state ^= state >> 12;
-            state ^= state << 25;
-            state ^= state >> 27;
-            (state.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::solver::types::uniform_sequence(7);
         let rel = [
             0.0, 1e-16, 2e-16, 5e-16, 1e-15, 1e-14, 1e-13, 5e-13, 1e-12, 2e-12, 1e-11, 0.5,
         ];
         let mut checked = 0;
         for r in [1e-150, 1e-20, 0.0375, 0.5, 1.0, 3.0, 1e20, 1e150] {
             for _ in 0..400 {
-                let u = Vector::<3>::from_fn(|_, _| 2.0 * next() - 1.0);
+                let u = Vector::<3>::from_fn(|_, _| next());
                 let u = u / norm(&u);
                 for e in rel {
                     for sign in [-1.0, 1.0] {

@@ -2613,14 +2613,21 @@ mod tests {
             .all(|(x, y)| x.to_bits() == y.to_bits())
     }
 
+    /// Runs an AVX2 test's check in 3-D and in 2-D where the CPU has AVX2 (the checks call the
+    /// `simd` functions, whose safety needs it); nothing elsewhere.
+    #[cfg(target_arch = "x86_64")]
+    fn on_avx2_in_3d_and_2d(check_3d: fn(), check_2d: fn()) {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            check_3d();
+            check_2d();
+        }
+    }
+
     /// The AVX2 sums of the update pass give the scalar loop's bits (`gathered_gradient_scalar`),
     /// in 3-D and 2-D.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_avx2_update_sums_are_the_scalar_ones() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            return;
-        }
         fn check<const D: usize>() {
             let mut rnd = super::super::types::uniform_sequence(11);
             let dx: Vec<Vector<D>> = (0..50)
@@ -2634,14 +2641,13 @@ mod tests {
                 let nodes: Vec<u32> = (0..k).map(|i| ((i * 37) % 50) as u32).collect();
                 let (n, grad) = random_slots::<D>(&mut rnd, k);
                 let (disp, g) = gathered_gradient_scalar(&nodes, &n, &grad, None, &dx);
-                // SAFETY: AVX2 is available (checked above).
+                // SAFETY: AVX2 is available (on_avx2_in_3d_and_2d checked it).
                 let (sd, sg) = unsafe { simd::gathered_gradient(&nodes, &n, &grad, &dx4) };
                 assert!(same_bits(sd.iter(), disp.iter()));
                 assert!(same_bits(sg.iter(), g.iter()));
             }
         }
-        check::<3>();
-        check::<2>();
+        on_avx2_in_3d_and_2d(check::<3>, check::<2>);
     }
 
     /// The AVX2 flux sums give the scalar loop's bits, in 3-D and 2-D, over MPs that share
@@ -2649,9 +2655,6 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_avx2_flux_sums_are_the_scalar_ones() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            return;
-        }
         fn check<const D: usize>() {
             let mut rnd = super::super::types::uniform_sequence(5);
             let mut a = vec![FluxBlocks::empty(); 40];
@@ -2661,7 +2664,7 @@ mod tests {
                 let nbrs: Vec<u32> = (0..k).map(|i| ((p * 7 + i * 13) % 40) as u32).collect();
                 let (n, grad) = random_slots::<D>(&mut rnd, k);
                 let (m, h) = (0.5 + rnd().abs(), 0.01 + rnd().abs());
-                // SAFETY: AVX2 is available (checked above).
+                // SAFETY: AVX2 is available (on_avx2_in_3d_and_2d checked it).
                 unsafe { simd::accumulate(&mut a, &nbrs, &n, &grad, m, m * 0.0075, h) };
                 accumulate_scalar(&mut b, &nbrs, &n, &grad, m, m * 0.0075, h);
             }
@@ -2670,8 +2673,7 @@ mod tests {
                 assert_eq!(x.h.to_bits(), y.h.to_bits());
             }
         }
-        check::<3>();
-        check::<2>();
+        on_avx2_in_3d_and_2d(check::<3>, check::<2>);
     }
 
     /// The node spacings are computed only where read: asking for the report's `h_min` changes

@@ -27,6 +27,7 @@
 //! The decrease test carries a round-off slack `1e-13 (1 + |log Z|)`: without it the search stalls
 //! points at the round-off floor or keeps them iterating to the cap.
 
+use super::simd::{self, Avx2Fma, Isa, LANES, exp};
 use super::types::{Matrix, Vector};
 
 /// Settings of the Newton solve.
@@ -58,9 +59,12 @@ pub struct Outcome {
     pub residual: f64,
 }
 
-/// Reusable per-thread buffers (structure of arrays: the kernel streams over neighbours).
+/// Reusable per-thread buffers (structure of arrays: the kernel streams over neighbours), and the
+/// instruction sets the kernel may use ([`Scratch::with_isa`]; `Default` detects them).
 #[derive(Default)]
 pub struct Scratch<const D: usize> {
+    /// The kernels this scratch's evaluations use (bitwise the same results either way).
+    isa: Isa,
     /// The loaded neighbourhood's `x - x_a` component by component ([`Scratch::load`]):
     /// component `c` of neighbour `i` at `c * kp + i`, `kp` the neighbour count padded to whole
     /// lanes (the padding 0).
@@ -78,6 +82,19 @@ pub struct Scratch<const D: usize> {
 }
 
 impl<const D: usize> Scratch<D> {
+    /// Empty buffers for evaluations with the kernels of `isa` (a solver's, detected once).
+    pub fn with_isa(isa: Isa) -> Self {
+        Self {
+            isa,
+            diff: Vec::new(),
+            r2: Vec::new(),
+            loaded: 0,
+            d: Vec::new(),
+            w: Vec::new(),
+            q: Vec::new(),
+        }
+    }
+
     /// Loads the neighbourhood `nbrs` of `x`: gathers the differences `x - x_a` once, for
     /// [`Scratch::squared_distances`] (the spacing `h` is chosen from them) and for every
     /// [`evaluate_loaded`] of this neighbourhood after it.
@@ -157,38 +174,25 @@ pub fn evaluate_loaded<const D: usize>(
     grad_out: &mut [Vector<D>],
     scratch: &mut Scratch<D>,
 ) -> Outcome {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            return unsafe { evaluate_avx2(h, gamma, settings, mu, n_out, grad_out, scratch) };
-        }
+    if let Some(avx) = scratch.isa.avx2_fma() {
+        return simd::with_avx2_fma(
+            avx,
+            #[inline(always)]
+            || evaluate_impl::<D>(Some(avx), h, gamma, settings, mu, n_out, grad_out, scratch),
+        );
     }
-    evaluate_impl::<D, false>(h, gamma, settings, mu, n_out, grad_out, scratch)
+    evaluate_impl::<D>(None, h, gamma, settings, mu, n_out, grad_out, scratch)
 }
 
-/// [`evaluate_impl`] compiled for AVX2 and FMA. The kernel's multiply-adds are written as
-/// `f64::mul_add` (one rounding), which this build turns into FMA instructions and the portable
-/// build into calls of the correctly rounded `fma`, and the passes of [`eval_log_z`] over
-/// the neighbours run as AVX2 intrinsics doing the portable loops' operations lane for lane:
+/// The Newton solve of [`evaluate_loaded`]. With `avx` (only under [`simd::with_avx2_fma`]) the
+/// kernel's multiply-adds, written as `f64::mul_add` (one rounding), are FMA instructions (the
+/// portable build calls the correctly rounded `fma`), and the passes of [`eval_log_z`] over the
+/// neighbours run as AVX2 intrinsics doing the portable loops' operations lane for lane:
 /// results are bitwise those of the portable build (tested), only faster.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn evaluate_avx2<const D: usize>(
-    h: f64,
-    gamma: f64,
-    settings: &NewtonSettings,
-    mu: &mut Vector<D>,
-    n_out: &mut [f64],
-    grad_out: &mut [Vector<D>],
-    scratch: &mut Scratch<D>,
-) -> Outcome {
-    evaluate_impl::<D, true>(h, gamma, settings, mu, n_out, grad_out, scratch)
-}
-
 #[inline(always)]
-fn evaluate_impl<const D: usize, const AVX: bool>(
+#[allow(clippy::too_many_arguments)]
+fn evaluate_impl<const D: usize>(
+    avx: Option<Avx2Fma>,
     h: f64,
     gamma: f64,
     settings: &NewtonSettings,
@@ -236,7 +240,7 @@ fn evaluate_impl<const D: usize, const AVX: bool>(
     let Scratch { d, w, q, .. } = scratch;
     let (d, w) = (&d[..], &w[..]);
 
-    let mut state = eval_log_z::<D, AVX>(d, w, mu, q);
+    let mut state = eval_log_z::<D>(avx, d, w, mu, q);
     let mut iterations = 0;
     let mut converged = false;
     loop {
@@ -258,7 +262,7 @@ fn evaluate_impl<const D: usize, const AVX: bool>(
         let mut accepted = None;
         for _ in 0..40 {
             let trial = *mu + step * t;
-            let s = eval_log_z::<D, AVX>(d, w, &trial, q);
+            let s = eval_log_z::<D>(avx, d, w, &trial, q);
             if s.log_z.is_finite() && s.log_z <= state.log_z + 1e-4 * t * slope + slack {
                 accepted = Some((trial, s));
                 break;
@@ -274,7 +278,7 @@ fn evaluate_impl<const D: usize, const AVX: bool>(
             }
             None => {
                 // No progress possible: at the round-off floor, or a genuine failure.
-                state = eval_log_z::<D, AVX>(d, w, mu, q);
+                state = eval_log_z::<D>(avx, d, w, mu, q);
                 converged = state.r.norm() <= ROUND_OFF_FLOOR;
                 break;
             }
@@ -384,12 +388,13 @@ struct LogZ<const D: usize> {
 ///
 /// Two passes over the neighbours: the exponents and their maximum, then the weights with the
 /// sums `Z`, `sum q d`, `sum q d d^T` (upper triangle) accumulated unnormalised and scaled once.
-/// With `AVX` (only from [`evaluate_avx2`]) the two passes run as AVX2 intrinsics, one register
+/// With `avx` (the `simd` wing's `avx2::log_z_passes`) the two passes run as AVX2 intrinsics, one register
 /// per partial sum: the same operations lane for lane (multiply, add, fused multiply-add,
 /// maximum) in the same order, hence the same bits as the portable loops, which LLVM vectorised
 /// only partly (2-wide, partial sums spilled to the stack).
 #[inline(always)]
-fn eval_log_z<const D: usize, const AVX: bool>(
+fn eval_log_z<const D: usize>(
+    avx: Option<Avx2Fma>,
     d: &[f64],
     w: &[f64],
     mu: &Vector<D>,
@@ -403,17 +408,8 @@ fn eval_log_z<const D: usize, const AVX: bool>(
     let mut z_l = [0.0; LANES];
     let mut r_l = [[0.0; LANES]; D];
     let mut j_l = [[[0.0; LANES]; D]; D];
-    #[cfg(target_arch = "x86_64")]
-    if AVX {
-        // SAFETY: `AVX` is set only by `evaluate_avx2`, which runs only where AVX2 and FMA were
-        // detected; the slice lengths were checked above.
-        let emax_l = unsafe { avx::exponents::<D>(d, w, mu, q) };
-        let emax = emax_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        // SAFETY: as above.
-        unsafe {
-            avx::weights(w, emax, q);
-            avx::sums::<D>(d, q, &mut z_l, &mut r_l, &mut j_l);
-        }
+    if let Some(avx) = avx {
+        let emax = simd::avx2_log_z_passes::<D>(avx, d, w, mu, q, &mut z_l, &mut r_l, &mut j_l);
         return finish(emax, &z_l, &r_l, &j_l);
     }
     let dc: [&[f64]; D] = std::array::from_fn(|c| &d[c * kp..(c + 1) * kp]);
@@ -491,147 +487,6 @@ fn finish<const D: usize>(
     }
 }
 
-/// The two passes of [`eval_log_z`] in AVX2 intrinsics (4 lanes, the portable loops' `LANES`).
-#[cfg(target_arch = "x86_64")]
-#[allow(clippy::needless_range_loop)]
-mod avx {
-    use super::{LANES, Vector, exp};
-    use std::arch::x86_64::*;
-
-    /// Exponents `w + mu . d` into `q` and their lane-wise maxima. `_mm256_max_pd(e, m)` is
-    /// `if e > m { e } else { m }`: `f64::max` for every input the kernel meets (m is never NaN;
-    /// a NaN e leaves m as `f64::max` does; the sign of a zero maximum changes neither the
-    /// weights nor log Z).
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn exponents<const D: usize>(
-        d: &[f64],
-        w: &[f64],
-        mu: &Vector<D>,
-        q: &mut [f64],
-    ) -> [f64; LANES] {
-        let kp = w.len();
-        assert!(kp.is_multiple_of(LANES) && d.len() >= D * kp && q.len() >= kp);
-        let mut m = [_mm256_setzero_pd(); D];
-        for c in 0..D {
-            m[c] = _mm256_set1_pd(mu[c]);
-        }
-        let mut emax = _mm256_set1_pd(f64::NEG_INFINITY);
-        let mut i = 0;
-        while i < kp {
-            // SAFETY: i + LANES <= kp, and d holds D rows of kp, q at least kp (asserted).
-            unsafe {
-                let mut e = _mm256_loadu_pd(w.as_ptr().add(i));
-                for c in 0..D {
-                    e = _mm256_fmadd_pd(m[c], _mm256_loadu_pd(d.as_ptr().add(c * kp + i)), e);
-                }
-                _mm256_storeu_pd(q.as_mut_ptr().add(i), e);
-                emax = _mm256_max_pd(e, emax);
-            }
-            i += LANES;
-        }
-        let mut out = [0.0; LANES];
-        // SAFETY: out holds LANES doubles.
-        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), emax) };
-        out
-    }
-
-    /// [`weights`](super::weights) lane by lane: `q = exp(e - emax)` by
-    /// [`exp_nonpositive`](super::exp_nonpositive)'s operations, 0 where `w = -inf` (a blend:
-    /// LLVM made masked stores of the portable loop's `if`).
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn weights(w: &[f64], emax: f64, q: &mut [f64]) {
-        let kp = w.len();
-        assert!(kp.is_multiple_of(LANES) && q.len() >= kp);
-        let shift = _mm256_set1_pd(emax);
-        let floor = _mm256_set1_pd(-708.0);
-        let log2e = _mm256_set1_pd(exp::LOG2E);
-        let magic = _mm256_set1_pd(exp::MAGIC);
-        let ln2_hi = _mm256_set1_pd(exp::LN2_HI);
-        let ln2_lo = _mm256_set1_pd(exp::LN2_LO);
-        let one = _mm256_set1_pd(1.0);
-        let magic_bits = _mm256_set1_epi64x(exp::MAGIC.to_bits() as i64);
-        let bias = _mm256_set1_epi64x(1023);
-        let neg_inf = _mm256_set1_pd(f64::NEG_INFINITY);
-        let sign = _mm256_set1_pd(-0.0);
-        let mut i = 0;
-        while i < kp {
-            // SAFETY: i + LANES <= kp <= q.len() (asserted).
-            unsafe {
-                // exp_nonpositive(e - emax): `max(-708, x)` is `if x < -708 { -708 } else { x }`
-                // (a NaN x stays NaN: max_pd returns its second operand when unordered).
-                let x = _mm256_sub_pd(_mm256_loadu_pd(q.as_ptr().add(i)), shift);
-                let x = _mm256_max_pd(floor, x);
-                let t = _mm256_fmadd_pd(x, log2e, magic);
-                let n = _mm256_sub_pd(t, magic);
-                let neg_n = _mm256_xor_pd(n, sign); // -n, exactly
-                let rr = _mm256_fmadd_pd(neg_n, ln2_lo, _mm256_fmadd_pd(neg_n, ln2_hi, x));
-                let mut p = _mm256_set1_pd(exp::C[0]);
-                for c in &exp::C[1..] {
-                    p = _mm256_fmadd_pd(p, rr, _mm256_set1_pd(*c));
-                }
-                let p = _mm256_fmadd_pd(_mm256_fmadd_pd(p, rr, one), rr, one);
-                let n_int = _mm256_sub_epi64(_mm256_castpd_si256(t), magic_bits);
-                let scale =
-                    _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(n_int, bias)));
-                let e = _mm256_mul_pd(p, scale);
-                let pad = _mm256_cmp_pd::<_CMP_EQ_OQ>(_mm256_loadu_pd(w.as_ptr().add(i)), neg_inf);
-                _mm256_storeu_pd(q.as_mut_ptr().add(i), _mm256_andnot_pd(pad, e));
-            }
-            i += LANES;
-        }
-    }
-
-    /// The partial sums `Z`, `sum q d`, `sum q d d^T` (upper triangle), lane by lane as the
-    /// portable loop: `qd = q d_c`, `r_c += qd`, `j_ce = fma(qd, d_e, j_ce)`, `z += q`.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn sums<const D: usize>(
-        d: &[f64],
-        q: &[f64],
-        z_l: &mut [f64; LANES],
-        r_l: &mut [[f64; LANES]; D],
-        j_l: &mut [[[f64; LANES]; D]; D],
-    ) {
-        let kp = q.len();
-        assert!(kp.is_multiple_of(LANES) && d.len() >= D * kp);
-        let mut z = _mm256_setzero_pd();
-        let mut r = [_mm256_setzero_pd(); D];
-        let mut j = [[_mm256_setzero_pd(); D]; D];
-        let mut i = 0;
-        while i < kp {
-            // SAFETY: i + LANES <= kp, and d holds D rows of kp (asserted).
-            unsafe {
-                let qv = _mm256_loadu_pd(q.as_ptr().add(i));
-                let mut dv = [_mm256_setzero_pd(); D];
-                for c in 0..D {
-                    dv[c] = _mm256_loadu_pd(d.as_ptr().add(c * kp + i));
-                }
-                for c in 0..D {
-                    let qd = _mm256_mul_pd(qv, dv[c]);
-                    r[c] = _mm256_add_pd(r[c], qd);
-                    for e in c..D {
-                        j[c][e] = _mm256_fmadd_pd(qd, dv[e], j[c][e]);
-                    }
-                }
-                z = _mm256_add_pd(z, qv);
-            }
-            i += LANES;
-        }
-        // SAFETY: every destination holds LANES doubles.
-        unsafe {
-            _mm256_storeu_pd(z_l.as_mut_ptr(), z);
-            for c in 0..D {
-                _mm256_storeu_pd(r_l[c].as_mut_ptr(), r[c]);
-                for e in c..D {
-                    _mm256_storeu_pd(j_l[c][e].as_mut_ptr(), j[c][e]);
-                }
-            }
-        }
-    }
-}
-
-/// Lanes of the kernel's loops (4 doubles: one AVX2 register).
-const LANES: usize = 4;
-
 /// The `LANES` values of `v` from `i0`.
 #[inline(always)]
 fn lanes(v: &[f64], i0: usize) -> &[f64; LANES] {
@@ -671,30 +526,6 @@ fn exp_nonpositive(x: f64) -> f64 {
     let n_int = t.to_bits().wrapping_sub(MAGIC.to_bits());
     let scale = f64::from_bits(n_int.wrapping_add(1023) << 52);
     p * scale
-}
-
-/// The constants of [`exp_nonpositive`] (shared with its AVX2 form).
-mod exp {
-    pub(super) const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    pub(super) const LOG2E: f64 = std::f64::consts::LOG2_E;
-    // fdlibm's split of ln 2: LN2_HI has its low 32 bits zero, LN2_HI + LN2_LO = ln 2 to ~1e-26.
-    pub(super) const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // 6.93147180369123816490e-01
-    pub(super) const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // 1.90821492927058770002e-10
-    /// 1/k!, k = 13 down to 2.
-    pub(super) const C: [f64; 12] = [
-        1.0 / 6_227_020_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-    ];
 }
 
 #[cfg(test)]
@@ -848,9 +679,8 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn avx2_and_portable_kernels_agree_bitwise() {
-        if !(std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma"))
-        {
+        let isa = Isa::detect();
+        if isa.avx2_fma().is_none() {
             return;
         }
         let nodes = lattice_nodes();
@@ -876,32 +706,17 @@ mod tests {
                 let mut n = vec![0.0; nodes.len()];
                 let mut g = vec![Vector::<3>::zeros(); nodes.len()];
                 let mut mu = Vector::<3>::zeros();
-                let mut s = Scratch::default();
+                let mut s = Scratch::with_isa(if avx { isa } else { Isa::portable() });
                 s.load(&x, &nodes, &nbrs[..len]);
-                // SAFETY: AVX2 and FMA are available (checked above).
-                let out = if avx {
-                    unsafe {
-                        evaluate_avx2(
-                            0.5,
-                            gamma,
-                            &st,
-                            &mut mu,
-                            &mut n[..len],
-                            &mut g[..len],
-                            &mut s,
-                        )
-                    }
-                } else {
-                    evaluate_impl::<3, false>(
-                        0.5,
-                        gamma,
-                        &st,
-                        &mut mu,
-                        &mut n[..len],
-                        &mut g[..len],
-                        &mut s,
-                    )
-                };
+                let out = evaluate_loaded(
+                    0.5,
+                    gamma,
+                    &st,
+                    &mut mu,
+                    &mut n[..len],
+                    &mut g[..len],
+                    &mut s,
+                );
                 (out, n, g, mu)
             };
             let (oa, na, ga, ma) = run(true);

@@ -20,21 +20,25 @@
 pub mod advection;
 pub mod any;
 pub mod container;
+mod error;
 pub mod exact;
 pub mod max_ent;
 pub mod metrics;
 pub mod neighbors;
+pub mod par;
 mod report;
 mod settings;
+pub mod simd;
 pub mod smoothing;
 mod stepper;
 mod types;
 pub mod walls;
 
 pub use any::{AnySolver, Snapshot};
+pub use error::SolverError;
 pub use report::{DtLimit, StageTimes, StepReport, TickReport};
 pub use settings::{BetaSchedule, Integration, PRESETS, Scheme, Settings, VolumeUpdate};
-pub use types::{Matrix, SolverError, Vector, det};
+pub use types::{Matrix, Vector, det};
 
 use advection::Advection;
 use container::Container;
@@ -95,6 +99,8 @@ pub struct Solver<const D: usize> {
     settings: Settings,
     // --- derived, rebuilt as needed ---
     work: stepper::Work<D>,
+    /// The instruction sets of the kernels, detected once, here (`simd/mod.rs`).
+    isa: simd::Isa,
     initial: Discretisation<D>,
     density0: f64,
     initial_mass: f64,
@@ -186,6 +192,7 @@ impl<const D: usize> Solver<D> {
             advection: setup.advection,
             settings: setup.settings,
             work: stepper::Work::default(),
+            isa: simd::Isa::detect(),
             initial: setup.discretisation,
             density0: setup.density,
             initial_mass,

@@ -42,6 +42,7 @@ use std::num::NonZeroUsize;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
+use super::par::{self, Permutation};
 use super::types::Vector;
 
 /// Two nodes count as one for the spacing `h_p` when they are closer to each other than this
@@ -203,7 +204,7 @@ pub struct Transpose {
     pub t_slots: Vec<u32>,
     /// Where each slot stands in `t_slots` (the inverse permutation: `t_slots[t_position[s]] = s`),
     /// so that a pass in MP order can write per-slot values straight into node order.
-    pub t_position: Vec<u32>,
+    pub t_position: Permutation,
 }
 
 impl Adjacency {
@@ -279,29 +280,28 @@ impl Transpose {
             }
         }
         t_offsets[node_count] = at;
-        let mut t_slots = vec![0u32; total];
         let mut t_position = vec![0u32; total];
-        {
-            let out = SlotWriter(t_slots.as_mut_ptr());
-            let out = &out;
-            nodes
-                .par_chunks(block)
-                .zip(t_position.par_chunks_mut(block))
-                .zip(starts.par_iter_mut())
-                .enumerate()
-                .for_each(|(j, ((c, pos), fill))| {
-                    for (i, &a) in c.iter().enumerate() {
-                        let at = fill[a as usize];
-                        fill[a as usize] += 1;
-                        pos[i] = at;
-                        // SAFETY: the positions handed out (the blocks' disjoint ranges of each
-                        // node's range) are distinct and below `total`, so every element of
-                        // t_slots is written by exactly one slot, hence one task; t_slots has
-                        // length `total` and outlives the loop.
-                        unsafe { *out.0.add(at as usize) = (j * block + i) as u32 };
-                    }
-                });
-        }
+        nodes
+            .par_chunks(block)
+            .zip(t_position.par_chunks_mut(block))
+            .zip(starts.par_iter_mut())
+            .for_each(|((c, pos), fill)| {
+                for (i, &a) in c.iter().enumerate() {
+                    let at = fill[a as usize];
+                    fill[a as usize] += 1;
+                    pos[i] = at;
+                }
+            });
+        // The positions handed out (the blocks' disjoint ranges of each node's range) are
+        // distinct and below `total`: a permutation, whose inverse is t_slots.
+        let t_position =
+            Permutation::new(t_position).expect("the counting sort hands out each position once");
+        let mut t_slots = vec![0u32; total];
+        let bounds: Vec<usize> = (0..total.div_ceil(block))
+            .map(|j| j * block)
+            .chain([total])
+            .collect();
+        par::scatter(&mut t_slots, &t_position, &bounds, |_, slot| slot as u32);
         Self {
             slot_point,
             t_offsets,
@@ -693,11 +693,6 @@ fn nearest_distinct<const D: usize>(
 const TRANSPOSE_BLOCKS: usize = 16;
 /// Smallest block of the parallel transpose \[slots\].
 const TRANSPOSE_MIN_BLOCK: usize = 16_384;
-
-/// A pointer to the transpose's slot array, written by blocks at disjoint positions.
-struct SlotWriter(*mut u32);
-// SAFETY: shared only by the tasks of `from_csr`, which write disjoint elements.
-unsafe impl Sync for SlotWriter {}
 
 /// MPs per task of [`build_adjacency`]: large enough that a task's buffers amortise, small
 /// enough for load balance (1e5 MPs: ~50 tasks).

@@ -162,7 +162,7 @@ impl Default for Settings {
 impl Settings {
     /// Checks every field; the error names the field and its limit.
     pub fn validate(&self) -> Result<(), super::SolverError> {
-        use super::types::SolverError::InvalidSetting as E;
+        use super::error::SolverError::InvalidSetting as E;
         let pos = |name: &'static str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())

@@ -32,9 +32,12 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
+use super::error::SolverError;
 use super::max_ent::{self, Outcome, Scratch};
 use super::neighbors::{self, Adjacency, NodeTree};
-use super::types::{Matrix, SolverError, Vector, det};
+use super::par;
+use super::simd::{self, NodeSums};
+use super::types::{Matrix, Vector, det};
 use super::{BetaSchedule, DtLimit, Integration, Scheme, Solver, VolumeUpdate};
 
 /// Nodes whose lumped mass is below this fraction of the mean nodal mass `M / N` do not count as
@@ -67,11 +70,6 @@ pub(super) const MAX_FALLBACK_NEIGHBORS: usize = 1024;
 /// (`diffusion`): a constant, so that the sums do not depend on the thread count; 16 keeps both
 /// cores busy and the partials small (16 rows of one entry per node).
 const FLUX_BLOCKS: usize = 16;
-
-/// A pointer to per-slot outputs that tasks write at disjoint indices (see its one use).
-struct SlotWriter<T>(*mut T);
-// SAFETY: shared only by tasks that write disjoint elements (the permutation `t_position`).
-unsafe impl<T: Send> Sync for SlotWriter<T> {}
 
 /// Caches of the diffusive stage, rebuilt as needed.
 #[derive(Default)]
@@ -319,14 +317,6 @@ struct ShapeStage<const D: usize> {
     partials: Vec<NodeSums>,
 }
 
-/// Per node: `sum m_p N_a` in lane 0 of `mf` and `sum m_p kappa grad N_a` in lanes 1..=D (one
-/// AVX2 register: [`accumulate`]), `min h_p` over the MPs that see it (D <= 3).
-#[derive(Clone, Copy, Debug)]
-struct NodeSums {
-    mf: [f64; 4],
-    h: f64,
-}
-
 /// The flux stage's blocks: the MPs cut into `count` blocks of `per_block` consecutive MPs (a
 /// fixed count, whatever the thread count); each block sums into its own dense row of per-node
 /// partials, MP by MP in ascending order, and each node adds its rows in block order. The order
@@ -357,52 +347,6 @@ impl FluxBlocks {
             mf: [0.0; 4],
             h: f64::INFINITY,
         }
-    }
-}
-
-/// Adds one MP's slots to its block's row (the flux stage's sums, [`FluxBlocks`]).
-#[inline(always)]
-fn accumulate<const D: usize>(
-    row: &mut [NodeSums],
-    nbrs: &[u32],
-    n: &[f64],
-    grad: &[Vector<D>],
-    mass: f64,
-    mass_kappa: f64,
-    h: f64,
-) {
-    const {
-        assert!(
-            D <= 3,
-            "NodeSums holds the mass and up to 3 flux components"
-        )
-    };
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 detected just above.
-        unsafe { simd::accumulate(row, nbrs, n, grad, mass, mass_kappa, h) };
-        return;
-    }
-    accumulate_scalar(row, nbrs, n, grad, mass, mass_kappa, h);
-}
-
-/// [`accumulate`] without AVX2 (the same values).
-fn accumulate_scalar<const D: usize>(
-    row: &mut [NodeSums],
-    nbrs: &[u32],
-    n: &[f64],
-    grad: &[Vector<D>],
-    mass: f64,
-    mass_kappa: f64,
-    h: f64,
-) {
-    for ((&a, &na), ga) in nbrs.iter().zip(n).zip(grad) {
-        let e = &mut row[a as usize];
-        e.mf[0] += mass * na;
-        for c in 0..D {
-            e.mf[1 + c] += ga[c] * mass_kappa;
-        }
-        e.h = e.h.min(h);
     }
 }
 
@@ -563,13 +507,13 @@ fn shape_stage<const D: usize>(
             );
         }
     }
-    let (masses, kappa) = (&s.masses, s.kappa);
+    let (masses, kappa, isa) = (&s.masses, s.kappa, s.isa);
     let results: Vec<Vec<(Vector<D>, f64, f64, Outcome)>> = per_block
         .into_par_iter()
         .zip(partials.par_chunks_mut(node_count))
         .enumerate()
         .map(|(b, (mps, row))| {
-            let mut scratch = Scratch::<D>::default();
+            let mut scratch = Scratch::<D>::with_isa(isa);
             row.fill(FluxBlocks::empty());
             blocks
                 .range(b, points.len())
@@ -577,7 +521,7 @@ fn shape_stage<const D: usize>(
                 .map(|(p, (n_out, g_out))| {
                     let r = solve(&mut scratch, p, n_out, g_out);
                     let mp = masses[p];
-                    accumulate(row, adj.of(p), n_out, g_out, mp, mp * kappa, r.1);
+                    simd::accumulate(isa, row, adj.of(p), n_out, g_out, mp, mp * kappa, r.1);
                     r
                 })
                 .collect()
@@ -726,6 +670,7 @@ fn diffusion<const D: usize>(
     let adj = &s.work.adjacency;
     let kappa = s.kappa;
     let masses = &s.masses;
+    let isa = s.isa;
     // Per node: M_a = sum_p m_p N_a(x_p), f_a = kappa sum_p m_p grad N_a(x_p) and the smallest
     // h_p of the MPs that see it, by blocks of MPs (`FluxBlocks`): the rows were summed by the
     // shape stage; the blocks that hold an MP the fallback changed (its list, shape functions
@@ -750,7 +695,8 @@ fn diffusion<const D: usize>(
                 for p in blocks.range(b, points.len()) {
                     let r = adj.offsets[p]..adj.offsets[p + 1];
                     let mp = masses[p];
-                    accumulate(
+                    simd::accumulate(
+                        isa,
                         row,
                         &adj.nodes[r.clone()],
                         &n[r.clone()],
@@ -1046,6 +992,7 @@ fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), S
         let started = Instant::now();
         let moved = move_nodes(&s.container, &adv, &d.velocity, dt);
         let (updated, spill) = update_points(
+            s.isa,
             &s.container,
             &s.work.adjacency,
             &d.shape,
@@ -1282,6 +1229,7 @@ fn move_nodes<const D: usize>(
 /// Stage 7: the incremental MP update `x_p += sum_a N_a dx_a` and the step map's gradient
 /// `F = I + sum_a dx_a (x) Q grad N_a`, with det F. One entry per MP.
 fn update_points<const D: usize>(
+    isa: simd::Isa,
     container: &super::container::Container<D>,
     adj: &Adjacency,
     shape: &ShapeStage<D>,
@@ -1294,15 +1242,7 @@ fn update_points<const D: usize>(
     let concave = container.min_concave_radius().is_some();
     // The nodal displacements padded to 4 lanes for the AVX2 sums (`simd::gathered_gradient`),
     // where the CPU has AVX2 and D fits a register.
-    #[cfg(target_arch = "x86_64")]
-    let dx4: Option<Vec<[f64; 4]>> =
-        (D <= 4 && std::arch::is_x86_feature_detected!("avx2")).then(|| {
-            dx.iter()
-                .map(|d| std::array::from_fn(|c| if c < D { d[c] } else { 0.0 }))
-                .collect()
-        });
-    #[cfg(not(target_arch = "x86_64"))]
-    let dx4: Option<Vec<[f64; 4]>> = None;
+    let dx = simd::Displacements::new(isa, dx);
     let (updated, spill): (Vec<_>, Vec<f64>) = (0..adv.points.len())
         .into_par_iter()
         .map(|p| {
@@ -1313,26 +1253,13 @@ fn update_points<const D: usize>(
                 None
             };
             let r = adj.offsets[p]..adj.offsets[p + 1];
-            let (disp, g) = match (xi, &dx4) {
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: `dx4` exists only where AVX2 was detected (above); the slices are the
-                // MP's slots and the nodes they index.
-                (None, Some(dx4)) => unsafe {
-                    simd::gathered_gradient(
-                        &adj.nodes[r.clone()],
-                        &shape.n[r.clone()],
-                        &shape.grad[r.clone()],
-                        dx4,
-                    )
-                },
-                _ => gathered_gradient_scalar(
-                    &adj.nodes[r.clone()],
-                    &shape.n[r.clone()],
-                    &shape.grad[r.clone()],
-                    xi,
-                    dx,
-                ),
-            };
+            let (disp, g) = simd::gathered_gradient(
+                &adj.nodes[r.clone()],
+                &shape.n[r.clone()],
+                &shape.grad[r.clone()],
+                xi,
+                &dx,
+            );
             let s2 = if probe.is_some() {
                 super::walls::curved_sum(
                     container,
@@ -1354,106 +1281,6 @@ fn update_points<const D: usize>(
         .unzip();
     // The largest, as `spill_ratio`'s reduce: max is order-independent.
     (updated, spill.into_iter().fold(0.0, f64::max))
-}
-
-/// `sum_a N_a dx_a` and `sum_a dx_a grad N_a^T` over an MP's slots (`nodes`, `n`, `grad` its
-/// slot arrays), with the consistent gradient `grad N_a + N_a xi_a` where `xi` is given
-/// (`consistent_correction`): the update pass without AVX2 (or with `xi`).
-fn gathered_gradient_scalar<const D: usize>(
-    nodes: &[u32],
-    n: &[f64],
-    grad: &[Vector<D>],
-    xi: Option<&[Vector<D>]>,
-    dx: &[Vector<D>],
-) -> (Vector<D>, Matrix<D>) {
-    let mut disp = Vector::<D>::zeros();
-    let mut g = Matrix::<D>::zeros();
-    for ((&a, &na), ga) in nodes.iter().zip(n).zip(grad) {
-        let a = a as usize;
-        let d = dx[a];
-        disp += d * na;
-        match xi {
-            Some(xi) => g += d * (ga + xi[a] * na).transpose(),
-            None => g += d * ga.transpose(),
-        }
-    }
-    (disp, g)
-}
-
-/// The update pass's sums in AVX2.
-#[cfg(target_arch = "x86_64")]
-mod simd {
-    use super::{Matrix, Vector};
-    use std::arch::x86_64::*;
-
-    /// `sum_a N_a dx_a` and `sum_a dx_a grad N_a^T` over an MP's slots (`nodes`, `n`, `grad`
-    /// its slot arrays; `dx4` the nodal displacements padded to 4 lanes), each component as
-    /// the scalar loop of `update_points` forms it: `disp_c += dx_c N`, `g_cj += dx_c grad_j`
-    /// (a multiply, then an add, slot after slot). The bits of that loop, four components a
-    /// register (the lanes past D are zeros and unused).
-    #[target_feature(enable = "avx2")]
-    pub(super) fn gathered_gradient<const D: usize>(
-        nodes: &[u32],
-        n: &[f64],
-        grad: &[Vector<D>],
-        dx4: &[[f64; 4]],
-    ) -> (Vector<D>, Matrix<D>) {
-        assert!(D <= 4 && n.len() == nodes.len() && grad.len() == nodes.len());
-        let mut disp = _mm256_setzero_pd();
-        let mut g = [_mm256_setzero_pd(); D];
-        for ((&a, &w), gr) in nodes.iter().zip(n).zip(grad) {
-            // SAFETY: dx4[a] holds 4 doubles (indexing checks a).
-            let d = unsafe { _mm256_loadu_pd(dx4[a as usize].as_ptr()) };
-            disp = _mm256_add_pd(disp, _mm256_mul_pd(d, _mm256_set1_pd(w)));
-            for j in 0..D {
-                g[j] = _mm256_add_pd(g[j], _mm256_mul_pd(d, _mm256_set1_pd(gr[j])));
-            }
-        }
-        let mut out = [0.0; 4];
-        // SAFETY: out holds 4 doubles.
-        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), disp) };
-        let disp = Vector::<D>::from_fn(|c, _| out[c]);
-        let mut cols = [[0.0; 4]; D];
-        for j in 0..D {
-            // SAFETY: as above.
-            unsafe { _mm256_storeu_pd(cols[j].as_mut_ptr(), g[j]) };
-        }
-        (disp, Matrix::<D>::from_fn(|c, j| cols[j][c]))
-    }
-
-    /// [`accumulate`](super::accumulate) a node's sums at a time: `[N, grad N] * [m, m kappa,
-    /// ...]` added to the row's `mf` in one register (lane by lane the scalar loop's multiply
-    /// and add), then the spacing's minimum.
-    #[target_feature(enable = "avx2")]
-    pub(super) fn accumulate<const D: usize>(
-        row: &mut [super::NodeSums],
-        nbrs: &[u32],
-        n: &[f64],
-        grad: &[Vector<D>],
-        mass: f64,
-        mass_kappa: f64,
-        h: f64,
-    ) {
-        assert!(D <= 3);
-        let scale = _mm256_set_pd(mass_kappa, mass_kappa, mass_kappa, mass);
-        for ((&a, &na), ga) in nbrs.iter().zip(n).zip(grad) {
-            let mut v = [0.0; 4];
-            v[0] = na;
-            for c in 0..D {
-                v[1 + c] = ga[c];
-            }
-            let e = &mut row[a as usize];
-            // SAFETY: v and e.mf hold 4 doubles.
-            unsafe {
-                let sum = _mm256_add_pd(
-                    _mm256_loadu_pd(e.mf.as_ptr()),
-                    _mm256_mul_pd(_mm256_loadu_pd(v.as_ptr()), scale),
-                );
-                _mm256_storeu_pd(e.mf.as_mut_ptr(), sum);
-            }
-            e.h = e.h.min(h);
-        }
-    }
 }
 
 /// Stage 8, positions: an MP that would invert or leave the reals rejects the attempt.
@@ -1703,21 +1530,12 @@ fn consistent_correction<const D: usize>(
 ) -> Vec<Vector<D>> {
     let t = adj.transpose();
     let mut slots: Vec<(f64, Vector<D>)> = vec![(0.0, Vector::<D>::zeros()); adj.nodes.len()];
-    {
-        let out = SlotWriter(slots.as_mut_ptr());
-        let out = &out;
-        (0..volumes.len()).into_par_iter().for_each(|p| {
-            let vp = volumes[p];
-            for slot in adj.offsets[p]..adj.offsets[p + 1] {
-                let i = t.t_position[slot] as usize;
-                // SAFETY: `t_position` is a permutation of the slots (`Transpose::of`), so every index is
-                // written by exactly one slot, hence one task; `slots` has that length.
-                unsafe {
-                    *out.0.add(i) = (vp * shape.n[slot], shape.grad[slot] * vp);
-                }
-            }
-        });
-    }
+    // `t_position` is a permutation of the slots (`Transpose::of`): every slot's pair lands
+    // in node order, written by the task of its MP.
+    par::scatter(&mut slots, &t.t_position, &adj.offsets, |p, slot| {
+        let vp = volumes[p];
+        (vp * shape.n[slot], shape.grad[slot] * vp)
+    });
     let mut free_surface = vec![false; nodes.len()];
     for &a in boundary {
         free_surface[a] = true;
@@ -1890,6 +1708,7 @@ fn fallback<const D: usize>(
     let factor = neighbors::cutoff_factor(s.settings.gamma, s.settings.neighbor_tolerance);
     let gamma = s.settings.gamma;
     let newton = s.settings.newton;
+    let isa = s.isa;
     // (1) and (2), one task per failed MP: the list, the spacing and the converged shape
     // functions when a larger neighbourhood or a wider support converges.
     let fixes: Vec<Option<Fix<D>>> = {
@@ -1898,50 +1717,55 @@ fn fallback<const D: usize>(
         let h_mp = &shape.h;
         failed
             .par_iter()
-            .map_init(Scratch::<D>::default, |scratch, &p| {
-                if interrupt.load(Ordering::Relaxed) {
-                    return None;
-                }
-                let x = &points[p];
-                let h = h_mp[p];
-                let current = adjacency.of(p).len();
-                // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
-                // Last, the spacing of the neighbourhood itself (its median distance from the
-                // MP), for a support that a cluster of nodes made thousands of times too local
-                // (annulus_2d at kappa 0.05, t = 13 s: h_p = 1e-4 m from four nodes within 1e-4
-                // of the MP, the other 73 at 0.15-0.4 m).
-                let spread = median_distance(x, nodes, adjacency.of(p)).filter(|&r| r > 16.0 * h);
-                let tries = (1..=2)
-                    .map(|g| (h, h * factor * f64::from(1u32 << g)))
-                    .chain((1..=4).map(|g| {
-                        let hw = h * f64::from(1u32 << g);
-                        (hw, hw * factor)
-                    }))
-                    .chain(spread.map(|hw| (hw, hw * factor)));
-                for (hw, radius) in tries {
-                    let list = tree.within_capped(x, radius, MAX_FALLBACK_NEIGHBORS);
-                    if hw == h && list.len() <= current {
-                        continue;
+            .map_init(
+                || Scratch::<D>::with_isa(isa),
+                |scratch, &p| {
+                    if interrupt.load(Ordering::Relaxed) {
+                        return None;
                     }
-                    let mut n = vec![0.0; list.len()];
-                    let mut grad = vec![Vector::<D>::zeros(); list.len()];
-                    let mut mu = Vector::<D>::zeros();
-                    let outcome = max_ent::evaluate(
-                        x, nodes, &list, hw, gamma, &newton, &mut mu, &mut n, &mut grad, scratch,
-                    );
-                    if outcome.converged {
-                        return Some(Fix {
-                            list,
-                            h: hw,
-                            n,
-                            grad,
-                            mu,
-                            outcome,
-                        });
+                    let x = &points[p];
+                    let h = h_mp[p];
+                    let current = adjacency.of(p).len();
+                    // (1) more neighbours at the same h, then (2) a wider support with its neighbours.
+                    // Last, the spacing of the neighbourhood itself (its median distance from the
+                    // MP), for a support that a cluster of nodes made thousands of times too local
+                    // (annulus_2d at kappa 0.05, t = 13 s: h_p = 1e-4 m from four nodes within 1e-4
+                    // of the MP, the other 73 at 0.15-0.4 m).
+                    let spread =
+                        median_distance(x, nodes, adjacency.of(p)).filter(|&r| r > 16.0 * h);
+                    let tries = (1..=2)
+                        .map(|g| (h, h * factor * f64::from(1u32 << g)))
+                        .chain((1..=4).map(|g| {
+                            let hw = h * f64::from(1u32 << g);
+                            (hw, hw * factor)
+                        }))
+                        .chain(spread.map(|hw| (hw, hw * factor)));
+                    for (hw, radius) in tries {
+                        let list = tree.within_capped(x, radius, MAX_FALLBACK_NEIGHBORS);
+                        if hw == h && list.len() <= current {
+                            continue;
+                        }
+                        let mut n = vec![0.0; list.len()];
+                        let mut grad = vec![Vector::<D>::zeros(); list.len()];
+                        let mut mu = Vector::<D>::zeros();
+                        let outcome = max_ent::evaluate(
+                            x, nodes, &list, hw, gamma, &newton, &mut mu, &mut n, &mut grad,
+                            scratch,
+                        );
+                        if outcome.converged {
+                            return Some(Fix {
+                                list,
+                                h: hw,
+                                n,
+                                grad,
+                                mu,
+                                outcome,
+                            });
+                        }
                     }
-                }
-                None
-            })
+                    None
+                },
+            )
             .collect()
     };
     interruption(s)?;
@@ -1991,56 +1815,60 @@ fn fallback<const D: usize>(
         let h_mp = &shape.h;
         still_failed
             .par_iter()
-            .map_init(Scratch::<D>::default, |scratch, &p| {
-                let x = &points[p];
-                let own = adjacency.of(p);
-                if let Some(found) = centroid_shape(x, nodes, own, h_mp[p], gamma, &newton, scratch)
-                {
-                    return Some(Centred::Own(found));
-                }
-                // Wider and wider, from past the supports (2) tried to the whole cloud: the
-                // first neighbourhood whose centroid converges (an MP under a wall's layer of
-                // nodes needs the interior nodes below it, which can be many spacings away).
-                let mut hw = if h_mp[p] > 0.0 && h_mp[p].is_finite() {
-                    32.0 * h_mp[p]
-                } else {
-                    typical
-                };
-                let mut seen = own.len();
-                for _ in 0..64 {
-                    if !(hw > 0.0 && hw.is_finite()) {
-                        break;
+            .map_init(
+                || Scratch::<D>::with_isa(isa),
+                |scratch, &p| {
+                    let x = &points[p];
+                    let own = adjacency.of(p);
+                    if let Some(found) =
+                        centroid_shape(x, nodes, own, h_mp[p], gamma, &newton, scratch)
+                    {
+                        return Some(Centred::Own(found));
                     }
-                    let list = tree.within_capped(x, hw * factor, MAX_FALLBACK_NEIGHBORS);
-                    let whole = list.len() >= nodes.len().min(MAX_FALLBACK_NEIGHBORS)
-                        || hw * factor > 2.0 * extent;
-                    if list.len() > seen {
-                        seen = list.len();
-                        if let Some(((n, grad, mu), h)) =
-                            centroid_shape(x, nodes, &list, hw, gamma, &newton, scratch)
-                        {
-                            return Some(Centred::Widened(Fix {
-                                list,
-                                h,
-                                n,
-                                grad,
-                                mu,
-                                // Set from the failed solve's below.
-                                outcome: Outcome {
-                                    iterations: 0,
-                                    converged: true,
-                                    residual: 0.0,
-                                },
-                            }));
+                    // Wider and wider, from past the supports (2) tried to the whole cloud: the
+                    // first neighbourhood whose centroid converges (an MP under a wall's layer of
+                    // nodes needs the interior nodes below it, which can be many spacings away).
+                    let mut hw = if h_mp[p] > 0.0 && h_mp[p].is_finite() {
+                        32.0 * h_mp[p]
+                    } else {
+                        typical
+                    };
+                    let mut seen = own.len();
+                    for _ in 0..64 {
+                        if !(hw > 0.0 && hw.is_finite()) {
+                            break;
                         }
+                        let list = tree.within_capped(x, hw * factor, MAX_FALLBACK_NEIGHBORS);
+                        let whole = list.len() >= nodes.len().min(MAX_FALLBACK_NEIGHBORS)
+                            || hw * factor > 2.0 * extent;
+                        if list.len() > seen {
+                            seen = list.len();
+                            if let Some(((n, grad, mu), h)) =
+                                centroid_shape(x, nodes, &list, hw, gamma, &newton, scratch)
+                            {
+                                return Some(Centred::Widened(Fix {
+                                    list,
+                                    h,
+                                    n,
+                                    grad,
+                                    mu,
+                                    // Set from the failed solve's below.
+                                    outcome: Outcome {
+                                        iterations: 0,
+                                        converged: true,
+                                        residual: 0.0,
+                                    },
+                                }));
+                            }
+                        }
+                        if whole {
+                            break;
+                        }
+                        hw *= 2.0;
                     }
-                    if whole {
-                        break;
-                    }
-                    hw *= 2.0;
-                }
-                None
-            })
+                    None
+                },
+            )
             .collect()
     };
     let mut widened: Vec<Option<Fix<D>>> = Vec::new();
@@ -2588,92 +2416,6 @@ mod tests {
                     .all(|c| c[0] > 1e-3 && c[1] < 1e-12 && c[2] < 1.1e-3)
             );
         }
-    }
-
-    /// Random slot data for the AVX2 tests: `k` shape-function values in [0, 1) and gradients
-    /// in [-30, 30)^D.
-    fn random_slots<const D: usize>(
-        rnd: &mut impl FnMut() -> f64,
-        k: usize,
-    ) -> (Vec<f64>, Vec<Vector<D>>) {
-        let n = (0..k).map(|_| rnd().abs()).collect();
-        let grad = (0..k)
-            .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 30.0))
-            .collect();
-        (n, grad)
-    }
-
-    /// Whether two runs of numbers are equal bit for bit.
-    fn same_bits<'a>(
-        a: impl IntoIterator<Item = &'a f64>,
-        b: impl IntoIterator<Item = &'a f64>,
-    ) -> bool {
-        a.into_iter()
-            .zip(b)
-            .all(|(x, y)| x.to_bits() == y.to_bits())
-    }
-
-    /// Runs an AVX2 test's check in 3-D and in 2-D where the CPU has AVX2 (the checks call the
-    /// `simd` functions, whose safety needs it); nothing elsewhere.
-    #[cfg(target_arch = "x86_64")]
-    fn on_avx2_in_3d_and_2d(check_3d: fn(), check_2d: fn()) {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            check_3d();
-            check_2d();
-        }
-    }
-
-    /// The AVX2 sums of the update pass give the scalar loop's bits (`gathered_gradient_scalar`),
-    /// in 3-D and 2-D.
-    #[test]
-    #[cfg(target_arch = "x86_64")]
-    fn the_avx2_update_sums_are_the_scalar_ones() {
-        fn check<const D: usize>() {
-            let mut rnd = super::super::types::uniform_sequence(11);
-            let dx: Vec<Vector<D>> = (0..50)
-                .map(|_| Vector::<D>::from_fn(|_, _| rnd() * 1e-3))
-                .collect();
-            let dx4: Vec<[f64; 4]> = dx
-                .iter()
-                .map(|d| std::array::from_fn(|c| if c < D { d[c] } else { 0.0 }))
-                .collect();
-            for k in [0usize, 1, 7, 77] {
-                let nodes: Vec<u32> = (0..k).map(|i| ((i * 37) % 50) as u32).collect();
-                let (n, grad) = random_slots::<D>(&mut rnd, k);
-                let (disp, g) = gathered_gradient_scalar(&nodes, &n, &grad, None, &dx);
-                // SAFETY: AVX2 is available (on_avx2_in_3d_and_2d checked it).
-                let (sd, sg) = unsafe { simd::gathered_gradient(&nodes, &n, &grad, &dx4) };
-                assert!(same_bits(sd.iter(), disp.iter()));
-                assert!(same_bits(sg.iter(), g.iter()));
-            }
-        }
-        on_avx2_in_3d_and_2d(check::<3>, check::<2>);
-    }
-
-    /// The AVX2 flux sums give the scalar loop's bits, in 3-D and 2-D, over MPs that share
-    /// nodes (the same entry added to again).
-    #[test]
-    #[cfg(target_arch = "x86_64")]
-    fn the_avx2_flux_sums_are_the_scalar_ones() {
-        fn check<const D: usize>() {
-            let mut rnd = super::super::types::uniform_sequence(5);
-            let mut a = vec![FluxBlocks::empty(); 40];
-            let mut b = a.clone();
-            for p in 0..30 {
-                let k = 1 + p % 9;
-                let nbrs: Vec<u32> = (0..k).map(|i| ((p * 7 + i * 13) % 40) as u32).collect();
-                let (n, grad) = random_slots::<D>(&mut rnd, k);
-                let (m, h) = (0.5 + rnd().abs(), 0.01 + rnd().abs());
-                // SAFETY: AVX2 is available (on_avx2_in_3d_and_2d checked it).
-                unsafe { simd::accumulate(&mut a, &nbrs, &n, &grad, m, m * 0.0075, h) };
-                accumulate_scalar(&mut b, &nbrs, &n, &grad, m, m * 0.0075, h);
-            }
-            for (x, y) in a.iter().zip(&b) {
-                assert!(same_bits(&x.mf, &y.mf));
-                assert_eq!(x.h.to_bits(), y.h.to_bits());
-            }
-        }
-        on_avx2_in_3d_and_2d(check::<3>, check::<2>);
     }
 
     /// The node spacings are computed only where read: asking for the report's `h_min` changes

@@ -30,7 +30,7 @@ mod report;
 mod settings;
 pub mod simd;
 pub mod smoothing;
-mod stepper;
+mod step;
 mod types;
 pub mod walls;
 
@@ -98,7 +98,7 @@ pub struct Solver<const D: usize> {
     advection: Advection<D>,
     settings: Settings,
     // --- derived, rebuilt as needed ---
-    work: stepper::Work<D>,
+    work: step::Work<D>,
     /// The instruction sets of the kernels, detected once, here (`simd/mod.rs`).
     isa: simd::Isa,
     initial: Discretisation<D>,
@@ -191,7 +191,7 @@ impl<const D: usize> Solver<D> {
             container: setup.container,
             advection: setup.advection,
             settings: setup.settings,
-            work: stepper::Work::default(),
+            work: step::Work::default(),
             isa: simd::Isa::detect(),
             initial: setup.discretisation,
             density0: setup.density,
@@ -317,7 +317,7 @@ impl<const D: usize> Solver<D> {
         self.mu_prev = vec![Vector::<D>::zeros(); self.points.len()];
         self.stretch = vec![Matrix::<D>::identity(); self.points.len()];
         self.time = 0.0;
-        self.work = stepper::Work::default();
+        self.work = step::Work::default();
         self.report = StepReport::default();
         self.refresh_report();
     }
@@ -369,7 +369,7 @@ impl<const D: usize> Solver<D> {
     /// One step, not past `t_max`.
     pub fn step_until(&mut self, t_max: f64) -> Result<&StepReport, SolverError> {
         let pool = std::sync::Arc::clone(&self.pool);
-        pool.install(|| stepper::step(self, t_max))?;
+        pool.install(|| step::step(self, t_max))?;
         self.refresh_report();
         Ok(&self.report)
     }

@@ -108,10 +108,10 @@ pub struct StepReport {
     /// MPs whose shape functions needed the last-resort fallback (cumulative).
     pub newton_fallbacks: u64,
     /// MPs whose neighbourhood had to grow, or whose support had to widen, for Newton to
-    /// converge (cumulative; `stepper::fallback`).
+    /// converge (cumulative; `step/fallback.rs`).
     pub neighborhood_growths: u64,
     /// MPs whose first Newton solve failed in the last step, before the fallback fixed them
-    /// (`stepper::fallback`; each costs extra solves, so many of them make a slow step).
+    /// (`step/fallback.rs`; each costs extra solves, so many of them make a slow step).
     pub failed_solves: usize,
     /// Neighbour-list rebuilds (cumulative).
     pub rebuilds: u64,
@@ -142,7 +142,7 @@ pub struct StepReport {
     /// Mean neighbours per MP.
     pub neighbors_mean: f64,
     /// Largest neighbourhood of an MP \[nodes\] (a widened one is capped at
-    /// `stepper::MAX_FALLBACK_NEIGHBORS`).
+    /// `step/fallback.rs` `MAX_FALLBACK_NEIGHBORS`).
     pub neighbors_max: usize,
     /// Stage times of the last step.
     pub stage_seconds: StageTimes,

@@ -39,12 +39,12 @@ pub enum Integration {
     /// Variationally consistent (VCI; Chen, Wu, Yoon & You 2001): each node's gradients get a
     /// correction `N_a(x_p) xi_a` so that `sum_p v_p grad~N_a(x_p)` equals `B_a`: zero for an
     /// interior node, the normal part of the quadrature for a node on a wall, the quadrature
-    /// itself on the free surface (`stepper::consistent_correction`). Then a uniform density
+    /// itself on the free surface (`step/correction.rs`). Then a uniform density
     /// has no interior flux and the summed MP volume stops growing once a container is filled;
     /// what the front adds before that stays (disc_2d 1.14x the container; docs/numerics.md#volumes).
     /// Needs the mesh boundary (it tells the free surface); without one it acts as `Point`.
     /// The mean velocity of the nodes off the walls is removed, so that the MP centre of mass
-    /// stays put in free space as with `Point` (`stepper::remove_mean_velocity`).
+    /// stays put in free space as with `Point` (`step/correction.rs` `remove_mean_velocity`).
     Consistent,
     /// `Point` while the material is in free space, `Consistent` at every step that starts
     /// with a node carrying mass on a wall. On the paper meshes the consistent correction costs

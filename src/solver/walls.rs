@@ -115,7 +115,7 @@
 //! under diffusion in any container (the 2-D disc, convex, does it too), which collapsed the
 //! support spacing h_p of the MPs next to a cluster. The fix is in the spacing (count clustered
 //! nodes once, `neighbors` module doc) and in the shape-function fallback (widen the support,
-//! `stepper::fallback`), not here.
+//! `step/fallback.rs`), not here.
 
 use rayon::prelude::*;
 

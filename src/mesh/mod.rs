@@ -193,7 +193,7 @@ impl PaperSize {
 
     /// The node-set parameters, chosen by a scan of (surface points, interior spacing, margin)
     /// for the smallest error of the default scheme at kappa t = 0.2 with counts near Table I
-    /// (docs/numerics.md#meshes, issue 12): the interior lattice reaches within 0.1 spacing of
+    /// (docs/numerics.md#meshes): the interior lattice reaches within 0.1 spacing of
     /// the surface, and the surface has fewer points than before (180 / 340 / 1,150 against
     /// 220 / 400 / 1,183), which costs MPs: over seeds 0-99 the counts are nodes -12 % .. -9 %
     /// and MPs +1 % .. +13 % (coarse), -8 % .. -5 % and 0 % .. +10 % (medium), -3 % .. -2 % and
@@ -320,7 +320,7 @@ pub fn ball<const D: usize>(
             // Interior nodes ~ volume / h^D: the same node-count limit as a uniform mesh.
             let min = (MAX_NODES as f64).powf(-1.0 / D as f64);
             // Each limit has its own error: one message for all three named the spacing even
-            // when the spacing was fine (issue 14).
+            // when the spacing was fine (mesh/tests.rs, `graded_mesh_hits_the_channel_counts`).
             if !(h.is_finite() && h >= min && h <= 0.5) {
                 return Err(MeshError::InvalidSpacing {
                     spacing: interior_spacing,

@@ -55,7 +55,7 @@ fn paper_sizes_hit_table_i() {
                 .expect("paper mesh");
             let dn = (d.nodes.len() as f64 / nodes as f64 - 1.0).abs();
             let dp = (d.points.len() as f64 / mps as f64 - 1.0).abs();
-            // Table I within 15 % (issue 2).
+            // Table I of the seed paper within 15 %.
             assert!(
                 dn < 0.15 && dp < 0.15,
                 "{size:?} seed {seed}: {} / {} vs {nodes} / {mps}",
@@ -400,7 +400,7 @@ fn uniform_interior_is_well_shaped() {
 
 /// What makes a paper-size mesh accurate (docs/numerics.md#meshes): the interior lattice
 /// reaches close to the surface. The gap between the outermost interior node and the sphere is
-/// at most 0.3 interior spacings (the margin is 0.1; before issue 12's retune it was 0.55-0.6,
+/// at most 0.3 interior spacings (the margin is 0.1; before the scan behind `PaperSize::parameters` it was 0.55-0.6,
 /// and the density error 1.2-1.8x what it is now).
 #[test]
 fn paper_lattice_reaches_the_surface() {
@@ -473,7 +473,7 @@ fn graded_mesh_hits_the_channel_counts() {
     )
     .unwrap_err();
     assert!(matches!(e, MeshError::InvalidSpacing { .. }), "{e}");
-    // Issue 14: a bad margin or surface count named the (valid) spacing. Each names itself.
+    // A bad margin or surface count once named the (valid) spacing. Each names itself.
     for margin in [f64::NAN, 1e9, -1.0] {
         let bad = BallMesh::Graded {
             surface_points: 625,

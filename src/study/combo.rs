@@ -1,4 +1,5 @@
-//! `otm_sim study --only matrix`: the combinations of issue 12 item 3 (`matrix.csv`).
+//! `otm_sim study --only matrix`: the combinations of integration, max-ent width and
+//! scheme (`matrix.csv`).
 //!
 //! Every combination of {point, consistent} integration x {fixed, diffusion} max-ent width x
 //! {lumped, floor 0.1} x gamma {1.2, 1.8}, on the three paper meshes and two uniform ones, in
@@ -528,7 +529,7 @@ pub fn table(s: &mut String, rows: &[MatrixRow]) {
     for &t in &TIMES {
         let _ = writeln!(
             s,
-            "\n## Combinations (issue 12 item 3), free space, kappa t = {t}\n\nDensity RMS / position RMS (density max in brackets) and MP-steps relative to `{paper}` on the same mesh. From `matrix.csv`.\n"
+            "\n## Combinations, free space, kappa t = {t}\n\nDensity RMS / position RMS (density max in brackets) and MP-steps relative to `{paper}` on the same mesh. From `matrix.csv`.\n"
         );
         let mut head = "| combination |".to_string();
         let mut sep = "|---|".to_string();

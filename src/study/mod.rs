@@ -23,20 +23,25 @@
 //! ([`plot`]). Everything runs on one thread per solver (`--threads`), so that wall times of
 //! all methods compare as ratios on the same core.
 
+mod cases;
 pub mod combo;
 pub mod fipy;
 pub mod peclet;
 pub mod plot;
 pub mod random_walk;
+mod tables;
 
-use std::fmt::Write as _;
+use cases::{COARSE, FINE, MEDIUM};
+pub use cases::{Case, MeshChoice, cases};
+pub use tables::tables;
+
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
-use crate::mesh::{self, BallMesh, PaperSize};
+use crate::mesh::{self, BallMesh};
 use crate::solver::advection::Advection;
 use crate::solver::container::Container;
 use crate::solver::exact::DiffusingBall;
@@ -66,41 +71,6 @@ pub struct Options {
     pub root: PathBuf,
     /// Only re-read the CSVs in `out` and redraw the tables and plots.
     pub replot: bool,
-}
-
-/// A named mesh of the study.
-#[derive(Clone, Copy, Debug)]
-pub struct MeshChoice {
-    /// Short name (coarse, medium, fine, u0.25, ...).
-    pub name: &'static str,
-    /// The mesh.
-    pub kind: BallMesh,
-}
-
-const COARSE: MeshChoice = MeshChoice {
-    name: "coarse",
-    kind: BallMesh::Paper(PaperSize::Coarse),
-};
-const MEDIUM: MeshChoice = MeshChoice {
-    name: "medium",
-    kind: BallMesh::Paper(PaperSize::Medium),
-};
-const FINE: MeshChoice = MeshChoice {
-    name: "fine",
-    kind: BallMesh::Paper(PaperSize::Fine),
-};
-
-/// One run of the sweep.
-#[derive(Clone, Debug)]
-pub struct Case {
-    /// The knob varied ("mesh", "c", "gamma", ...).
-    pub knob: String,
-    /// Its value, as text.
-    pub value: String,
-    /// The mesh.
-    pub mesh: MeshChoice,
-    /// The settings.
-    pub settings: Settings,
 }
 
 /// One CSV row of `accuracy.csv`: a run measured at one time.
@@ -467,186 +437,6 @@ pub fn run_case(case: &Case, times: &[f64]) -> Result<Vec<Row>> {
         });
     }
     Ok(rows)
-}
-
-/// The sweep: one knob at a time around the defaults (medium mesh), and the presets.
-pub fn cases(quick: bool, threads: usize) -> Vec<Case> {
-    let base = Settings {
-        threads,
-        ..Settings::default()
-    };
-    let mut v = Vec::new();
-    let mut push = |knob: &str, value: String, mesh: MeshChoice, settings: Settings| {
-        v.push(Case {
-            knob: knob.into(),
-            value,
-            mesh,
-            settings,
-        })
-    };
-    if quick {
-        for c in [0.25, 1.0] {
-            push(
-                "c",
-                format!("{c}"),
-                COARSE,
-                Settings {
-                    dt_factor: c,
-                    ..base.clone()
-                },
-            );
-        }
-        push(
-            "scheme",
-            "floor=0.1".into(),
-            COARSE,
-            Settings {
-                scheme: Scheme::LumpedFloor { floor: 0.1 },
-                ..base.clone()
-            },
-        );
-        return v;
-    }
-    let meshes = [
-        COARSE,
-        MEDIUM,
-        FINE,
-        MeshChoice {
-            name: "u0.25",
-            kind: BallMesh::Uniform { spacing: 0.25 },
-        },
-        MeshChoice {
-            name: "u0.18",
-            kind: BallMesh::Uniform { spacing: 0.18 },
-        },
-        MeshChoice {
-            name: "u0.14",
-            kind: BallMesh::Uniform { spacing: 0.14 },
-        },
-    ];
-    for m in meshes {
-        push("mesh", m.name.into(), m, base.clone());
-    }
-    for c in [0.05, 0.1, 0.25, 0.5, 1.0, 2.0] {
-        push(
-            "c",
-            format!("{c}"),
-            MEDIUM,
-            Settings {
-                dt_factor: c,
-                ..base.clone()
-            },
-        );
-    }
-    for md in [0.125, 0.25, 0.5, 1.0, 2.0] {
-        push(
-            "max_displacement",
-            format!("{md}"),
-            MEDIUM,
-            Settings {
-                max_displacement: md,
-                ..base.clone()
-            },
-        );
-    }
-    for g in [0.8, 1.2, 1.8, 2.5, 4.0] {
-        push(
-            "gamma",
-            format!("{g}"),
-            MEDIUM,
-            Settings {
-                gamma: g,
-                ..base.clone()
-            },
-        );
-    }
-    for tol in [1e-3, 1e-4, 1e-6, 1e-8, 1e-10] {
-        push(
-            "neighbor_tolerance",
-            format!("{tol:e}"),
-            MEDIUM,
-            Settings {
-                neighbor_tolerance: tol,
-                ..base.clone()
-            },
-        );
-    }
-    for rb in [0.0, 0.02, 0.05, 0.2, 0.5] {
-        push(
-            "rebuild_tolerance",
-            format!("{rb}"),
-            MEDIUM,
-            Settings {
-                rebuild_tolerance: rb,
-                ..base.clone()
-            },
-        );
-    }
-    for (name, sch) in [
-        ("lumped", Scheme::Lumped),
-        ("floor=0.03", Scheme::LumpedFloor { floor: 0.03 }),
-        ("floor=0.1", Scheme::LumpedFloor { floor: 0.1 }),
-        ("floor=0.3", Scheme::LumpedFloor { floor: 0.3 }),
-        ("floor=1", Scheme::LumpedFloor { floor: 1.0 }),
-    ] {
-        push(
-            "scheme",
-            name.into(),
-            MEDIUM,
-            Settings {
-                scheme: sch,
-                ..base.clone()
-            },
-        );
-    }
-    // Combinations of the best single knobs, candidates for the presets.
-    let u018 = MeshChoice {
-        name: "u0.18",
-        kind: BallMesh::Uniform { spacing: 0.18 },
-    };
-    for (name, mesh, gamma, floor, md) in [
-        ("g1.2+floor0.1", MEDIUM, 1.2, Some(0.1), 0.5),
-        ("g1.2+floor0.3", MEDIUM, 1.2, Some(0.3), 0.5),
-        ("g1.2+floor0.3+md0.25", MEDIUM, 1.2, Some(0.3), 0.25),
-        ("g1.2+floor0.1", FINE, 1.2, Some(0.1), 0.5),
-        ("g1.2+floor0.3", FINE, 1.2, Some(0.3), 0.5),
-        ("g1.2", u018, 1.2, None, 0.5),
-        ("g1.2+floor0.1", u018, 1.2, Some(0.1), 0.5),
-    ] {
-        push(
-            "combo",
-            name.into(),
-            mesh,
-            Settings {
-                gamma,
-                scheme: floor.map_or(Scheme::Lumped, |f| Scheme::LumpedFloor { floor: f }),
-                max_displacement: md,
-                ..base.clone()
-            },
-        );
-    }
-    // The draft candidate: the cheap ends of the knobs that cost no accuracy.
-    for m in [COARSE, MEDIUM, FINE] {
-        push(
-            "combo",
-            "md1+tol1e-4+rb0.3".into(),
-            m,
-            Settings {
-                max_displacement: 1.0,
-                neighbor_tolerance: 1e-4,
-                rebuild_tolerance: 0.3,
-                ..base.clone()
-            },
-        );
-    }
-    for m in [COARSE, MEDIUM, FINE] {
-        for p in crate::solver::PRESETS {
-            if let Some(s) = Settings::preset(p) {
-                push("preset", p.into(), m, Settings { threads, ..s });
-            }
-        }
-    }
-    v
 }
 
 /// Indices of the rows on the Pareto front of (wall, error): no other row is both faster and
@@ -1026,7 +816,7 @@ pub struct Results {
     pub advection: Vec<AdvectionRow>,
     /// peclet.csv rows (the high-Peclet study, [`peclet`]).
     pub peclet: Vec<peclet::PecletRow>,
-    /// matrix.csv rows (the combinations of issue 12 item 3, [`combo`]).
+    /// matrix.csv rows (the combinations of [`combo`]).
     pub matrix: Vec<combo::MatrixRow>,
     /// tuning.csv rows (the width schedule's values, [`combo::tuning_rows`]).
     pub tuning: Vec<combo::MatrixRow>,
@@ -1146,7 +936,7 @@ pub fn run(opts: &Options) -> Result<Results> {
         res.peclet = read_csv(&opts.out.join("peclet.csv"))?;
     }
     if wanted("matrix") {
-        eprintln!("combination matrix (issue 12 item 3)");
+        eprintln!("combination matrix (study/combo.rs)");
         let path = opts.out.join("matrix.csv");
         res.matrix = combo::rows(opts.quick, opts.threads, |rows| write_csv(&path, rows))?;
     } else {
@@ -1165,6 +955,8 @@ pub fn run(opts: &Options) -> Result<Results> {
     Ok(res)
 }
 
+/// A number for the tables: 3 decimals, or 2 significant digits in exponent form when tiny or
+/// huge; "-" when not finite.
 fn fmt_g(x: f64) -> String {
     if !x.is_finite() {
         "-".into()
@@ -1173,304 +965,4 @@ fn fmt_g(x: f64) -> String {
     } else {
         format!("{x:.3}")
     }
-}
-
-/// The markdown tables of `study_tables.md`.
-pub fn tables(res: &Results) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "# Study tables (generated by `otm_sim study`; do not edit)\n\nExpanding sphere, kappa = 1, R = 1, container radius 7. Errors: density RMS / max over the peak, position RMS over sqrt(6 kappa t), I2 = second-moment growth error (information), rot = RMS position error after a 2 rad rigid rotation / R; rms smoothed = the nodal projection M_a / V_a back at the MPs (a diagnostic, not shown to users), rms / max wls = the cloud's density_smoothed (quadratic weighted least squares over the 40 nearest MPs). Wall: stepping only, one thread.\n"
-    );
-    for &t in &TIMES {
-        let _ = writeln!(s, "## Accuracy vs cost at kappa t = {t}\n");
-        let _ = writeln!(
-            s,
-            "| knob | value | mesh | nodes/MPs | steps | MP-steps | wall s | rho rms | rho max | rms r0<0.9 | rms r0>=0.9 | rms smoothed | rms wls | max wls | pos | I2 | vol | rot | min det F | rejected | shortened | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
-        for r in res.accuracy.iter().filter(|r| r.t == t) {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {}/{} | {} | {:.1e} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:+.3} | {} | {:.0e} | {} | {} | {} | {} |",
-                r.knob,
-                r.value,
-                r.mesh,
-                r.nodes,
-                r.points,
-                r.steps,
-                r.mp_steps as f64,
-                fmt_g(r.wall_s),
-                fmt_g(r.density_rms),
-                fmt_g(r.density_max),
-                fmt_g(r.density_rms_bulk),
-                fmt_g(r.density_rms_edge),
-                fmt_g(r.density_rms_smoothed),
-                fmt_g(r.density_rms_wls),
-                fmt_g(r.density_max_wls),
-                fmt_g(r.position_rms),
-                r.second_moment_error,
-                fmt_g(r.volume_ratio),
-                r.rotation_error,
-                fmt_g(r.min_det_f),
-                r.rejected_steps,
-                r.shortened_steps,
-                if r.status == "ok" { "ok" } else { "FAILED" }
-            );
-        }
-        let _ = writeln!(s);
-        // Pareto front of density and position.
-        let rows: Vec<&Row> = res.accuracy.iter().filter(|r| r.t == t).collect();
-        for (name, f) in [
-            ("density rms", (|r: &Row| r.density_rms) as fn(&Row) -> f64),
-            ("position rms", |r: &Row| r.position_rms),
-        ] {
-            let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall_s, f(r))).collect();
-            let front = pareto(&pts);
-            let list: Vec<String> = front
-                .iter()
-                .map(|&i| {
-                    format!(
-                        "{}={} on {} ({} s, {})",
-                        rows[i].knob,
-                        rows[i].value,
-                        rows[i].mesh,
-                        fmt_g(rows[i].wall_s),
-                        fmt_g(f(rows[i]))
-                    )
-                })
-                .collect();
-            let _ = writeln!(s, "Pareto front ({name}, t = {t}): {}\n", list.join("; "));
-        }
-    }
-    if !res.baselines.is_empty() {
-        let _ = writeln!(
-            s,
-            "## Baselines (same machine, one thread)\n\n| method | size | steps | h | t | wall s | rho rms | rho max |\n|---|---|---|---|---|---|---|---|"
-        );
-        for b in &res.baselines {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} |",
-                b.method,
-                b.size,
-                b.steps,
-                fmt_g(b.length),
-                b.t,
-                fmt_g(b.wall_s),
-                fmt_g(b.density_rms),
-                fmt_g(b.density_max)
-            );
-        }
-        let _ = writeln!(s);
-        let _ = writeln!(
-            s,
-            "## Ratios against the baselines (density RMS)\n\nFor each mesh at default settings and the best combinations: the baseline's error at the same wall time (log-log interpolation between its two runs that bracket our wall time) over ours, and the baseline's wall time to reach our error over ours. No extrapolation: where no pair of its runs brackets ours, its range is given instead (wall s / rms of its cheapest and its finest run). Ratio < 1 in the first: the baseline is more accurate at equal cost; > 1 in the second: it is slower at equal accuracy.\n\n| t | OTM run | wall s | rho rms | baseline | its rms at equal wall | ratio | its wall at equal rms | ratio |\n|---|---|---|---|---|---|---|---|---|"
-        );
-        for &t in &TIMES {
-            let rows: Vec<&Row> = res
-                .accuracy
-                .iter()
-                .filter(|r| {
-                    r.t == t
-                        && r.status == "ok"
-                        && (r.knob == "mesh" || (r.knob == "combo" && r.mesh != "medium"))
-                })
-                .collect();
-            let mut methods: Vec<String> = res
-                .baselines
-                .iter()
-                .map(|b| b.method.clone())
-                .filter(|m| m != "random_walk_oracle")
-                .collect();
-            methods.sort();
-            methods.dedup();
-            for r in &rows {
-                for m in &methods {
-                    // In order of resolution.
-                    let mut pts: Vec<&BaselineRow> = res
-                        .baselines
-                        .iter()
-                        .filter(|b| &b.method == m && b.t == t)
-                        .collect();
-                    pts.sort_by_key(|b| b.size);
-                    let curve: Vec<(f64, f64)> =
-                        pts.iter().map(|b| (b.wall_s, b.density_rms)).collect();
-                    let (Some(first), Some(last)) = (pts.first(), pts.last()) else {
-                        continue;
-                    };
-                    let range = format!(
-                        "(its runs: {} s / {} to {} s / {})",
-                        fmt_g(first.wall_s),
-                        fmt_g(first.density_rms),
-                        fmt_g(last.wall_s),
-                        fmt_g(last.density_rms)
-                    );
-                    let at = loglog_interp(&curve, r.wall_s);
-                    let need = loglog_solve(&curve, r.density_rms);
-                    let _ = writeln!(
-                        s,
-                        "| {t} | {}={} on {} | {} | {} | {m} | {} | {} | {} | {} |",
-                        r.knob,
-                        r.value,
-                        r.mesh,
-                        fmt_g(r.wall_s),
-                        fmt_g(r.density_rms),
-                        at.map(fmt_g).unwrap_or_else(|| range.clone()),
-                        at.map(|v| fmt_g(v / r.density_rms)).unwrap_or("-".into()),
-                        need.map(fmt_g).unwrap_or_else(|| range.clone()),
-                        need.map(|v| fmt_g(v / r.wall_s)).unwrap_or("-".into()),
-                    );
-                }
-            }
-        }
-        let _ = writeln!(s);
-    }
-    if !res.advection.is_empty() {
-        let _ = writeln!(
-            s,
-            "## Hollow-cylinder pure advection, one revolution\n\n| method | size | wall s | peak / initial | rho rms | pos / r_blob | mass drift |\n|---|---|---|---|---|---|---|"
-        );
-        for a in &res.advection {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {:.1e} | {:.1e} | {:.1e} |",
-                a.method,
-                a.size,
-                fmt_g(a.wall_s),
-                fmt_g(a.peak),
-                a.density_rms,
-                a.position_rms,
-                a.mass_drift
-            );
-        }
-        let _ = writeln!(s);
-    }
-    if !res.stability.is_empty() {
-        let _ = writeln!(
-            s,
-            "## Stability (medium mesh, 8 steps of the largest allowed size)\n\nLimiter off: max_displacement = 1e12 (eq. 46 alone); on: the default 0.5. dt/diff = smallest ratio of the step taken to c h^2 / kappa (1: not clamped). Errors at the time reached (- past kappa t = 1, where the wall matters).\n\n| scheme | gamma | c | limiter | status | t reached | rejected | shortened | dt/diff | min det F | rho rms | pos |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
-        for r in &res.stability {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                r.scheme,
-                r.gamma,
-                r.dt_factor,
-                r.limiter,
-                if r.status == "ok" {
-                    "ok".to_string()
-                } else {
-                    format!("failed at t = {:.3}", r.t)
-                },
-                fmt_g(r.t),
-                r.rejected_steps,
-                r.shortened_steps,
-                fmt_g(r.dt_over_diffusive),
-                fmt_g(r.min_det_f),
-                fmt_g(r.density_rms),
-                fmt_g(r.position_rms)
-            );
-        }
-        let _ = writeln!(
-            s,
-            "\nLargest c with no rejected step (of the c values tried), limiter off / on:\n\n| scheme | gamma | limiter off | limiter on |\n|---|---|---|---|"
-        );
-        let mut keys: Vec<(String, f64)> = res
-            .stability
-            .iter()
-            .map(|r| (r.scheme.clone(), r.gamma))
-            .collect();
-        keys.dedup();
-        for (sch, g) in keys {
-            let largest = |lim: &str| {
-                let mut best: Option<f64> = None;
-                for r in res
-                    .stability
-                    .iter()
-                    .filter(|r| r.scheme == sch && r.gamma == g && r.limiter == lim)
-                {
-                    if r.status == "ok" && r.rejected_steps == 0 && r.min_det_f > 0.0 {
-                        best = Some(r.dt_factor);
-                    } else {
-                        break;
-                    }
-                }
-                best.map(fmt_g).unwrap_or("< smallest".into())
-            };
-            let _ = writeln!(
-                s,
-                "| {sch} | {g} | {} | {} |",
-                largest("off"),
-                largest("on")
-            );
-        }
-        let _ = writeln!(s);
-    }
-    if !res.peclet.is_empty() {
-        peclet_tables(&mut s, &res.peclet);
-    }
-    combo::table(&mut s, &res.matrix);
-    combo::tuning_table(&mut s, &res.tuning);
-    s
-}
-
-/// The high-Peclet section of `study_tables.md`: every run, then the winner per Pe and budget.
-fn peclet_tables(s: &mut String, rows: &[peclet::PecletRow]) {
-    let _ = writeln!(
-        s,
-        "## High Peclet: rotating, diffusing disc, one revolution\n\nDisc R = {} at L = {} from the axis, omega = 2 pi rad/s, T = {} s, kappa = omega R L / Pe. l2 = relative L2 density error over the orbit's square (same {}^2 probes for every method), own rms = density RMS / peak at the method's own points, mass-weighted (MPs, particles; the sphere study's measure), com = centre-of-mass error / R, work = MP-, cell- or particle-steps. Wall: stepping only (random walk: walk + KDE at the particles), one thread.\n\n| Pe | kappa | method | resolution | size | steps | wall s | work | l2 | own rms | com | peak | mass drift | status |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        peclet::RADIUS,
-        peclet::ARM,
-        peclet::END_TIME,
-        peclet::PROBES
-    );
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "| {:.0e} | {} | {} | {} | {} | {} | {} | {:.1e} | {} | {} | {:.1e} | {} | {:.1e} | {} |",
-            r.pe,
-            fmt_g(r.kappa),
-            r.method,
-            r.resolution,
-            r.size,
-            r.steps,
-            fmt_g(r.wall_s),
-            r.work,
-            fmt_g(r.l2),
-            fmt_g(r.own_rms),
-            r.com,
-            fmt_g(r.peak),
-            r.mass_drift,
-            if r.status == "ok" { "ok" } else { "FAILED" }
-        );
-    }
-    let mut pes: Vec<f64> = rows.iter().map(|r| r.pe).collect();
-    pes.sort_by(f64::total_cmp);
-    pes.dedup();
-    let _ = writeln!(
-        s,
-        "\n### Winner at equal wall time\n\nFor each Pe and wall-time budget: the method whose best run within the budget has the smallest l2 (its l2; the runner-up and its l2 in brackets; - where no run fits). The random-walk oracle is left out (it needs the exact solution).\n"
-    );
-    let mut head = "| Pe |".to_string();
-    let mut rule = "|---|".to_string();
-    for b in peclet::BUDGETS {
-        let _ = write!(head, " <= {b} s |");
-        rule.push_str("---|");
-    }
-    let _ = writeln!(s, "{head}\n{rule}");
-    for pe in pes {
-        let mut line = format!("| {pe:.0e} |");
-        for b in peclet::BUDGETS {
-            let v = peclet::best_within(rows, pe, b);
-            let cell = match v.as_slice() {
-                [] => "-".to_string(),
-                [(m, e)] => format!("{m} {}", fmt_g(*e)),
-                [(m, e), (m2, e2), ..] => format!("{m} {} ({m2} {})", fmt_g(*e), fmt_g(*e2)),
-            };
-            let _ = write!(line, " {cell} |");
-        }
-        let _ = writeln!(s, "{line}");
-    }
-    let _ = writeln!(s);
 }

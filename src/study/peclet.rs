@@ -1,4 +1,4 @@
-//! The high-Peclet study (issue 12 item 5): a disc rotating about an axis outside it while it
+//! The high-Peclet study: a disc rotating about an axis outside it while it
 //! diffuses, where a Lagrangian method with exact rigid advection should beat grid methods.
 //!
 //! # Problem

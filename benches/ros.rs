@@ -193,6 +193,7 @@ const LISTEN_S: f64 = 5.0;
 
 /// One node, one subscriber. `plain`: the writer as the node had it before its flow control
 /// (`OTM_CLOUD_WRITER=plain`, see `otm_sim::ros::delivery`).
+#[allow(unsafe_code)] // set_var before the node starts
 fn delivery_run(
     domain: u16,
     points: usize,

@@ -111,6 +111,7 @@ struct Row {
 static ROWS: Mutex<Vec<Row>> = Mutex::new(Vec::new());
 
 /// CPU time of the process \[s\] (all threads).
+#[allow(unsafe_code)] // FFI: clock_gettime
 fn cpu_seconds() -> f64 {
     let mut ts = libc::timespec {
         tv_sec: 0,

@@ -10,6 +10,7 @@
 //! the next step reuse the same pages: the 1e5-MP ball (`benches/ros_1e5.yaml`) steps 1.15-1.2x
 //! faster (docs/performance.md, "Issue 11, session 10"). The cost is that the process keeps its
 //! peak heap instead of giving it back between steps, which a long-running node does anyway.
+#![allow(unsafe_code)] // mallopt
 
 /// Sets the allocator up for the solver's step pattern (see the module doc). Call it once, at the
 /// start of `main`, before threads start; harmless (and without effect) elsewhere than glibc.

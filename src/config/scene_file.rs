@@ -332,6 +332,7 @@ mod tests {
     /// A FIFO with no writer: refused at once (without O_NONBLOCK the open blocks forever;
     /// the test harness's timeout would catch it).
     #[test]
+    #[allow(unsafe_code)] // test FFI: mkfifo
     fn a_fifo_is_refused_without_blocking() {
         let d = temp("fifo");
         let fifo = d.join("scene.yaml");

@@ -183,6 +183,7 @@ fn temp_dir(name: &str) -> PathBuf {
 /// memory, /etc/shadow's first lines came back in the message, the long path's reply never
 /// arrived.)
 #[test]
+#[allow(unsafe_code)] // test FFI: mkfifo
 fn load_scene_refuses_what_is_not_a_scene_file() {
     require_isolated_netns();
     let domain = 90;
@@ -428,6 +429,7 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
 /// it; no temporary file is left. (On main the MCAP had no
 /// footer: the reader failed on the torn chunk.)
 #[test]
+#[allow(unsafe_code)] // test FFI: setrlimit in pre_exec
 fn a_bag_on_a_full_disk_stays_readable() {
     use std::os::unix::process::CommandExt;
     let dir = temp_dir("fulldisk");

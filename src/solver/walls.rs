@@ -226,10 +226,10 @@ pub fn spill_ratio<const D: usize>(
 }
 
 /// The MPs [`spill_ratio`] checks: the concave wall's radius R when the MP at `x`, of support
-/// spacing `h`, lies within `NEAR_WALL_SPACINGS h` of it; `None` otherwise. (The stepper sums
-/// `s^2 = sum_a N_a curved_part(x_a - x)` of such an MP in its update pass and takes
-/// [`spill_depth`]: the same value as [`spill_ratio`], bit for bit, without a second pass over
-/// the shape functions.)
+/// spacing `h`, lies within `NEAR_WALL_SPACINGS h` of it; `None` otherwise. (The step sums
+/// `s^2 = sum_a N_a curved_part(x_a - x)` of such an MP in its update pass, `step/update.rs`,
+/// and takes [`spill_depth`]: the same value as [`spill_ratio`], bit for bit, without a second
+/// pass over the shape functions.)
 pub(super) fn spill_probe<const D: usize>(c: &Container<D>, x: &Vector<D>, h: f64) -> Option<f64> {
     let (dist, r) = concave_distance(c, x)?;
     if !(h.is_finite() && h > 0.0) || dist > NEAR_WALL_SPACINGS * h {

@@ -83,7 +83,7 @@ use shape::beta_plan;
 use update::{check_points, check_volumes, update_points, volume_factors};
 
 /// Attempts per step before giving up (each halves dt: 2^-40 of the first try).
-pub(super) const MAX_ATTEMPTS: u32 = 40;
+const MAX_ATTEMPTS: u32 = 40;
 
 pub(in crate::solver) fn step<const D: usize>(
     s: &mut Solver<D>,
@@ -115,10 +115,7 @@ pub(in crate::solver) fn step<const D: usize>(
 /// One diffusive step (kappa > 0), stage by stage as in the module doc: neighbour lists and the
 /// time-step limits, then attempts (advect, shape functions and fluxes, move the nodes, update
 /// the MPs, accept or halve dt), then the commit of an accepted attempt and its report.
-pub(super) fn diffusive_step<const D: usize>(
-    s: &mut Solver<D>,
-    t_max: f64,
-) -> Result<(), SolverError> {
+fn diffusive_step<const D: usize>(s: &mut Solver<D>, t_max: f64) -> Result<(), SolverError> {
     let mut times = StageTimes::default();
     let t0 = s.time;
     let remaining = t_max - t0;
@@ -266,16 +263,16 @@ pub(super) fn diffusive_step<const D: usize>(
 }
 
 /// The attempts of one step: the dt of the next, why the last was rejected.
-pub(super) struct Attempts {
-    pub(super) dt: f64,
-    pub(super) count: u32,
-    pub(super) last_reason: String,
-    pub(super) rejected: bool,
+struct Attempts {
+    dt: f64,
+    count: u32,
+    last_reason: String,
+    rejected: bool,
 }
 
 impl Attempts {
     /// Rejects the attempt for `reason` and halves dt (Algorithm 1's step back).
-    pub(super) fn reject<const D: usize>(&mut self, s: &mut Solver<D>, reason: String) {
+    fn reject<const D: usize>(&mut self, s: &mut Solver<D>, reason: String) {
         self.last_reason = reason;
         self.dt *= 0.5;
         s.report.rejected_steps += 1;

@@ -55,6 +55,7 @@ pub(crate) fn accumulate<const D: usize>(
 /// weights `q = exp(q - emax)` (0 on the padding), and the partial sums `Z`, `sum q d`,
 /// `sum q d d^T` (upper triangle) into `z_l`, `r_l`, `j_l`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn log_z_passes<const D: usize>(
     _: Avx2Fma,
     d: &[f64],

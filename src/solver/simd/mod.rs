@@ -14,8 +14,8 @@
 //!
 //! | kernel | scalar twin | test |
 //! |---|---|---|
-//! | [`accumulate`]: the flux stage's per-node sums | [`accumulate_scalar`] | `the_avx2_flux_sums_are_the_scalar_ones` |
-//! | [`gathered_gradient`]: the update pass's sums | [`gathered_gradient_scalar`] | `the_avx2_update_sums_are_the_scalar_ones` |
+//! | `accumulate`: the flux stage's per-node sums | `accumulate_scalar` | `the_avx2_flux_sums_are_the_scalar_ones` |
+//! | `gathered_gradient`: the update pass's sums | `gathered_gradient_scalar` | `the_avx2_update_sums_are_the_scalar_ones` |
 //! | `avx2::log_z_passes` under `with_avx2_fma`: the max-ent kernel | the portable loops of `max_ent::eval_log_z` | `max_ent::tests::avx2_and_portable_kernels_agree_bitwise` |
 //!
 //! Imports nothing of the core but `solver/types.rs`.

@@ -1,5 +1,6 @@
 //! The step's tests: the stages on small scenes (`free_solver`, `paper_scene`).
 
+use crate::solver::container::Container;
 use crate::solver::max_ent::Scratch;
 use crate::solver::neighbors::NodeTree;
 use crate::solver::types::Vector;
@@ -10,7 +11,6 @@ use super::diffusion::diffusion;
 use super::fallback::centroid_shape;
 use super::lists::rebuild;
 use super::spacing::{Spacing, node_spacing};
-use crate::solver::container::Container;
 
 /// The displacement limit's velocity (`sliding_velocity`): a wall node keeps only what moves
 /// it along or off the wall; a node off the wall keeps everything.

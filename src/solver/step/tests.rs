@@ -3,6 +3,7 @@
 use crate::solver::container::Container;
 use crate::solver::max_ent::Scratch;
 use crate::solver::neighbors::NodeTree;
+use crate::solver::simd::Isa;
 use crate::solver::types::Vector;
 use crate::solver::{Solver, StageTimes};
 
@@ -331,4 +332,46 @@ fn the_node_spacing_diagnostic_changes_nothing_else() {
         );
     }
     assert!(on.report().rebuilds > 0);
+}
+
+/// The kernels the solver picks (`Isa::detect`: AVX2 and FMA where the CPU has them) and the
+/// scalar ones (`Isa::portable`) give the same run, bit for bit, step for step: the cylinder
+/// scene of `the_node_spacing_diagnostic_changes_nothing_else`, 20 steps with rebuilds.
+#[test]
+fn the_simd_kernels_change_no_bit_of_a_run() {
+    let build = || {
+        paper_scene(
+            Container::Cylinder {
+                radius: 0.5,
+                z_min: -0.125,
+                z_max: 0.125,
+            },
+            Vector::<3>::new(0.25, 0.0, 0.0),
+            0.0075,
+        )
+    };
+    let (mut detected, mut portable) = (build(), build());
+    portable.isa = Isa::portable();
+    assert_eq!(detected.isa, Isa::detect());
+    let bits = |s: &Solver<3>| -> Vec<u64> {
+        let nodes = s.nodes().iter().flat_map(|x| x.iter().copied());
+        let points = s.points().iter().flat_map(|x| x.iter().copied());
+        nodes
+            .chain(points)
+            .chain(s.volumes().iter().copied())
+            .map(f64::to_bits)
+            .collect()
+    };
+    for _ in 0..20 {
+        detected.step().unwrap();
+        portable.step().unwrap();
+        assert_eq!(bits(&detected), bits(&portable));
+        let (a, b) = (detected.report(), portable.report());
+        assert_eq!(a.newton_iterations_max, b.newton_iterations_max);
+        assert_eq!(
+            a.newton_iterations_mean.to_bits(),
+            b.newton_iterations_mean.to_bits()
+        );
+    }
+    assert!(detected.report().rebuilds > 0);
 }

@@ -1,4 +1,4 @@
-//! Benchmarks of the solver core (issue 2, "Benchmarks"): results in `docs/performance.md`.
+//! Benchmarks of the solver core: results in `docs/performance.md`.
 //!
 //! ```text
 //!   cargo bench --bench solver                          # all groups, sizes 1e3 1e4 1e5 1e6

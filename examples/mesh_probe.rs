@@ -1,4 +1,4 @@
-//! Mesh probe (issue 12, docs/numerics.md#meshes): builds a unit-ball mesh from a jittered
+//! Mesh probe (docs/numerics.md#meshes): builds a unit-ball mesh from a jittered
 //! lattice plus Fibonacci sphere points with the given sizing, triangulates it with
 //! `mesh::delaunay3`, puts MPs at the barycentres, scales to the exact volume, and runs the
 //! default scheme (expanding sphere, kappa = 1) to kappa t = 0.05 and `t`, printing counts,

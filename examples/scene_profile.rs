@@ -1,4 +1,4 @@
-//! Per-stage cost of a scene run headless (development aid for issue 11):
+//! Per-stage cost of a scene run headless (development aid for docs/performance.md):
 //!
 //! ```text
 //! cargo run --release --example scene_profile -- config/scenes/bucket.yaml 10 [threads]
@@ -13,7 +13,7 @@
 //! threads for the last `OTM_PAUSE_WARM_MS` (default 2) of it (docs/ros_performance.md).
 //! `OTM_STEP_TIMES=1` prints every step's wall time to stderr (the steady state apart from the
 //! first steps, which touch their memory for the first time); `OTM_MAX_STEPS=N` stops after N
-//! steps (`tools/flatness.sh`).
+//! steps (`tools/bench/flatness.sh`).
 use otm_sim::config::scene::Scene;
 
 fn main() -> anyhow::Result<()> {

@@ -1,4 +1,4 @@
-//! Volume bookkeeping of a scene over time (development aid for issue 12):
+//! Volume bookkeeping of a scene over time (development aid for the volume bound, `src/solver/walls.rs`):
 //!
 //! ```text
 //! cargo run --release --example volume_probe -- config/scenes/disc_2d.yaml 40 [samples]
@@ -80,7 +80,7 @@ fn main() -> anyhow::Result<()> {
         "vmax/med",
         "mp_proj"
     );
-    // The largest sum v_p / |C| over every step so far (the bound of issue 12 holds after each).
+    // The largest sum v_p / |C| over every step so far (the volume bound holds after each).
     let mut max_ratio = 0.0f64;
     for k in 1..=samples {
         let t = until * k as f64 / samples as f64;

@@ -1,4 +1,4 @@
-//! Where the nodes of a walled 3-D scene go (development aid for issue 11's wall node sink):
+//! Where the nodes of a walled 3-D scene go (development aid for the wall's node sink, docs/numerics.md "The wall"):
 //!
 //! ```text
 //! cargo run --release --example wall_nodes -- config/scenes/bucket.yaml 60 6

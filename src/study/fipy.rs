@@ -1,6 +1,6 @@
-//! The FiPy finite-volume baseline: sets up its venv and runs `tools/fipy_baseline.py`.
+//! The FiPy finite-volume baseline: sets up its venv and runs `tools/study/fipy_baseline.py`.
 //!
-//! The venv lives in `target/pyenv-study` and is (re)built from `tools/requirements-study.txt`
+//! The venv lives in `target/pyenv-study` and is (re)built from `tools/study/requirements-study.txt`
 //! when the pins change (a sha256 stamp, as tests/run_all.sh does for target/pyenv). The script
 //! prints the FV densities at the cell centres; they are scored here against the same exact
 //! solution as the OTM runs, with the same mass-weighted measure (cell mass = rho V).
@@ -17,7 +17,7 @@ use crate::solver::exact::DiffusingBall;
 
 /// Builds (if needed) the study venv and returns its python.
 pub fn ensure_venv(root: &Path) -> Result<PathBuf> {
-    let req = root.join("tools/requirements-study.txt");
+    let req = root.join("tools/study/requirements-study.txt");
     let venv = root.join("target/pyenv-study");
     let py = venv.join("bin/python");
     let stamp = venv.join(".requirements.sha256");
@@ -53,13 +53,13 @@ pub fn ensure_venv(root: &Path) -> Result<PathBuf> {
 
 fn script(py: &Path, root: &Path, args: &[String]) -> Result<String> {
     let out = Command::new(py)
-        .arg(root.join("tools/fipy_baseline.py"))
+        .arg(root.join("tools/study/fipy_baseline.py"))
         .args(args)
         // One thread, like every other method of the study.
         .env("OMP_NUM_THREADS", "1")
         .env("OPENBLAS_NUM_THREADS", "1")
         .output()
-        .context("running tools/fipy_baseline.py")?;
+        .context("running tools/study/fipy_baseline.py")?;
     if !out.status.success() {
         bail!(
             "fipy_baseline.py {} failed: {}",

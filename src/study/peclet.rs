@@ -16,7 +16,7 @@
 //! * `otm`: our solver with [`Advection::Rigid`] (closed-form rotation, no advective step
 //!   limit), 2-D paper-size and uniform meshes, the named presets on the medium mesh.
 //! * `fipy_upwind` / `fipy_vanleer`: FiPy finite volumes on the Cartesian grid `[-W, W]^2`
-//!   (tools/fipy_baseline.py `peclet`): implicit upwind convection, or FiPy's explicit van Leer
+//!   (tools/study/fipy_baseline.py `peclet`): implicit upwind convection, or FiPy's explicit van Leer
 //!   TVD convection, with implicit diffusion, `N^2` cells, `dt = CFL h / (omega W)`.
 //! * `random_walk` / `random_walk_oracle`: random-walk particle tracking, exact rotation plus
 //!   Gaussian steps `sqrt(2 kappa dt)` (100 steps per revolution; the walk is exact in

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Side-by-side headless timings of two otm_sim binaries (issue 11, target 2): each scene run to
+# Side-by-side headless timings of two otm_sim binaries (docs/performance.md, "Headless"): each scene run to
 # t = UNTIL by A then B, alternating (A B A B ...), ROUNDS times; prints every wall time, the
 # medians and the median of the per-pair ratios A/B. Run it alone on the machine.
 #
-#   tools/speed_ab.sh BIN_A BIN_B [ROUNDS] [UNTIL] [SCENE ...]    (from the repository root)
-#   e.g. tools/speed_ab.sh /tmp/otm_sim_before target/release/otm_sim 3 10
+#   tools/bench/speed_ab.sh BIN_A BIN_B [ROUNDS] [UNTIL] [SCENE ...]    (from the repository root)
+#   e.g. tools/bench/speed_ab.sh /tmp/otm_sim_before target/release/otm_sim 3 10
 set -euo pipefail
 A=$1 B=$2 ROUNDS=${3:-3} UNTIL=${4:-10}
 shift $(( $# < 4 ? $# : 4 ))
@@ -14,7 +14,7 @@ run() { # bin scene [extra -p args...] -> wall seconds
   local bin=$1 scene=$2; shift 2
   local s e
   s=$(date +%s.%N)
-  # No snapshots: older binaries ended a step on every snapshot time (issue 14 item 8), which
+  # No snapshots: older binaries ended a step on every snapshot time (before snapshots became step-independent), which
   # would time a different step sequence.
   "$bin" headless --scene "config/scenes/$scene.yaml" --until "$UNTIL" --snapshot-every 1e10 \
     --quiet "$@" >/dev/null

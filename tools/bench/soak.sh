@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Soak bench (issue 14): the node (release binary, default bucket scene, recording MCAP) for
+# Soak bench (docs/soak.md): the node (release binary, default bucket scene, recording MCAP) for
 # SECONDS with 8 Cyclone DDS clients calling at random (parameter sets, pause/play, steps,
 # resets, scene loads, gets: tests/python/hostile_peer.py soak) and 1 client sending malformed
 # requests nonstop. Measures the node's RSS once a second (/proc/PID/status VmRSS), its tick rate
@@ -7,14 +7,14 @@
 # a missing reply) and that the bag reads back (tests/python/bag_mcap.py). Writes the figures to
 # OUT/soak.json and prints them.
 #
-#   tools/soak.sh --short            60 s, to check that the bench works
-#   tools/soak.sh [SECONDS] [OUT]    default 600 s into target/soak (the figures for docs/soak.md)
+#   tools/bench/soak.sh --short            60 s, to check that the bench works
+#   tools/bench/soak.sh [SECONDS] [OUT]    default 600 s into target/soak (the figures for docs/soak.md)
 #
 # Runs inside a loopback-only network namespace (domain 97); every process it starts is ended by
 # its PID (the node gets SIGINT once the clients are done, SIGKILL 60 s later if it has not exited). A timing benchmark: run it on
 # a quiet machine.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 SECS=600
 if [[ ${1:-} == --short ]]; then SECS=60; shift; elif [[ -n ${1:-} ]]; then SECS=$1; shift; fi
 OUT=${1:-target/soak}

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Two otm_sim nodes on benches/ros_1e5.yaml sharing the 2 cores (the condition under which
-# issue 4's node stalled in one solver step), each recording MCAP, for SECONDS; then SIGINT,
+# the node used to stall in one solver step), each recording MCAP, for SECONDS; then SIGINT,
 # and each node's exit code and wall time (start to exit) in OUTDIR/{a,b}.exit. Runs inside a
 # loopback-only network namespace (domains 93 and 94); `timeout` ends the nodes by PID (SIGKILL
 # 120 s after the SIGINT if one does not exit).
 #
-#   tools/contend_1e5.sh BIN_A BIN_B SECONDS OUTDIR     (from the repository root)
-#   target/pyenv/bin/python tools/status_stats.py OUTDIR/a OUTDIR/b
+#   tools/bench/contend_1e5.sh BIN_A BIN_B SECONDS OUTDIR     (from the repository root)
+#   target/pyenv/bin/python tools/bench/status_stats.py OUTDIR/a OUTDIR/b
 #
 # Each recording is about 2 MB per tick (the 1e5-point clouds): 1.3 GB for 600 s.
 set -uo pipefail

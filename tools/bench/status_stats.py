@@ -1,9 +1,9 @@
-"""Per-node numbers from otm_sim MCAP recordings (tools/contend_1e5.sh's, or any bag directory):
+"""Per-node numbers from otm_sim MCAP recordings (tools/bench/contend_1e5.sh's, or any bag directory):
 ticks, simulation time reached, the longest gap between ~/status messages (a stalled step), the
 slowest tick and the failed shape-function solves. Streams the records, so an unfinished (killed)
 recording is read up to its last whole chunk.
 
-    target/pyenv/bin/python tools/status_stats.py DIR [DIR ...]
+    target/pyenv/bin/python tools/bench/status_stats.py DIR [DIR ...]
 """
 import glob, sys
 from mcap.stream_reader import StreamReader

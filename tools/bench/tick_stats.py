@@ -1,8 +1,8 @@
-"""Issue 11's target-1 figures from an otm_sim recording's ~/status (one message a tick): tick
+"""The node's tick-rate figures (docs/performance.md, "The node at 30 Hz") from an otm_sim recording's ~/status (one message a tick): tick
 rate and achieved real-time factor after the first second, late ticks after it, and the
 distribution of a tick's solver work (step_wall_time) against the tick period.
 
-    target/pyenv/bin/python tools/tick_stats.py BAG_DIR [RATE_HZ]
+    target/pyenv/bin/python tools/bench/tick_stats.py BAG_DIR [RATE_HZ]
 """
 import glob, sys
 from mcap.reader import make_reader

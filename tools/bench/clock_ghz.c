@@ -1,6 +1,6 @@
 /* The core's running clock in GHz (the boost clock the kernel sees; the VM hides the cycle
  * counters from perf): 2e9 dependent 64-bit integer adds, one cycle each on x86-64.
- *   gcc -O1 -o target/clock_ghz tools/clock_ghz.c && target/clock_ghz      (tools/issue11_targets.sh) */
+ *   gcc -O1 -o target/clock_ghz tools/bench/clock_ghz.c && target/clock_ghz      (tools/bench/targets_ab.sh) */
 #include <stdio.h>
 #include <time.h>
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Cost per MP-step from 1e4 to 1e6 MPs (issue 11, target 4): the expanding ball of
+# Cost per MP-step from 1e4 to 1e6 MPs (docs/performance.md, "Flatness"): the expanding ball of
 # benches/ros_1e5.yaml with its mesh spacing 0.1426 / 0.0662 / 0.0307 (10,034 / 106,424 /
 # 1,098,834 MPs), STEPS solver steps each on THREADS threads (`scene_profile`, OTM_STEP_TIMES).
 # Prints the first two steps apart (they touch the run's memory for the first time: at 1e6
@@ -7,7 +7,7 @@
 # per MP-step, and ns per neighbour slot (us per MP-step over the mean neighbourhood size K, the
 # cost at equal work per MP: the three runs reach different K in their first steps). Run alone.
 #
-#   tools/flatness.sh [STEPS] [THREADS]        (from the repository root; default 21 2)
+#   tools/bench/flatness.sh [STEPS] [THREADS]        (from the repository root; default 21 2)
 set -euo pipefail
 STEPS=${1:-21} THREADS=${2:-2}
 cargo build --release --locked --example scene_profile >&2

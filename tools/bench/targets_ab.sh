@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
-# Issue 11's six targets in one sitting, before (A) against after (B), each measurement A then B
+# The six speed figures of docs/performance.md in one sitting, before (A) against after (B), each measurement A then B
 # (A B A B where repeated). A and B are checkouts with their release builds in place:
 #   cargo build --release --locked && cargo build --release --locked --example accuracy_table \
 #     && cargo bench --bench solver --no-run
 # (B also `--example scene_profile`). Writes raw output into OUT and the tables to stdout.
 # About 20 minutes; run it alone on the machine (a build or another job on the second core
 # makes the figures worthless). Needs the venv of tests/run_all.sh (target/pyenv) for the node's
-# tick statistics; the node runs inside a loopback-only network namespace (tools/node_clock.sh).
+# tick statistics; the node runs inside a loopback-only network namespace (tools/bench/node_clock.sh).
 #
-#   tools/issue11_targets.sh A_DIR B_DIR OUT [NODE_SECONDS]     (from the repository root)
-#   e.g. tools/issue11_targets.sh /tmp/wt90 . target/issue11 60
+#   tools/bench/targets_ab.sh A_DIR B_DIR OUT [NODE_SECONDS]     (from the repository root)
+#   e.g. tools/bench/targets_ab.sh /tmp/wt90 . target/targets_ab 60
 # ONLY="1 2 3 flat 5 6" (the default: all) runs only the sections named.
 set -euo pipefail
 A=$(cd "$1" && pwd) B=$(cd "$2" && pwd) OUT=$3 SECS=${4:-60}
@@ -18,7 +18,7 @@ OUT=$(cd "$OUT" && pwd)
 here=$(pwd)
 ONLY=" ${ONLY:-1 2 3 flat 5 6} "
 want() { [[ $ONLY == *" $1 "* ]]; }
-# The hollow cylinder at issue 11's kappa 0.0075 (its scene file says 0.01).
+# The hollow cylinder at the speed tables' kappa 0.0075 (its scene file says 0.01).
 sed 's/^kappa: .*/kappa: 0.0075/' config/scenes/hollow_cylinder.yaml >"$OUT/hollow_cylinder_k0075.yaml"
 scene_file() { [[ $1 == hollow_cylinder ]] && echo "$OUT/hollow_cylinder_k0075.yaml" || echo "$here/config/scenes/$1.yaml"; }
 wall() { # command... -> wall seconds
@@ -33,18 +33,18 @@ headless() { # checkout scene until threads
   "$1/target/release/otm_sim" headless --scene "$2" --until "$3" --snapshot-every 1e10 --quiet \
     --ros-args -p "solver.threads:=$4"
 }
-echo "# Issue 11, targets 1-6: A = $(git -C "$A" rev-parse --short HEAD), B = $(git -C "$B" rev-parse --short HEAD), $(date -u '+%d %b %Y %H:%M UTC'), load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "# Speed targets 1-6: A = $(git -C "$A" rev-parse --short HEAD), B = $(git -C "$B" rev-parse --short HEAD), $(date -u '+%d %b %Y %H:%M UTC'), load $(cut -d' ' -f1-3 /proc/loadavg)"
 echo
 
 if want 1; then
-echo "## Target 1: the node at 30 Hz, real-time factor 1, ${SECS} s a run (tools/node_clock.sh)"
+echo "## Target 1: the node at 30 Hz, real-time factor 1, ${SECS} s a run (tools/bench/node_clock.sh)"
 echo
 echo "| scene | binary | tick rate [Hz] | real-time factor | late ticks | tick work median / p95 / p99 / max [ms] | p95 / period |"
 echo "|---|---|---|---|---|---|---|"
 for sc in bucket hollow_cylinder disc_2d annulus_2d; do
   for side in A B; do
     dir=${!side}
-    tools/node_clock.sh "$dir/target/release/otm_sim" "$(scene_file "$sc")" "$SECS" "$OUT/clock_${sc}_$side" >"$OUT/clock_${sc}_$side.txt"
+    tools/bench/node_clock.sh "$dir/target/release/otm_sim" "$(scene_file "$sc")" "$SECS" "$OUT/clock_${sc}_$side" >"$OUT/clock_${sc}_$side.txt"
     python3 - "$sc" "$side" "$OUT/clock_${sc}_$side.txt" <<'PY'
 import re, sys
 t = open(sys.argv[3]).read()
@@ -114,9 +114,9 @@ echo
 fi
 
 if want flat; then
-echo "## Target 4, flatness (B): tools/flatness.sh 21 2"
+echo "## Target 4, flatness (B): tools/bench/flatness.sh 21 2"
 echo
-(cd "$B" && tools/flatness.sh 21 2 2>/dev/null)
+(cd "$B" && tools/bench/flatness.sh 21 2 2>/dev/null)
 echo
 
 fi
@@ -124,8 +124,8 @@ fi
 if want 5; then
 echo "## Target 5: the kernel, one core (cargo bench --bench solver -- shape: criterion's estimate for warm_step)"
 echo
-gcc -O1 -o "$OUT/clock_ghz" tools/clock_ghz.c
-echo "| binary | MPs, K mean, Newton iterations (warm step) | ns per MP (warm step) | kflop per MP | GFLOP/s | clock [GHz] (tools/clock_ghz.c) | share of one core's FMA peak (16 flop/cycle) |"
+gcc -O1 -o "$OUT/clock_ghz" tools/bench/clock_ghz.c
+echo "| binary | MPs, K mean, Newton iterations (warm step) | ns per MP (warm step) | kflop per MP | GFLOP/s | clock [GHz] (tools/bench/clock_ghz.c) | share of one core's FMA peak (16 flop/cycle) |"
 echo "|---|---|---|---|---|---|---|"
 for side in A B; do
   dir=${!side}

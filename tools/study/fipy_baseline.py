@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Finite-volume baselines of `otm_sim study`, solved with FiPy (pinned in
-tools/requirements-study.txt, installed by the study command into target/pyenv-study).
+tools/study/requirements-study.txt, installed by the study command into target/pyenv-study).
 
 Cases (kappa = 1, ball R = 1, density 1; all lengths in m, times in s):
 

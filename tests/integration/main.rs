@@ -6,6 +6,7 @@ mod headless;
 mod hostile;
 mod node_bag;
 mod params;
+mod readme;
 mod recorder;
 mod replay;
 mod ros;

@@ -1,4 +1,4 @@
-//! The cost of the cloud's optional `density_smoothed` field (README, "Smoothed density"), next to the cloud
+//! The cost of the cloud's optional `density_smoothed` field (docs/node.md, "Smoothed density"), next to the cloud
 //! without it and one solver step of the same scene. Results in docs/ros_performance.md.
 //!
 //! ```text

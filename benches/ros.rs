@@ -690,7 +690,7 @@ fn main() {
              8.4.3 / Fast DDS 2.14.5 (`tests/python/rclpy_peer.py sub`, keep last 2, callback \
              on each cloud), listening {LISTEN_S} s after its first cloud. *4MB (XML profile)*: \
              `FASTRTPS_DEFAULT_PROFILES_FILE` naming a profile whose UDPv4 transport has \
-             `receiveBufferSize` 4000000 (README, Large clouds); *Fast DDS default*: no profile.\n\n"
+             `receiveBufferSize` 4000000 (docs/large_clouds.md); *Fast DDS default*: no profile.\n\n"
         );
         doc += &delivery_table(&rows);
         doc += "\n";

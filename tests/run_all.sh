@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The one test command (README "Test"). Installs what it needs, builds once, then runs every test
+# The one test command (README "Quick start"). Installs what it needs, builds once, then runs every test
 # inside a network namespace that holds only loopback, so that no DDS packet reaches a real
 # interface.
 #

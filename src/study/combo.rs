@@ -528,7 +528,7 @@ pub fn table(s: &mut String, rows: &[MatrixRow]) {
     for &t in &TIMES {
         let _ = writeln!(
             s,
-            "\n## Combinations (issue 12 item 3), free space, kappa t = {t}\n\nDensity RMS / position RMS (density max in brackets) and MP-steps relative to `{paper}` on the same mesh. From `matrix.csv`.\n"
+            "\n## Combinations, free space, kappa t = {t}\n\nDensity RMS / position RMS (density max in brackets) and MP-steps relative to `{paper}` on the same mesh. From `matrix.csv`.\n"
         );
         let mut head = "| combination |".to_string();
         let mut sep = "|---|".to_string();

@@ -36,7 +36,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
+use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::Value;
 
 // The tests' plumbing: the repository root, the venv Python, bounded child processes.
@@ -97,12 +97,12 @@ impl Simulation for WallGrid {
         self.t += duration;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             point_count: self.n,
             dimension: 3,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {

@@ -1,5 +1,5 @@
 //! The node's pacing without a network: a scene advanced tick by tick through the node's
-//! simulation (`ros::solver_sim::SolverSim`, the `Pacer`), to reproduce in a plain process what
+//! simulation (`ros::simulation::SolverSim`, the `Pacer`), to reproduce in a plain process what
 //! a node run met (docs/numerics.md, shape functions). On a failed tick it prints the failing
 //! MP's position and its 16 nearest nodes, then retries the tick.
 //!
@@ -10,14 +10,14 @@
 //! every tick is cut after one step); `JITTER=C` makes tick k ask for (0.6 + 0.4 frac(k C)) of a
 //! period (deterministic).
 use otm_sim::config::scene::Scene;
-use otm_sim::ros::sim::Simulation;
+use otm_sim::ros::tick_loop::Simulation;
 fn main() -> anyhow::Result<()> {
     otm_sim::app::allocator::tune();
     let args: Vec<String> = std::env::args().collect();
     let scene = Scene::load(&args[1])?;
     let until: f64 = args[2].parse()?;
     let rate: f64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(30.0);
-    let (mut sim, _) = otm_sim::ros::solver_sim::SolverSim::from_loaded(&scene)?;
+    let (mut sim, _) = otm_sim::ros::simulation::SolverSim::from_loaded(&scene)?;
     let env = |name: &str| -> anyhow::Result<Option<f64>> {
         Ok(std::env::var(name).ok().map(|v| v.parse()).transpose()?)
     };

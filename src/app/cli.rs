@@ -64,15 +64,15 @@ pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     // The node is the default command: `otm_sim [--ros-args ...]`.
     if args.len() == 1 || args[1] == "--ros-args" {
-        return crate::ros::app::run(&args[1..], Some(super::node_recording::tap_for));
+        return crate::ros::launch::run(&args[1..], Some(super::node_recording::tap_for));
     }
     let (ros, rest) = crate::config::ros_args::RosArgs::split(args.iter().skip(1).cloned())?;
     let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));
     match cli.command {
         Command::Headless(mut a) => {
             // The node's own resolution (files, then `-p`, node prefixes): `-p` means the same.
-            let fqn = ros.node_fqn(crate::ros::app::NODE_NAME);
-            a.overrides = ros.resolve_overrides(&fqn, crate::ros::app::NODE_NAME)?;
+            let fqn = ros.node_fqn(crate::ros::launch::NODE_NAME);
+            a.overrides = ros.resolve_overrides(&fqn, crate::ros::launch::NODE_NAME)?;
             super::headless::run(&a)
         }
         Command::Histories(a) => super::histories::main(&a),

@@ -5,7 +5,7 @@
 //!
 //! Each request is forwarded to the simulation thread; the reply is held until the thread has
 //! answered (StepSimulation answers once the steps are done, as its definition asks; the thread
-//! takes other commands between its ticks, see [`super::sim`]).
+//! takes other commands between its ticks, see [`super::tick_loop`]).
 //!
 //! LoadScene reads and builds the new scene in the background ([`SceneLoads`]): the services,
 //! the parameters and SIGINT are served meanwhile. One load at a time: a second request while
@@ -19,7 +19,7 @@ use std::sync::mpsc::{self, Receiver, TryRecvError};
 use rustdds::DomainParticipant;
 
 use super::service::{Incoming, RequestToken, Server, ServerStats, ServiceError};
-use super::sim::{Command, Physics, Simulation};
+use super::tick_loop::{Command, Physics, Simulation};
 use crate::msgs::sim_srv::*;
 
 /// A reply that waits for the simulation thread.
@@ -232,7 +232,7 @@ impl ControlServices {
             )),
         });
         forward!(step, waiting_step, |req, tx| {
-            let max = super::sim::MAX_STEP_TICKS;
+            let max = super::tick_loop::MAX_STEP_TICKS;
             if req.steps == 0 || req.steps > max {
                 Err(SimResult::err(
                     result_code::OPERATION_FAILED,

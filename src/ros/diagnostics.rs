@@ -8,7 +8,7 @@ use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time, dia
 
 use super::delivery::{self, DeliveryReport};
 use super::service::ServerStats;
-use super::sim::TickOutput;
+use super::tick_loop::TickOutput;
 
 /// The recorder's state as the node reports it (filled by whoever runs the recorder).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -440,7 +440,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::sim::Summary;
+    use crate::ros::tick_loop::StepReport;
 
     /// The diagnostics of one tick of node `/otm_sim` at 30 Hz, real-time factor 1, no publisher
     /// or service traffic.
@@ -463,13 +463,13 @@ mod tests {
     fn names_levels_and_units() {
         let tick = TickOutput {
             tick: 10,
-            summary: Summary {
+            summary: StepReport {
                 dt_limit_diffusive: 1e-3,
                 dt_limit_advective: f64::INFINITY,
                 dt_limit_displacement: 5e-3,
                 rejected_steps: 2,
                 dimension: 3,
-                ..Summary::default()
+                ..StepReport::default()
             },
             state: simulation_state::PLAYING,
             step_wall: 0.5,
@@ -508,7 +508,7 @@ mod tests {
     fn the_solvers_dt_limit_reason_is_reported() {
         let tick = TickOutput {
             tick: 3,
-            summary: Summary {
+            summary: StepReport {
                 dt: 2e-3,
                 dt_limit_diffusive: 1e-2,
                 dt_limit_advective: f64::INFINITY,
@@ -516,7 +516,7 @@ mod tests {
                 dt_limit_wall: 2e-3,
                 dt_limited_by: crate::solver::DtLimit::Wall,
                 dimension: 3,
-                ..Summary::default()
+                ..StepReport::default()
             },
             state: simulation_state::PLAYING,
             ..TickOutput::default()
@@ -585,13 +585,13 @@ mod tests {
         let build_with = |under_resolved: bool| {
             let tick = TickOutput {
                 tick: 1,
-                summary: Summary {
+                summary: StepReport {
                     dt_limit_diffusive: 1e-3,
                     dt_limit_advective: f64::INFINITY,
                     dt_limit_displacement: 5e-3,
                     under_resolved,
                     dimension: 3,
-                    ..Summary::default()
+                    ..StepReport::default()
                 },
                 state: simulation_state::PLAYING,
                 ..TickOutput::default()

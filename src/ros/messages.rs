@@ -2,7 +2,7 @@
 //! snapshot: `otm_msgs/SolverStatus` and the `sensor_msgs/PointCloud2` clouds. No DDS here: the
 //! headless runner builds its bag's messages with these and never imports the node.
 
-use super::sim::{Snapshot, TickOutput};
+use super::tick_loop::{Snapshot, TickOutput};
 use crate::msgs::sim_srv::simulation_state;
 use crate::msgs::{CloudError, Header, PointCloud2, SolverStatus, Time};
 

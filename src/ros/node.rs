@@ -35,10 +35,10 @@ use super::messages::{
 };
 use super::param_services::{ParamServices, to_wire};
 use super::params::{Change, ParamStore};
-use super::sim::{
+pub use super::tap::Tap;
+use super::tick_loop::{
     Command, LoopParams, Physics, SimError, SimThread, Simulation, Snapshot, TickOutput,
 };
-pub use super::tap::Tap;
 use crate::config::model::SceneContext;
 use crate::msgs::sim_srv::simulation_state;
 use crate::msgs::{
@@ -659,8 +659,8 @@ impl Simulation for Idle {
     fn advance(&mut self, _: f64) -> Result<u32, SimError> {
         Err(SimError::Unavailable("no simulation".into()))
     }
-    fn summary(&self) -> super::sim::Summary {
-        super::sim::Summary::default()
+    fn summary(&self) -> super::tick_loop::StepReport {
+        super::tick_loop::StepReport::default()
     }
     fn snapshot(&self) -> Snapshot {
         Snapshot::default()

@@ -12,7 +12,7 @@ use std::time::Duration;
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
+use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::{Value, json};
 
 use crate::support::{self, require_isolated_netns};
@@ -33,15 +33,15 @@ impl Simulation for Slow {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             kappa: self.kappa,
             point_count: 4,
             node_count: 4,
             dimension: 2,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -108,7 +108,7 @@ impl Node {
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
         let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
-        let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
+        let mut p = otm_sim::ros::launch::prepare(&ros, None).expect("prepare");
         p.setup.domain_id = domain;
         if p.setup.params.boolean("recording.enabled") {
             p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");

@@ -1,5 +1,5 @@
 //! One parameter model for both runners (issue 13): every declared parameter goes through the
-//! node's start-up (`ros::app::resolve_params`) and the headless runner's
+//! node's start-up (`ros::launch::resolve_params`) and the headless runner's
 //! (`app::headless::prepare`) with the same outcome and the same message; the headless runner
 //! (the binary) takes what the node takes; strings are bounded (issue 14 item 5).
 
@@ -75,7 +75,7 @@ fn node(scene_file: &str, o: &ParamOverride) -> Result<(), String> {
         ],
         ..RosArgs::default()
     };
-    otm_sim::ros::app::resolve_params(&ros)
+    otm_sim::ros::launch::resolve_params(&ros)
         .map(drop)
         .map_err(|e| e.to_string())
 }

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
+use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::Value;
 
 use crate::support::{self, require_isolated_netns};
@@ -55,8 +55,8 @@ impl Simulation for Circle {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             kappa: self.kappa,
@@ -67,7 +67,7 @@ impl Simulation for Circle {
             dt_limit_advective: f64::INFINITY,
             dt_limit_displacement: 0.02,
             dimension: 3,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -142,12 +142,12 @@ impl RunningNode {
         Self::run(setup)
     }
 
-    /// The node as the binary sets it up (`ros::app::prepare`: parameter files, `-p`, `-r`, the
+    /// The node as the binary sets it up (`ros::launch::prepare`: parameter files, `-p`, `-r`, the
     /// scene's solver and the scene loader), in `domain`; with the recorder when `record`.
     pub(crate) fn prepared(ros_args: &[String], domain: u16, record: bool) -> Self {
         let args = std::iter::once("--ros-args".to_string()).chain(ros_args.iter().cloned());
         let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
-        let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
+        let mut p = otm_sim::ros::launch::prepare(&ros, None).expect("prepare");
         p.setup.domain_id = domain;
         if record {
             p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");

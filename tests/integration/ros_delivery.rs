@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use otm_sim::config::params_file::ParamValue;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
+use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::Value;
 
 use crate::support::{self, Guarded, require_isolated_netns};
@@ -36,14 +36,14 @@ impl Simulation for Grid {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             point_count: self.n,
             node_count: self.n,
             dimension: 3,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {

@@ -3,7 +3,7 @@
 //!
 //! Ticks are scheduled every `1 / rate_hz` of wall time. Each tick moves the node's simulated
 //! clock on by `real_time_factor / rate_hz` and steps the simulation until its time has reached
-//! the clock. The solver ([`crate::ros::solver_sim::SolverSim`], through [`Pacer`]) takes steps of
+//! the clock. The solver ([`crate::ros::simulation::SolverSim`], through [`Pacer`]) takes steps of
 //! the size stability allows and does not cut the last one to land on the tick: a step may end up
 //! to one step past the clock, and the next tick starts from there. The steps are then the
 //! solver's own, the same as headless and at any tick rate (only a solver whose steps are longer
@@ -70,7 +70,7 @@ pub use crate::solver::Snapshot;
 
 /// The numbers of the last solver step that the node reports: the solver's own step report
 /// (test doubles fill the fields they model and leave the rest at their defaults).
-pub use crate::solver::StepReport as Summary;
+pub use crate::solver::StepReport;
 
 /// The most ticks one `StepSimulation` request may ask for \[ticks\] (at the default 30 Hz and a
 /// real-time factor of 1, about 55 minutes of simulated time).
@@ -158,7 +158,7 @@ impl Pacer {
     }
 }
 
-/// What the node drives: the solver (see `solver_sim.rs`) or a test double.
+/// What the node drives: the solver (see `simulation.rs`) or a test double.
 pub trait Simulation: Send {
     /// Advances the node's clock by exactly `duration` \[s\] and the simulation up to it (a
     /// simulation in steps of its own size, as [`Pacer`], may end up to one step past it);
@@ -173,7 +173,7 @@ pub trait Simulation: Send {
         self.advance(duration).map(|n| (n, duration))
     }
     /// The last step's numbers.
-    fn summary(&self) -> Summary;
+    fn summary(&self) -> StepReport;
     /// A copy of the state.
     fn snapshot(&self) -> Snapshot;
     /// Applies changed physics parameters (at the next step); `Err` leaves the old ones.
@@ -212,7 +212,7 @@ pub struct TickOutput {
     /// Ticks since start.
     pub tick: u64,
     /// The last step's numbers.
-    pub summary: Summary,
+    pub summary: StepReport,
     /// Solver substeps in this tick.
     pub substeps: u32,
     /// Wall time of this tick's solver work \[s\].
@@ -750,5 +750,5 @@ impl LoopState {
 }
 
 #[cfg(test)]
-#[path = "sim_tests.rs"]
+#[path = "tick_loop_tests.rs"]
 pub(crate) mod tests;

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::sim::{Pacer, Physics, SimError, Simulation, Snapshot, Summary};
+use super::tick_loop::{Pacer, Physics, SimError, Simulation, Snapshot, StepReport};
 use crate::config::scene::Scene;
 use crate::solver::any::AnySolver;
 
@@ -101,7 +101,7 @@ impl Simulation for SolverSim {
         self.tick(duration, Some(deadline))
     }
 
-    fn summary(&self) -> Summary {
+    fn summary(&self) -> StepReport {
         self.solver.report().clone()
     }
 

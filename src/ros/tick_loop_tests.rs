@@ -18,14 +18,14 @@ impl Simulation for Circle {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             kappa: self.kappa,
             point_count: 8,
             dimension: 2,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -221,12 +221,12 @@ impl Simulation for Costly {
             Ok::<_, SimError>(self.step(target))
         })
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             dimension: 2,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -369,10 +369,10 @@ impl Simulation for Endless {
         self.t += duration;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -570,7 +570,7 @@ fn a_long_step_takes_commands_between_its_ticks_and_can_be_stopped() {
             std::thread::sleep(self.1);
             self.0.advance(d)
         }
-        fn summary(&self) -> Summary {
+        fn summary(&self) -> StepReport {
             self.0.summary()
         }
         fn snapshot(&self) -> Snapshot {

@@ -16,8 +16,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context as _, anyhow, bail};
 
 use super::node::{self, NodeSetup, SceneLoader, Tap, domain_id_from_env};
-use super::sim::Simulation;
-use super::solver_sim::SolverSim;
+use super::simulation::SolverSim;
+use super::tick_loop::Simulation;
 use crate::config::model::{
     ParamStore, Physics, Resolved, SceneContext, SimError, declarations, resolve,
 };

@@ -354,14 +354,16 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         .map(|t| Box::new(super::remap::RemappedTap::new(t, table)) as Box<dyn Tap>);
     let rosout = super::rosout::Rosout::new(Some(mk(&mut node, &t_rosout)?), &setup.name);
     use crate::msgs::log_level::{ERROR, INFO, WARN};
-    rosout.log(
-        &mut tap,
-        INFO,
-        &format!(
-            "{fqn} started (domain {}): {} Hz, real-time factor {}",
-            setup.domain_id, looping.rate_hz, looping.real_time_factor
-        ),
-    );
+    let recorder = tap.as_ref().map(|t| t.state()).unwrap_or_default();
+    for line in start_lines(
+        &fqn,
+        setup.domain_id,
+        setup.params.string("scene"),
+        &recorder,
+        &looping,
+    ) {
+        rosout.log(&mut tap, INFO, &line);
+    }
 
     let mut last: Option<TickOutput> = None;
     let mut warned = diagnostics::Warnings::default();
@@ -578,6 +580,39 @@ impl CloudTimings {
         stats.write_seconds = (self.write.mean(), self.write.max());
         stats.record_seconds = (self.record.mean(), self.record.max());
     }
+}
+
+/// The node's first lines on stderr and `/rosout`, what a user needs to know at start (as
+/// `ros2 bag record` says where it writes): the node's full name and DDS domain, the scene file
+/// (the `scene` parameter), where the bag goes (or that recording is disabled), and the pace.
+/// The first line says "started" (late subscribers of `/rosout` see it first: transient local).
+fn start_lines(
+    fqn: &str,
+    domain: u16,
+    scene: &str,
+    recorder: &super::diagnostics::RecorderState,
+    looping: &LoopParams,
+) -> [String; 4] {
+    use super::diagnostics::RecorderState;
+    let scene = if scene.is_empty() {
+        "none (a simulation built in-process)".to_owned()
+    } else {
+        scene.to_owned()
+    };
+    let bag = match recorder {
+        RecorderState::Recording { path, .. } => format!("recording to bag {path}"),
+        RecorderState::Failed(reason) => format!("recording failed: {reason}"),
+        RecorderState::Disabled => "recording disabled".to_owned(),
+    };
+    [
+        format!("node {fqn} started on DDS domain {domain}"),
+        format!("scene: {scene}"),
+        bag,
+        format!(
+            "ticking at {} Hz, real-time factor {}",
+            looping.rate_hz, looping.real_time_factor
+        ),
+    ]
 }
 
 /// Publishes (and records) one tick's messages. Returns the warnings for `/rosout` and

@@ -540,7 +540,7 @@ mod tests {
         assert!(value("dt limit wall [s]").is_some());
     }
 
-    /// Issue 4: a tick cut short by its budget turns the timing status WARN, naming the achieved
+    /// A tick cut short by its budget turns the timing status WARN, naming the achieved
     /// and requested real-time factors and the step time; a tick that advanced all it asked for
     /// is OK.
     #[test]
@@ -579,7 +579,7 @@ mod tests {
         assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
     }
 
-    /// Issue 3: an under-resolved concave wall turns the solver status WARN and says so.
+    /// An under-resolved concave wall turns the solver status WARN and says so.
     #[test]
     fn under_resolution_warns_by_name() {
         let build_with = |under_resolved: bool| {

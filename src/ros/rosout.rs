@@ -5,7 +5,7 @@
 //!
 //! The writer is the node's own: ros2-client's built-in `/rosout` writer keeps only the last
 //! line (keep last 1), so a late subscriber (`ros2 topic echo /rosout` started after the node)
-//! got one line where rcl's profile promises the last 1000 (issue 14).
+//! got one line where rcl's profile promises the last 1000.
 //!
 //! Lines that strangers can cause (a malformed request, a rejected parameter) go through
 //! [`Rosout::log_limited`]: per kind of line, a burst of [`BURST`] and then one a second at

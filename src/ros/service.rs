@@ -26,7 +26,7 @@
 //! Malformed requests (short, wrong encapsulation, CDR that does not decode) are counted and
 //! dropped; they never panic and never reach the handler.
 //!
-//! Large replies (issue 14): a reply above one datagram (about 64 KB on loopback, 1.4 KB across
+//! Large replies: a reply above one datagram (about 64 KB on loopback, 1.4 KB across
 //! a 1,500-byte MTU) is sent as DATA_FRAG submessages. RustDDS 0.15.1 wrote a DATA_FRAG's inline
 //! QoS as a speedy `Option` (a one-byte tag in front of the parameter list), so every fragmented
 //! Enhanced-layout reply (it carries the related-sample-identity) was malformed; the vendored

@@ -324,7 +324,7 @@ fn a_pacer_cuts_long_steps_at_the_clock_and_drops_a_shortfall() {
     assert_eq!(pacer.clock(), before);
 }
 
-/// Issue 4 (the node at 1e5 MPs): when every step is longer than the period, every tick is
+/// The node at 1e5 MPs: when every step is longer than the period, every tick is
 /// late and the next one is due at once; commands must still be taken between ticks (they
 /// were not: parameters, pause and shutdown waited forever). Steps of 60 ms at 30 Hz.
 #[test]
@@ -389,7 +389,7 @@ impl Simulation for Endless {
     }
 }
 
-/// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the
+/// SIGINT while a long solver step runs must not wait for it. Shutdown sets the
 /// interrupt flag; the step is abandoned uncommitted and the thread ends at once, publishing
 /// no error for it (without the flag: 60 s).
 #[test]
@@ -431,7 +431,7 @@ fn collect(t: &SimThread, span: Duration) -> Vec<(Instant, TickOutput)> {
     v
 }
 
-/// Issue 4: a solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
+/// A solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
 /// 33 ms period) keeps the tick rate; each tick advances less simulated time than it asks
 /// for, and the achieved real-time factor reported matches simulated time over wall time.
 #[test]
@@ -558,7 +558,7 @@ fn ticks_that_keep_up_are_exact_and_step_simulation_has_no_budget() {
     t.shutdown();
 }
 
-/// Issue 14 item 3: a StepSimulation of 100 ticks of 20 ms takes the commands sent while it
+/// A StepSimulation of 100 ticks of 20 ms takes the commands sent while it
 /// runs: a kappa set shows in the ticks before the step answers (it waited for all 100
 /// before), a second step is refused while the first runs, a pause stops it with how far it
 /// got, and 2^64 - 1 steps are refused at once.

@@ -1,11 +1,11 @@
-//! Accuracy against the exact solution of a diffusing uniform ball (issue 2): MP densities
+//! Accuracy against the exact solution of a diffusing uniform ball: MP densities
 //! against the closed form at each MP's position, MP positions against the exact Lagrangian
 //! (mass-quantile) trajectories. Measures as in src/solver/metrics.rs.
 //!
 //! Thresholds are the values measured with `cargo run --release --example accuracy_table`
 //! (docs/accuracy.md) plus 10 %: they catch a regression of the scheme or of the meshes, not
 //! round-off. The prototype's numbers on its meshes (same scheme, about the same counts), the
-//! target of issue 12: coarse 0.066 / 0.044, medium 0.052 / 0.050, fine 0.041 / 0.072 at
+//! target of the mesh retune: coarse 0.066 / 0.044, medium 0.052 / 0.050, fine 0.041 / 0.072 at
 //! kappa t = 0.2 (density rms / position); test `paper_meshes_match_the_reference`.
 
 use otm_sim::mesh::{self, BallMesh, PaperSize};
@@ -68,23 +68,23 @@ fn check(kind: BallMesh, name: &str, settings: Settings, bounds: &[(f64, f64, f6
 #[test]
 fn paper_meshes_lumped() {
     // Measured (seed 1): coarse 0.083 / 0.069 and 0.053 / 0.044, medium 0.063 / 0.052 and
-    // 0.040 / 0.043 (kappa t = 0.05 and 0.2). Before the meshes' retune (issue 12) the bounds
+    // 0.040 / 0.043 (kappa t = 0.05 and 0.2). Before the meshes' retune the bounds
     // were 0.130 / 0.080, 0.105 / 0.062 (coarse) and 0.102 / 0.072, 0.075 / 0.066 (medium).
-    check(
-        BallMesh::Paper(PaperSize::Coarse),
-        "lumped",
-        lumped(),
-        &[(0.05, 0.092, 0.076), (0.2, 0.059, 0.049)],
-    );
-    check(
-        BallMesh::Paper(PaperSize::Medium),
-        "lumped",
-        lumped(),
-        &[(0.05, 0.070, 0.058), (0.2, 0.044, 0.048)],
-    );
+    for (size, bounds) in [
+        (
+            PaperSize::Coarse,
+            [(0.05, 0.092, 0.076), (0.2, 0.059, 0.049)],
+        ),
+        (
+            PaperSize::Medium,
+            [(0.05, 0.070, 0.058), (0.2, 0.044, 0.048)],
+        ),
+    ] {
+        check(BallMesh::Paper(size), "lumped", lumped(), &bounds);
+    }
 }
 
-/// Issue 12: the paper scheme on our paper-size meshes is at least as accurate as the numpy
+/// The paper scheme on our paper-size meshes is at least as accurate as the numpy
 /// reference on its own meshes (same scheme, Table I-like counts; docs/numerics.md#meshes),
 /// within 5 %: density rms 0.066 / 0.052 / 0.041, position 0.044 / 0.050 / 0.072 at
 /// kappa t = 0.2 (coarse / medium / fine). Measured: 0.053 / 0.040 / 0.037 and
@@ -107,23 +107,23 @@ fn paper_meshes_match_the_reference() {
 
 #[test]
 fn paper_meshes_mass_floor() {
-    // Measured (seed 1): 0.083 / 0.069 and 0.053 / 0.045; before the meshes' retune (issue 12)
+    // Coarse measured (seed 1): 0.083 / 0.069 and 0.053 / 0.045; before the meshes' retune
     // the bounds were 0.130 / 0.080 and 0.105 / 0.062.
-    check(
-        BallMesh::Paper(PaperSize::Coarse),
-        "floor",
-        floor(),
-        &[(0.05, 0.092, 0.077), (0.2, 0.059, 0.050)],
-    );
     // The floor's gain is at the front: positions and occupied volume (see docs/accuracy.md).
-    // Measured (seed 1): 0.063 / 0.053 and 0.040 / 0.038; before the meshes' retune (issue 12)
+    // Medium measured (seed 1): 0.063 / 0.053 and 0.040 / 0.038; before the meshes' retune
     // the bounds were 0.102 / 0.072 and 0.076 / 0.060.
-    check(
-        BallMesh::Paper(PaperSize::Medium),
-        "floor",
-        floor(),
-        &[(0.05, 0.069, 0.058), (0.2, 0.044, 0.042)],
-    );
+    for (size, bounds) in [
+        (
+            PaperSize::Coarse,
+            [(0.05, 0.092, 0.077), (0.2, 0.059, 0.050)],
+        ),
+        (
+            PaperSize::Medium,
+            [(0.05, 0.069, 0.058), (0.2, 0.044, 0.042)],
+        ),
+    ] {
+        check(BallMesh::Paper(size), "floor", floor(), &bounds);
+    }
 }
 
 /// On uniform-spacing meshes the error falls with the spacing (docs/numerics.md#meshes: meshes with the

@@ -1,4 +1,4 @@
-//! Stability at the extremes (issue 3): a matrix of runs in the hollow cylinder (the concave
+//! Stability at the extremes: a matrix of runs in the hollow cylinder (the concave
 //! container, on a coarse mesh so that the whole matrix runs in well under a minute on 2 cores),
 //! each of which must end with finite state, no inverted MP, no MP or node outside the container
 //! and the mass bitwise conserved, having reached its end time exactly. Cases that cannot run

@@ -51,19 +51,27 @@ fn read_bag(script: &str, bag: &std::path::Path, dir: &std::path::Path) -> Value
     }
 }
 
+/// The rows of a successful run's `--final-csv`.
+fn final_state(out: &std::process::Output, csv: &std::path::Path) -> Vec<Vec<f64>> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    csv::Reader::from_path(csv)
+        .unwrap()
+        .records()
+        .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
+        .collect()
+}
+
 #[test]
 fn headless_bag_reads_back_and_matches_the_final_state() {
     let dir = scratch("bag");
     let bag = dir.join("run");
     let csv = dir.join("final.csv");
     let out = support::run_bounded(
-        Command::new(support::otm_sim_bin())
-            .current_dir(support::root())
-            .args([
-                "headless",
-                "--scene",
-                "config/scenes/expanding_sphere_coarse.yaml",
-            ])
+        support::headless("expanding_sphere_coarse.yaml")
             .args(["--until", "0.1", "--snapshot-every", "0.025", "--quiet"])
             .arg("--bag")
             .arg(&bag)
@@ -72,17 +80,7 @@ fn headless_bag_reads_back_and_matches_the_final_state() {
             .args(["--ros-args", "-p", "kappa:=0.5", "-p", "accuracy:=draft"]),
         Duration::from_secs(120),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-
-    let final_state: Vec<Vec<f64>> = csv::Reader::from_path(&csv)
-        .unwrap()
-        .records()
-        .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let final_state = final_state(&out, &csv);
     for script in ["bag_rosbags.py", "bag_mcap.py"] {
         let v = read_bag(script, &bag, &dir);
         let msgs = v["messages"].as_array().expect("messages");
@@ -143,13 +141,7 @@ fn headless_bag_carries_density_smoothed_when_asked() {
     let bag = dir.join("run");
     let csv = dir.join("final.csv");
     let out = support::run_bounded(
-        Command::new(support::otm_sim_bin())
-            .current_dir(support::root())
-            .args([
-                "headless",
-                "--scene",
-                "config/scenes/expanding_sphere_coarse.yaml",
-            ])
+        support::headless("expanding_sphere_coarse.yaml")
             .args(["--until", "0.05", "--snapshot-every", "0.05", "--quiet"])
             .arg("--bag")
             .arg(&bag)
@@ -164,16 +156,7 @@ fn headless_bag_carries_density_smoothed_when_asked() {
             ]),
         Duration::from_secs(120),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let state: Vec<Vec<f64>> = csv::Reader::from_path(&csv)
-        .unwrap()
-        .records()
-        .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let state = final_state(&out, &csv);
     let points: Vec<[f64; 3]> = state.iter().map(|r| [r[0], r[1], r[2]]).collect();
     let col = |k: usize| state.iter().map(|r| r[k]).collect::<Vec<f64>>();
     let expected = otm_sim::solver::smoothing::smoothed_density_all(&points, &col(5), &col(4), 30);
@@ -210,21 +193,14 @@ fn headless_bag_carries_density_smoothed_when_asked() {
 #[test]
 fn bad_override_is_refused_with_its_name() {
     let out = support::run_bounded(
-        Command::new(support::otm_sim_bin())
-            .current_dir(support::root())
-            .args([
-                "headless",
-                "--scene",
-                "config/scenes/expanding_sphere_coarse.yaml",
-            ])
-            .args([
-                "--until",
-                "0.1",
-                "--quiet",
-                "--ros-args",
-                "-p",
-                "kappa:=-1.0",
-            ]),
+        support::headless("expanding_sphere_coarse.yaml").args([
+            "--until",
+            "0.1",
+            "--quiet",
+            "--ros-args",
+            "-p",
+            "kappa:=-1.0",
+        ]),
         Duration::from_secs(60),
     );
     assert!(!out.status.success());
@@ -299,7 +275,7 @@ fn clouds_and_steps(v: &Value) -> (Vec<Value>, Vec<Value>) {
     )
 }
 
-/// Issue 14 item 8: results do not depend on how often a run is sampled. Four snapshot
+/// Results do not depend on how often a run is sampled. Four snapshot
 /// settings (none, 0.025 s, 0.01 s, 1e10 s) give the same final state byte for byte (the CSV
 /// prints every f64 exactly), and two bags sample the same state at the step end they have in
 /// common (the first at or after 0.05 s, a multiple of both intervals). On main the runner
@@ -375,7 +351,7 @@ fn sampling_does_not_change_the_results() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Issue 14 item 12: a headless bag written into a full file system (a 2 MiB tmpfs mounted in
+/// A headless bag written into a full file system (a 2 MiB tmpfs mounted in
 /// a user + mount namespace) ends readable by rosbags and mcap with every message that fits:
 /// the MCAP holds what was written up to the failure, not only the chunks before the last
 /// flush, the tmpfs has no room left for another cloud, metadata.yaml counts exactly what the

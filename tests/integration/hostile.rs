@@ -1,17 +1,11 @@
-//! Issue 14: the node against hostile and careless peers (Cyclone DDS Python, the rmw_cyclonedds
+//! The node against hostile and careless peers (Cyclone DDS Python, the rmw_cyclonedds
 //! wire layout: tests/python/hostile_peer.py). Every test opens DDS, so each first calls
-//! `require_isolated_netns()` and uses its own ROS domain (90-99).
+//! `require_isolated_netns()` and uses its own ROS domain (`support::domain`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
-use otm_sim::config::params_file::ParamValue;
-use otm_sim::ros::node::{self, NodeSetup};
-use otm_sim::ros::params::{ParamStore, otm_sim_specs};
 use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::{Value, json};
 
@@ -64,93 +58,24 @@ impl Simulation for Slow {
     }
 }
 
-/// An in-process node, stopped (the SIGINT path) when dropped.
-struct Node {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<anyhow::Result<()>>>,
+/// The node driving [`Slow`] at 20 Hz, each tick costing `cost`.
+fn slow(cost: Duration) -> support::NodeBuilder {
+    support::node(Slow {
+        t: 0.0,
+        kappa: 0.0,
+        steps: 0,
+        cost,
+    })
+    .p("rate_hz:=20.0")
 }
 
-impl Node {
-    fn slow(domain: u16, cost: Duration) -> Self {
-        let mut params = ParamStore::new(otm_sim_specs());
-        params
-            .set_initial("rate_hz", ParamValue::Double(20.0))
-            .unwrap();
-        let setup = NodeSetup {
-            name: "otm_sim".into(),
-            namespace: "/".into(),
-            domain_id: domain,
-            params,
-            sim: Box::new(Slow {
-                t: 0.0,
-                kappa: 0.0,
-                steps: 0,
-                cost,
-            }),
-            loader: None,
-            tap: None,
-            threads: 1,
-            remaps: vec![],
-        };
-        Self::run(setup)
-    }
-
-    /// The node as the binary prepares it (scene loader included), on `scene`.
-    fn prepared(domain: u16, scene: &Path, extra: &[&str]) -> Self {
-        let mut args = vec![
-            "--ros-args".to_string(),
-            "-p".into(),
-            format!("scene:={}", scene.display()),
-            "-p".into(),
-            "rate_hz:=20.0".into(),
-            "-p".into(),
-            "real_time_factor:=0.001".into(),
-        ];
-        args.extend(extra.iter().map(|s| s.to_string()));
-        let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
-        let mut p = otm_sim::ros::launch::prepare(&ros, None).expect("prepare");
-        p.setup.domain_id = domain;
-        if p.setup.params.boolean("recording.enabled") {
-            p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");
-        }
-        Self::run(p.setup)
-    }
-
-    fn run(setup: NodeSetup) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        Self {
-            stop,
-            handle: Some(std::thread::spawn(move || node::run(setup, s))),
-        }
-    }
-}
-
-impl Drop for Node {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(h) = self.handle.take() {
-            let r = h.join().expect("node thread panicked");
-            if !std::thread::panicking() {
-                r.expect("node returned an error");
-            }
-        }
-    }
+/// The node as the binary prepares it (scene loader included) on `scene`, paced slowly.
+fn prepared(scene: &Path) -> support::NodeBuilder {
+    support::scene_node(&scene.display().to_string()).p("real_time_factor:=0.001")
 }
 
 fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/hostile_peer.py"))
-        .args(args)
-        .env("ROS_DOMAIN_ID", domain.to_string());
-    let out = support::run_bounded(&mut cmd, limit);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "hostile_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+    support::peer("hostile_peer.py", domain, args, limit)
 }
 
 /// The replies of a sequence of calls (each must be answered within `timeout` seconds overall).
@@ -185,7 +110,7 @@ fn temp_dir(name: &str) -> PathBuf {
 #[test]
 fn load_scene_refuses_what_is_not_a_scene_file() {
     require_isolated_netns();
-    let domain = 90;
+    let domain = support::domain();
     let dir = temp_dir("load");
     let scenes = support::root().join("config/scenes");
     let start = dir.join("start.yaml");
@@ -206,7 +131,7 @@ fn load_scene_refuses_what_is_not_a_scene_file() {
     std::fs::copy(scenes.join("disc_2d.yaml"), &outside).unwrap();
     let s = |p: &Path| p.display().to_string();
 
-    let _node = Node::prepared(domain, &start, &["-p", "recording.enabled:=false"]);
+    let _node = prepared(&start).p("recording.enabled:=false").start(domain);
     let r = calls(
         domain,
         json!([
@@ -259,9 +184,7 @@ fn load_scene_refuses_what_is_not_a_scene_file() {
 /// INCORRECT_TRANSITION; reset scopes other than ALL are FEATURE_UNSUPPORTED.
 #[test]
 fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
-    require_isolated_netns();
-    let domain = 91;
-    let _node = Node::slow(domain, Duration::from_millis(50));
+    let (domain, _node) = slow(Duration::from_millis(50)).start_isolated();
     let r = calls(
         domain,
         json!([
@@ -315,9 +238,7 @@ fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
 /// next call too (on main neither did: Cyclone dropped the fragmented reply as malformed).
 #[test]
 fn large_replies_arrive() {
-    require_isolated_netns();
-    let domain = 92;
-    let _node = Node::slow(domain, Duration::ZERO);
+    let (domain, _node) = slow(Duration::ZERO).start_isolated();
     let r = calls(
         domain,
         json!([
@@ -338,9 +259,7 @@ fn large_replies_arrive() {
 /// writer kept one line).
 #[test]
 fn late_rosout_subscribers_get_the_history() {
-    require_isolated_netns();
-    let domain = 93;
-    let _node = Node::slow(domain, Duration::ZERO);
+    let (domain, _node) = slow(Duration::ZERO).start_isolated();
     // 8 rejected sets: 8 WARN lines (within the rate limit's burst), after the start line.
     let sets: Vec<Value> = (0..8)
         .map(|i| json!(["set", "kappa", -1.0 - i as f64]))
@@ -374,7 +293,7 @@ fn late_rosout_subscribers_get_the_history() {
 #[test]
 fn a_recorder_that_cannot_record_says_so_at_once() {
     require_isolated_netns();
-    let domain = 94;
+    let domain = support::domain();
     let dir = temp_dir("readonly");
     // A regular file where the directory should be: no user (not even root) can create a
     // directory under it.
@@ -382,11 +301,10 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     std::fs::write(&blocker, "x").unwrap();
     let scene = support::root().join("config/scenes/disc_2d.yaml");
     let recdir = format!("recording.directory:={}", blocker.join("bags").display());
-    let _node = Node::prepared(
-        domain,
-        &scene,
-        &["-p", "recording.enabled:=true", "-p", &recdir],
-    );
+    let _node = prepared(&scene)
+        .p("recording.enabled:=true")
+        .p(&recdir)
+        .start(domain);
     let subs = peer(
         domain,
         &[

@@ -1,7 +1,7 @@
-//! One parameter model for both runners (issue 13): every declared parameter goes through the
+//! One parameter model for both runners: every declared parameter goes through the
 //! node's start-up (`ros::launch::resolve_params`) and the headless runner's
 //! (`app::headless::prepare`) with the same outcome and the same message; the headless runner
-//! (the binary) takes what the node takes; strings are bounded (issue 14 item 5).
+//! (the binary) takes what the node takes; strings are bounded.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -146,7 +146,7 @@ fn the_scene_parameter_is_the_headless_scene_option() {
     assert!(e.contains("--scene"), "{e}");
 }
 
-/// Issue 13: a value the solver would refuse for the scene is refused at start-up by both
+/// A value the solver would refuse for the scene is refused at start-up by both
 /// runners, with the solver's reason (a z component on a 2-D scene, a rotation about x in 2-D).
 #[test]
 fn start_up_values_are_checked_against_the_scene() {
@@ -174,7 +174,7 @@ fn start_up_values_are_checked_against_the_scene() {
     }
 }
 
-/// Issue 14 item 5: every string parameter has a bound; one byte over it is refused with a
+/// Every string parameter has a bound; one byte over it is refused with a
 /// message naming the bound, at start-up and at run time, and nothing changes. (On main a 1 MB
 /// `frame_id` was taken and carried by every cloud.)
 #[test]
@@ -222,7 +222,7 @@ fn run_headless(args: &[&str]) -> std::process::Output {
     )
 }
 
-/// Issue 13, defect 1: the headless runner takes the swirl parameters and `advection.type:=swirl`
+/// The headless runner takes the swirl parameters and `advection.type:=swirl`
 /// (main refused them as unknown, and swirl as needing scene keys).
 #[test]
 fn headless_takes_the_swirl_parameters() {
@@ -275,7 +275,7 @@ fn headless_takes_the_swirl_parameters() {
     );
 }
 
-/// Issue 13, defect 2: on a swirl scene, `-p advection.center:=C` re-centres the swirl: with the
+/// On a swirl scene, `-p advection.center:=C` re-centres the swirl: with the
 /// scene's own centre the run is bitwise the run without the override (main replaced the swirl
 /// by a zero rigid field: the MPs stood still).
 #[test]
@@ -319,7 +319,7 @@ fn headless_center_on_a_swirl_scene_keeps_the_swirl() {
     assert_ne!(plain, still, "the swirl moved nothing in 0.05 s");
 }
 
-/// Issue 13, defect 3: kappa's declared range [0, 1e3] holds in the headless runner as in the
+/// Kappa's declared range [0, 1e3] holds in the headless runner as in the
 /// node (main's headless runner had no upper bound).
 #[test]
 fn kappa_above_its_range_is_refused_by_both_runners() {
@@ -357,7 +357,7 @@ fn yaml_scalar(v: &ParamValue) -> String {
     }
 }
 
-/// Issue 13: a scene file's `solver:` keys are the `solver.*` parameters, with nothing declared
+/// A scene file's `solver:` keys are the `solver.*` parameters, with nothing declared
 /// twice: every `solver.*` declaration at every trial value is taken by a scene's `solver:` iff
 /// `-p` takes it, with the same reason when refused and the same settings when taken (main
 /// declared the keys, their choices and their mapping again in config/scene.rs, and took

@@ -31,13 +31,7 @@ fn scratch(name: &str) -> PathBuf {
 fn headless_bag(dir: &Path) -> PathBuf {
     let bag = dir.join("run");
     let out = support::run_bounded(
-        Command::new(support::otm_sim_bin())
-            .current_dir(support::root())
-            .args([
-                "headless",
-                "--scene",
-                "config/scenes/expanding_sphere_coarse.yaml",
-            ])
+        support::headless("expanding_sphere_coarse.yaml")
             .args(["--until", "0.1", "--snapshot-every", "0.025", "--quiet"])
             .arg("--bag")
             .arg(&bag),
@@ -133,13 +127,12 @@ fn first_full_pass<'a>(got: &'a [(f64, Value)], want: &[(u64, Value)]) -> &'a [(
     &got[start..start + n]
 }
 
-/// The DDS domain of the pace test's replay and subscriber.
-const PACE_DOMAIN: u16 = 80;
-
 #[test]
 fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
     support::require_isolated_netns();
     let dir = scratch("pace");
+    // The DDS domain of the replay and its subscriber.
+    let domain = support::domain();
     let bag = headless_bag(&dir);
     let recorded_bag = read_bag(&bag, &dir);
     let want_points = recorded(&recorded_bag, POINTS);
@@ -158,7 +151,7 @@ fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
             .arg(format!("{POINTS}={need}"))
             .arg(format!("{STATUS}={need}"))
             .arg("/clock=0")
-            .env("ROS_DOMAIN_ID", PACE_DOMAIN.to_string())
+            .env("ROS_DOMAIN_ID", domain.to_string())
             .stdout(Stdio::null())
             .stderr(File::create(dir.join("sub.err")).unwrap())
             .spawn()
@@ -169,14 +162,9 @@ fn replay_republishes_the_recorded_messages_in_order_at_the_recorded_pace() {
     let rate = 0.25;
     let replay_err = dir.join("replay.err");
     let mut replay = Guarded(
-        replay_cmd(
-            &bag,
-            &["--rate", "0.25", "--loop"],
-            &replay_err,
-            PACE_DOMAIN,
-        )
-        .spawn()
-        .expect("spawn otm_sim replay"),
+        replay_cmd(&bag, &["--rate", "0.25", "--loop"], &replay_err, domain)
+            .spawn()
+            .expect("spawn otm_sim replay"),
     );
 
     let status = wait_bounded(&mut sub, Duration::from_secs(25), "replay_sub.py");
@@ -285,7 +273,7 @@ fn replay_without_loop_plays_once_and_exits() {
     let err = dir.join("replay.err");
     let start = Instant::now();
     let mut replay = Guarded(
-        replay_cmd(&bag, &["--rate", "5"], &err, 81)
+        replay_cmd(&bag, &["--rate", "5"], &err, support::domain())
             .spawn()
             .expect("spawn otm_sim replay"),
     );
@@ -352,7 +340,7 @@ fn replay_stops_cleanly_on_sigterm() {
     let bag = headless_bag(&dir);
     let err = dir.join("replay.err");
     let mut replay = Guarded(
-        replay_cmd(&bag, &["--loop"], &err, 82)
+        replay_cmd(&bag, &["--loop"], &err, support::domain())
             .spawn()
             .expect("spawn otm_sim replay"),
     );

@@ -14,8 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use otm_sim::ros::node::{self, NodeSetup};
-use otm_sim::ros::params::{ParamStore, otm_sim_specs};
+use otm_sim::ros::params::otm_sim_specs;
 use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::Value;
 
@@ -107,91 +106,17 @@ impl Simulation for Circle {
     }
 }
 
-/// An in-process node; stopped (SIGINT path: the shutdown flag) when dropped.
-pub(crate) struct RunningNode {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<anyhow::Result<()>>>,
-}
-
-impl RunningNode {
-    pub(crate) fn start(name: &str, namespace: &str, domain: u16, rate_hz: f64) -> Self {
-        let mut params = ParamStore::new(otm_sim_specs());
-        params
-            .set_initial(
-                "rate_hz",
-                otm_sim::config::params_file::ParamValue::Double(rate_hz),
-            )
-            .unwrap();
-        params
-            .set_initial(
-                "diagnostic_updater.period",
-                otm_sim::config::params_file::ParamValue::Double(0.2),
-            )
-            .unwrap();
-        let setup = NodeSetup {
-            name: name.into(),
-            namespace: namespace.into(),
-            domain_id: domain,
-            params,
-            sim: Box::new(Circle::new()),
-            loader: None,
-            tap: None,
-            threads: 1,
-            remaps: vec![],
-        };
-        Self::run(setup)
-    }
-
-    /// The node as the binary sets it up (`ros::launch::prepare`: parameter files, `-p`, `-r`, the
-    /// scene's solver and the scene loader), in `domain`; with the recorder when `record`.
-    pub(crate) fn prepared(ros_args: &[String], domain: u16, record: bool) -> Self {
-        let args = std::iter::once("--ros-args".to_string()).chain(ros_args.iter().cloned());
-        let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
-        let mut p = otm_sim::ros::launch::prepare(&ros, None).expect("prepare");
-        p.setup.domain_id = domain;
-        if record {
-            p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");
-        }
-        Self::run(p.setup)
-    }
-
-    fn run(setup: NodeSetup) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        let handle = std::thread::spawn(move || node::run(setup, s));
-        Self {
-            stop,
-            handle: Some(handle),
-        }
-    }
-}
-
-impl Drop for RunningNode {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(h) = self.handle.take() {
-            let r = h.join().expect("node thread panicked");
-            if !std::thread::panicking() {
-                r.expect("node returned an error");
-            }
-        }
-    }
+/// The node driving [`Circle`] at `rate_hz`, its diagnostics every 0.2 s (ros_rclpy.rs runs the
+/// same node against rclpy).
+pub(crate) fn circle(rate_hz: f64) -> support::NodeBuilder {
+    support::node(Circle::new())
+        .p(&format!("rate_hz:={rate_hz:?}"))
+        .p("diagnostic_updater.period:=0.2")
 }
 
 /// Runs `ros_peer.py` in `domain` and parses its JSON output.
 fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/ros_peer.py"))
-        .args(args)
-        .env("ROS_DOMAIN_ID", domain.to_string());
-    let out = support::run_bounded(&mut cmd, limit);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "ros_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+    support::peer("ros_peer.py", domain, args, limit)
 }
 
 fn params(domain: u16, node: &str, ops: Value) -> Vec<Value> {
@@ -204,116 +129,62 @@ fn params(domain: u16, node: &str, ops: Value) -> Vec<Value> {
     v.as_array().expect("a list of results").clone()
 }
 
+/// The parameter services from Cyclone DDS: the checks shared with rclpy
+/// ([`support::check_parameter_services`]), then listing by prefix, each limit a set names, and
+/// an atomic set that is all or nothing.
 #[test]
 fn parameter_services_from_a_cyclone_client() {
-    require_isolated_netns();
-    let domain = 41;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
-    let r = params(
-        domain,
-        "/otm_sim",
-        serde_json::json!([
-            ["list", [], 0],
-            ["list", ["advection"], 0],
-            [
-                "get",
-                ["kappa", "frame_id", "advection.angular_velocity", "nope"]
-            ],
-            [
-                "types",
-                ["kappa", "frame_id", "publish.every_n_ticks", "nope"]
-            ],
-            ["describe", ["kappa", "scene"]],
-            [
+    let (domain, _node) = circle(50.0).start_isolated();
+    let r = support::check_parameter_services(
+        serde_json::json!(["list", [], 0]),
+        &["diagnostic_updater.period"],
+        vec![
+            serde_json::json!(["list", ["advection"], 0]),
+            serde_json::json!([
                 "set",
                 [
-                    ["kappa", 0.01],
                     ["kappa", -1.0],
-                    ["kappa", 1],
                     ["advection.angular_velocity", [0.0, 4.0]],
-                    ["rate_hz", f64::NAN.to_string()],
-                    ["scene", "x.yaml"],
-                    ["nope", 1.0]
+                    ["rate_hz", f64::NAN.to_string()]
                 ]
-            ],
-            [
+            ]),
+            serde_json::json!([
                 "set_atomically",
                 [["kappa", 0.02], ["advection.center", [1.0, 2.0]]]
-            ],
-            ["get", ["kappa", "advection.center"]],
-            [
-                "set_atomically",
-                [["kappa", 0.03], ["advection.center", [1.0, 2.0, 3.0]]]
-            ],
-            ["get", ["kappa", "advection.center"]],
-        ]),
+            ]),
+            serde_json::json!(["get", ["kappa", "advection.center"]]),
+        ],
+        |ops| params(domain, "/otm_sim", ops),
     );
-    // list: every declared name, prefixes of the dotted ones.
-    let names: Vec<&str> = r[0]["names"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
-    for n in [
-        "kappa",
-        "advection.type",
-        "rate_hz",
-        "diagnostic_updater.period",
-        "scene",
-    ] {
-        assert!(names.contains(&n), "{n} missing from {names:?}");
-    }
+    // List: prefixes of the dotted names; by prefix.
     assert!(
-        r[0]["prefixes"]
+        r.list["prefixes"]
             .as_array()
             .unwrap()
             .contains(&"advection".into())
     );
-    assert_eq!(r[1]["names"].as_array().unwrap().len(), 7);
-    // get: values, NOT_SET (null) for an unknown name.
-    assert_eq!(
-        r[2],
-        serde_json::json!([0.0, "world", [0.0, 0.0, 0.0], null])
-    );
-    // types: double 3, string 4, integer 2, not set 0.
-    assert_eq!(r[3], serde_json::json!([3, 4, 2, 0]));
-    // describe: units, range, read-only.
-    assert!(r[4][0]["description"].as_str().unwrap().contains("m^2/s"));
-    assert_eq!(r[4][0]["floating_point_range"][0][0], 0.0);
-    assert_eq!(r[4][1]["read_only"], true);
+    let x = &r.extra;
+    assert_eq!(x[0]["names"].as_array().unwrap().len(), 7);
     // set: per parameter, each rejection names its limit.
-    let set = r[5].as_array().unwrap();
-    assert_eq!(set[0]["successful"], true);
+    let set = x[1].as_array().unwrap();
     let reason = |i: usize| set[i]["reason"].as_str().unwrap().to_owned();
-    assert_eq!(set[1]["successful"], false);
-    assert!(reason(1).contains("[0, 1000]"), "{}", reason(1));
+    assert_eq!(set[0]["successful"], false);
+    assert!(reason(0).contains("[0, 1000]"), "{}", reason(0));
+    assert!(reason(1).contains("exactly 3"), "{}", reason(1));
     assert!(
-        reason(2).contains("{double}") && reason(2).contains("{integer}"),
-        "{}",
+        reason(2).contains("{double}"),
+        "a string for rate_hz: {}",
         reason(2)
     );
-    assert!(reason(3).contains("exactly 3"), "{}", reason(3));
-    assert!(
-        reason(4).contains("{double}"),
-        "a string for rate_hz: {}",
-        reason(4)
-    );
-    assert!(reason(5).contains("read-only"), "{}", reason(5));
-    assert!(reason(6).contains("not declared"), "{}", reason(6));
     // set_atomically: all or nothing.
-    assert_eq!(r[6]["successful"], false);
-    assert!(r[6]["reason"].as_str().unwrap().contains("exactly 3"));
-    assert_eq!(r[7], serde_json::json!([0.01, [0.0, 0.0, 0.0]]));
-    assert_eq!(r[8]["successful"], true);
-    assert_eq!(r[9], serde_json::json!([0.03, [1.0, 2.0, 3.0]]));
+    assert_eq!(x[2]["successful"], false);
+    assert!(x[2]["reason"].as_str().unwrap().contains("exactly 3"));
+    assert_eq!(x[3], serde_json::json!([0.03, [1.0, 2.0, 3.0]]));
 }
 
 #[test]
 fn nan_is_rejected() {
-    require_isolated_netns();
-    let domain = 42;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     // JSON has no NaN: send the double through a raw ParameterValue with type 3.
     let r = params(
         domain,
@@ -331,9 +202,7 @@ fn nan_is_rejected() {
 
 #[test]
 fn diagnostics_like_ros2_topic_echo() {
-    require_isolated_netns();
-    let domain = 43;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let d = peer(
         domain,
         &[
@@ -391,9 +260,7 @@ fn diagnostics_like_ros2_topic_echo() {
 
 #[test]
 fn point_cloud_layout_and_values() {
-    require_isolated_netns();
-    let domain = 44;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let clouds = peer(
         domain,
         &[
@@ -463,9 +330,7 @@ fn point_cloud_layout_and_values() {
 
 #[test]
 fn changing_kappa_and_angular_velocity_while_running_shows_in_the_cloud() {
-    require_isolated_netns();
-    let domain = 45;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let r = params(
         domain,
         "/otm_sim",
@@ -513,9 +378,7 @@ fn changing_kappa_and_angular_velocity_while_running_shows_in_the_cloud() {
 
 #[test]
 fn control_services() {
-    require_isolated_netns();
-    let domain = 46;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let r = params(
         domain,
         "/otm_sim",
@@ -548,9 +411,9 @@ fn control_services() {
 #[test]
 fn two_nodes_in_one_domain_do_not_cross_talk() {
     require_isolated_netns();
-    let domain = 47;
-    let _a = RunningNode::start("otm_sim", "/", domain, 50.0);
-    let _b = RunningNode::start("sim2", "/lab", domain, 50.0);
+    let domain = support::domain();
+    let _a = circle(50.0).start(domain);
+    let _b = circle(50.0).named("/lab", "sim2").start(domain);
     let r = params(
         domain,
         "/otm_sim",
@@ -595,9 +458,7 @@ fn two_nodes_in_one_domain_do_not_cross_talk() {
 
 #[test]
 fn malformed_requests_never_crash_the_node_or_change_it() {
-    require_isolated_netns();
-    let domain = 48;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let r = peer(
         domain,
         &["malformed", "--timeout", "60"],
@@ -666,9 +527,7 @@ fn finish_events_peer(mut events: support::Guarded) -> Value {
 
 #[test]
 fn parameter_events_on_change() {
-    require_isolated_netns();
-    let domain = 49;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     // Waits (bounded) for the peer's reader to match the node's writers: events are volatile.
     let events = events_peer(domain, 1);
     // Several changes, spread over the time the events reader needs to match.
@@ -688,9 +547,7 @@ fn fast_dds_layout_from_a_ros2_client_enhanced_client() {
     use ros2_client::{
         Context, ContextOptions, Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName,
     };
-    require_isolated_netns();
-    let domain = 50;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
     let mut client_node = ctx
         .new_node(
@@ -746,9 +603,7 @@ fn fast_dds_layout_from_a_ros2_client_enhanced_client() {
 #[test]
 #[ignore]
 fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
-    require_isolated_netns();
-    let domain = 51;
-    let _node = RunningNode::start("otm_sim", "/", domain, 30.0);
+    let (domain, _node) = circle(30.0).start_isolated();
     // `ros2 topic echo /diagnostics` for the whole load (every message, with its receive time).
     let collector = std::thread::spawn(move || {
         peer(
@@ -846,7 +701,7 @@ fn eight_clients_for_30_s_get_every_reply_and_the_tick_rate_holds() {
 #[test]
 fn solver_run_binary_changes_physics_while_running_and_stops_on_sigint() {
     require_isolated_netns();
-    let domain = 52;
+    let domain = support::domain();
     let scene = support::root().join("config/scenes/expanding_sphere_coarse.yaml");
     let mut cmd = Command::new(support::otm_sim_bin());
     cmd.args(["--ros-args", "-r", "__node:=sim_e2e", "-p"])
@@ -991,18 +846,6 @@ fn solver_run_binary_changes_physics_while_running_and_stops_on_sigint() {
     assert!(exit.success(), "exit {exit:?}; stderr:\n{err}");
 }
 
-/// `-p NAME:=VALUE` pairs (and other ROS args) as owned strings.
-pub(crate) fn ros_args(args: &[&str]) -> Vec<String> {
-    args.iter().map(|s| s.to_string()).collect()
-}
-
-pub(crate) fn scene_arg(file: &str) -> String {
-    format!(
-        "scene:={}",
-        support::root().join("config/scenes").join(file).display()
-    )
-}
-
 /// `count` otm_msgs/SolverStatus messages from `topic` (as received, oldest first).
 fn status(domain: u16, topic: &str, count: usize) -> Vec<Value> {
     let n = count.to_string();
@@ -1023,22 +866,10 @@ fn f(v: &Value) -> f64 {
 /// factor, a rejected value changes nothing, and a preset change sets the finer values.
 #[test]
 fn solver_parameters_from_a_cyclone_client_change_the_step() {
-    require_isolated_netns();
-    let domain = 53;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "real_time_factor:=0.001",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p("real_time_factor:=0.001")
+        .p("recording.enabled:=false")
+        .start_isolated();
     let r = params(
         domain,
         "/otm_sim",
@@ -1195,22 +1026,10 @@ fn solver_parameters_from_a_cyclone_client_change_the_step() {
 /// naming the file and the problem, and the simulation goes on unchanged.
 #[test]
 fn load_scene_over_dds() {
-    require_isolated_netns();
-    let domain = 54;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "real_time_factor:=0.001",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p("real_time_factor:=0.001")
+        .p("recording.enabled:=false")
+        .start_isolated();
     let s0 = status(domain, "/otm_sim/status", 1);
     let p0 = s0[0]["point_count"].as_u64().unwrap();
     let disc = support::root().join("config/scenes/disc_2d.yaml");
@@ -1261,7 +1080,7 @@ fn load_scene_over_dds() {
     let _ = std::fs::remove_file(&bad_yaml);
     assert_eq!(r[0]["success"], false, "{r:?}");
     let m = r[0]["message"].as_str().unwrap();
-    // Outside the allowed scene directories (issue 14): refused before it is looked up.
+    // Outside the allowed scene directories: refused before it is looked up.
     assert!(
         m.contains("/nonexistent/scene.yaml") && m.contains("not a scene file in an allowed"),
         "{m}"
@@ -1287,22 +1106,10 @@ fn load_scene_over_dds() {
 /// ~/status, every node inside the container (a sphere of radius 7 at the origin).
 #[test]
 fn nodes_cloud_layout_count_and_container() {
-    require_isolated_netns();
-    let domain = 55;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "publish.nodes:=true",
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p("publish.nodes:=true")
+        .p("recording.enabled:=false")
+        .start_isolated();
     let clouds = peer(
         domain,
         &[
@@ -1344,30 +1151,14 @@ fn nodes_cloud_layout_count_and_container() {
 /// DDS names (`rt/<remapped>`), and nothing under the old ones.
 #[test]
 fn remapped_topics_over_dds() {
-    require_isolated_netns();
-    let domain = 56;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "recording.enabled:=false",
-            "-p",
-            "diagnostic_updater.period:=0.2",
-            "-r",
-            "~/material_points:=cloud",
-            "--remap",
-            "/diagnostics:=/diag",
-            "-r",
-            "otm_sim:~/status:=/sim/status",
-            "-r",
-            "other_node:/clock:=/not_this",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p("recording.enabled:=false")
+        .p("diagnostic_updater.period:=0.2")
+        .r("~/material_points:=cloud")
+        .r("/diagnostics:=/diag")
+        .r("otm_sim:~/status:=/sim/status")
+        .r("other_node:/clock:=/not_this")
+        .start_isolated();
     let c = peer(
         domain,
         &[
@@ -1442,22 +1233,11 @@ fn remapped_topics_over_dds() {
 #[test]
 fn rosout_is_recorded_in_the_bag() {
     use otm_sim::msgs::{Log, RosMessage};
-    require_isolated_netns();
-    let domain = 57;
     let dir = std::env::temp_dir().join(format!("otm_rosout_bag_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            &format!("recording.directory:={}", dir.display()),
-        ]),
-        domain,
-        true,
-    );
+    let (domain, node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p(&format!("recording.directory:={}", dir.display()))
+        .start_isolated();
     let r = params(
         domain,
         "/otm_sim",
@@ -1529,9 +1309,7 @@ fn rosout_is_recorded_in_the_bag() {
 /// service's request reader is listed in the node's entry (found through DDS discovery).
 #[test]
 fn ros_discovery_info_lists_the_services() {
-    require_isolated_netns();
-    let domain = 58;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let g = peer(
         domain,
         &[
@@ -1592,9 +1370,7 @@ fn ros_discovery_info_lists_the_services() {
 /// event as `accuracy` itself.
 #[test]
 fn a_preset_change_announces_the_solver_values_on_parameter_events() {
-    require_isolated_netns();
-    let domain = 59;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let events = events_peer(domain, 2);
     // Alternate presets (each change differs in several solver values), spread over the time
     // the events reader needs to match.
@@ -1626,7 +1402,7 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
     }
 }
 
-/// Issue 4: a scene the solver cannot run at the requested real-time factor (the medium expanding
+/// A scene the solver cannot run at the requested real-time factor (the medium expanding
 /// sphere, 1,259 MPs, kappa = 1, at `real_time_factor` 1000: 50 s of simulated time asked per tick, thousands of steps; its steps
 /// of a few ms fit several to a tick, where the fine sphere's 20-50 ms steps on the loaded
 /// machine come near the 50 ms period and make single ticks late) keeps
@@ -1637,26 +1413,13 @@ fn a_preset_change_announces_the_solver_values_on_parameter_events() {
 fn tick_rate_holds_when_the_solver_cannot_keep_the_real_time_factor() {
     use otm_sim::msgs::SolverStatus;
     use ros2_client::{Context, ContextOptions, MessageTypeName, Name, NodeName, NodeOptions};
-    require_isolated_netns();
-    let domain = 68;
     let rate = 20.0;
     let rtf = 1000.0;
-    let node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_medium.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "real_time_factor:=1000.0",
-            "-p",
-            "diagnostic_updater.period:=0.2",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, node) = support::scene_node("expanding_sphere_medium.yaml")
+        .p("real_time_factor:=1000.0")
+        .p("diagnostic_updater.period:=0.2")
+        .p("recording.enabled:=false")
+        .start_isolated();
 
     // ~/status as an rclpy subscriber would take it (reliable, keep last 10), received here so
     // that the arrival instants are measured without a process in between.
@@ -1815,7 +1578,7 @@ fn centroid_angle(cloud: &Value) -> f64 {
     (y.iter().sum::<f64>() / n).atan2(x.iter().sum::<f64>() / n)
 }
 
-/// Issue 13: a set is answered with the solver's verdict. On a 2-D scene a z velocity and a
+/// A set is answered with the solver's verdict. On a 2-D scene a z velocity and a
 /// rotation about x are refused (`successful: false` with the solver's reason; main answered
 /// both successful and only printed the solver's refusal to stderr) and change nothing; sets
 /// that are answered successful are in force at the next step, one per family, read back from
@@ -1823,22 +1586,10 @@ fn centroid_angle(cloud: &Value) -> f64 {
 /// rate, `frame_id` and `publish.max_points` from the cloud.
 #[test]
 fn a_set_is_answered_with_the_solvers_verdict_and_then_in_force() {
-    require_isolated_netns();
-    let domain = 97;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("disc_2d.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "real_time_factor:=0.001",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("disc_2d.yaml")
+        .p("real_time_factor:=0.001")
+        .p("recording.enabled:=false")
+        .start_isolated();
     let r = params(
         domain,
         "/otm_sim",
@@ -2084,7 +1835,7 @@ fn wait_for(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
     }
 }
 
-/// Issue 13, the node's own parameter families (the physics ones are in
+/// The node's own parameter families (the physics ones are in
 /// `a_set_is_answered_with_the_solvers_verdict_and_then_in_force`): a set answered successful
 /// is in force at the next tick, seen on the wire. The test double advances exactly
 /// `real_time_factor / rate_hz` of simulated time per tick, one step each, so the stamps count
@@ -2106,9 +1857,7 @@ fn node_parameters_are_in_force_at_the_next_tick() {
     use ros2_client::{
         Context, ContextOptions, Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName,
     };
-    require_isolated_netns();
-    let domain = 98;
-    let _node = RunningNode::start("otm_sim", "/", domain, 20.0);
+    let (domain, _node) = circle(20.0).start_isolated();
     let wire = Wire::start(domain);
     let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).unwrap();
     let mut client_node = ctx

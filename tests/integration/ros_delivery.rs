@@ -1,7 +1,6 @@
 //! Delivery of big point clouds to Cyclone DDS subscribers (tests/python/cloud_peer.py), and
 //! subscribers that vanish or are too slow. Every test opens DDS: each first calls
-//! `require_isolated_netns()` and uses its own ROS domain (64-67, and 76-77 for `publish.max_points`;
-//! ros.rs uses 41-59, node_bag.rs 60-62).
+//! `require_isolated_netns()` and uses its own ROS domain (`support::domain`).
 //!
 //! The node runs in-process driving a test double whose cloud has a known value pattern
 //! (`Grid`: point i at x = i % 1000, y = i / 1000, z = 0.5, density 1 + i % 7, volume 0.25,
@@ -9,15 +8,10 @@
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use otm_sim::config::params_file::ParamValue;
-use otm_sim::ros::node::{self, NodeSetup};
-use otm_sim::ros::params::{ParamStore, otm_sim_specs};
 use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::Value;
 
@@ -69,88 +63,24 @@ impl Simulation for Grid {
     }
 }
 
-/// An in-process node; stopped (the SIGINT path: the shutdown flag) when dropped.
-struct RunningNode {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<anyhow::Result<()>>>,
-}
-
-impl RunningNode {
-    fn start(domain: u16, points: usize, rate_hz: f64) -> Self {
-        Self::start_with(domain, points, rate_hz, &[])
-    }
-
-    /// With `-p name:=value` arguments, parsed and applied as the command line's are.
-    fn start_with(domain: u16, points: usize, rate_hz: f64, ros_p: &[&str]) -> Self {
-        let mut params = ParamStore::new(otm_sim_specs());
-        let overrides: Vec<_> = ros_p
-            .iter()
-            .map(|a| otm_sim::config::params_file::parse_override(a).expect("a -p argument"))
-            .collect();
-        params
-            .apply_overrides(&overrides)
-            .expect("-p values accepted");
-        params
-            .set_initial("rate_hz", ParamValue::Double(rate_hz))
-            .unwrap();
-        params
-            .set_initial("diagnostic_updater.period", ParamValue::Double(0.2))
-            .unwrap();
-        let setup = NodeSetup {
-            name: "otm_sim".into(),
-            namespace: "/".into(),
-            domain_id: domain,
-            params,
-            sim: Box::new(Grid {
-                n: points,
-                t: 0.0,
-                steps: 0,
-            }),
-            loader: None,
-            tap: None,
-            threads: 1,
-            remaps: Vec::new(),
-        };
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        let handle = std::thread::spawn(move || node::run(setup, s));
-        Self {
-            stop,
-            handle: Some(handle),
-        }
-    }
-}
-
-impl Drop for RunningNode {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(h) = self.handle.take() {
-            let r = h.join().expect("node thread panicked");
-            if !std::thread::panicking() {
-                r.expect("node returned an error");
-            }
-        }
-    }
+/// The node driving `points` points of [`Grid`] at `rate_hz`, its diagnostics every 0.2 s.
+fn grid(points: usize, rate_hz: f64) -> support::NodeBuilder {
+    support::node(Grid {
+        n: points,
+        t: 0.0,
+        steps: 0,
+    })
+    .p(&format!("rate_hz:={rate_hz:?}"))
+    .p("diagnostic_updater.period:=0.2")
 }
 
 fn peer_cmd(domain: u16, args: &[&str]) -> Command {
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/cloud_peer.py"))
-        .args(args)
-        .env("ROS_DOMAIN_ID", domain.to_string());
-    cmd
+    support::peer_command("cloud_peer.py", domain, args)
 }
 
 /// Runs cloud_peer.py to completion (bounded) and parses its JSON; panics on failure.
 fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let out = support::run_bounded(&mut peer_cmd(domain, args), limit);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "cloud_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+    support::peer("cloud_peer.py", domain, args, limit)
 }
 
 /// A subscriber running in the background; `wait_for(line)` blocks (bounded) until it printed
@@ -237,8 +167,20 @@ fn assert_the_solver_keeps_ticking(domain: u16, rate_hz: f64) {
 /// A reliable subscriber with a 64 kB receive buffer cannot take a 7.2 MB cloud: the node says
 /// so on /diagnostics (the publisher status goes WARN naming the unacknowledged clouds).
 /// The first "otm_sim: publisher" WARN (level 1) that says clouds are not acknowledged by the
-/// one reliable subscriber, as read by a Cyclone /diagnostics reader (30 s at most).
-fn unacknowledged_warning(domain: u16) -> Value {
+/// one reliable subscriber, as read by a Cyclone /diagnostics reader (`timeout` s at most).
+fn unacknowledged_warning(domain: u16, timeout: u64) -> Value {
+    publisher_status(
+        domain,
+        1,
+        "not acknowledged by 1 reliable subscriber",
+        timeout,
+    )
+}
+
+/// The first "otm_sim: publisher" status at `level` whose message contains `contains`, as read
+/// by a Cyclone /diagnostics reader (`timeout` s at most).
+fn publisher_status(domain: u16, level: u8, contains: &str, timeout: u64) -> Value {
+    let (level, t) = (level.to_string(), timeout.to_string());
     peer(
         domain,
         &[
@@ -246,35 +188,35 @@ fn unacknowledged_warning(domain: u16) -> Value {
             "--name",
             "otm_sim: publisher",
             "--level",
-            "1",
+            &level,
             "--contains",
-            "not acknowledged by 1 reliable subscriber",
+            contains,
             "--timeout",
-            "30",
+            &t,
         ],
-        Duration::from_secs(40),
+        Duration::from_secs(timeout + 10),
     )
+}
+
+/// `cloud_peer.py sub ARGS` (`args` split at spaces) in the background, once it printed `wait`
+/// on stderr (within `limit_s` seconds).
+fn subscriber(domain: u16, args: &str, wait: &str, limit_s: u64) -> Background {
+    let all: Vec<&str> = std::iter::once("sub").chain(args.split(' ')).collect();
+    let sub = Background::spawn(domain, &all);
+    sub.wait_for(wait, Duration::from_secs(limit_s));
+    sub
 }
 
 #[test]
 fn a_reliable_subscriber_with_a_tiny_buffer_makes_the_publisher_warn() {
-    require_isolated_netns();
-    let domain = 64;
-    let _node = RunningNode::start(domain, 300_000, 5.0);
-    let sub = Background::spawn(
+    let (domain, _node) = grid(300_000, 5.0).start_isolated();
+    let _sub = subscriber(
         domain,
-        &[
-            "sub",
-            "--rcvbuf",
-            "64kB",
-            "--duration",
-            "40",
-            "--timeout",
-            "50",
-        ],
+        "--rcvbuf 64kB --duration 40 --timeout 50",
+        "ready",
+        20,
     );
-    sub.wait_for("ready", Duration::from_secs(20));
-    let d = unacknowledged_warning(domain);
+    let d = unacknowledged_warning(domain, 30);
     let msg = d["message"].as_str().unwrap();
     assert!(msg.starts_with("material_points: "), "{d}");
     assert!(msg.contains(" of the last "), "{d}");
@@ -287,40 +229,15 @@ fn a_reliable_subscriber_with_a_tiny_buffer_makes_the_publisher_warn() {
 /// is OK with the subscriber acknowledging.
 #[test]
 fn a_tuned_subscriber_gets_big_clouds_complete_and_the_status_is_ok() {
-    require_isolated_netns();
-    let domain = 65;
     let points = 200_000;
-    let _node = RunningNode::start(domain, points, 5.0);
-    let sub = Background::spawn(
+    let (domain, _node) = grid(points, 5.0).start_isolated();
+    let sub = subscriber(
         domain,
-        &[
-            "sub",
-            "--rcvbuf",
-            "4MB",
-            "--check",
-            "grid",
-            "--duration",
-            "6",
-            "--timeout",
-            "40",
-        ],
+        "--rcvbuf 4MB --check grid --duration 6 --timeout 40",
+        "first",
+        30,
     );
-    sub.wait_for("first", Duration::from_secs(30));
-    let d = peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "0",
-            "--contains",
-            "acknowledged by 1 reliable subscriber",
-            "--timeout",
-            "20",
-        ],
-        Duration::from_secs(30),
-    );
+    let d = publisher_status(domain, 0, "acknowledged by 1 reliable subscriber", 20);
     assert_eq!(d["values"]["last cloud points"], points.to_string(), "{d}");
     let Background { child, .. } = sub;
     let mut child = child;
@@ -360,12 +277,9 @@ fn a_tuned_subscriber_gets_big_clouds_complete_and_the_status_is_ok() {
 /// not acknowledged.
 #[test]
 fn a_subscriber_killed_mid_stream_never_blocks_the_solver() {
-    require_isolated_netns();
-    let domain = 66;
     let rate = 30.0;
-    let _node = RunningNode::start(domain, 100_000, rate);
-    let mut sub = Background::spawn(domain, &["sub", "--duration", "60", "--timeout", "60"]);
-    sub.wait_for("first", Duration::from_secs(30));
+    let (domain, _node) = grid(100_000, rate).start_isolated();
+    let mut sub = subscriber(domain, "--duration 60 --timeout 60", "first", 30);
     // SIGKILL by its PID (std's Child::kill): no goodbye on the wire.
     sub.child.0.kill().expect("kill the subscriber");
     let _ = sub.child.0.wait();
@@ -381,21 +295,7 @@ fn a_subscriber_killed_mid_stream_never_blocks_the_solver() {
 /// earlier ones are still unacknowledged).
 fn warn_seen_meanwhile(domain: u16) -> JoinHandle<()> {
     std::thread::spawn(move || {
-        peer(
-            domain,
-            &[
-                "diag",
-                "--name",
-                "otm_sim: publisher",
-                "--level",
-                "1",
-                "--contains",
-                "not acknowledged by 1 reliable subscriber",
-                "--timeout",
-                "20",
-            ],
-            Duration::from_secs(30),
-        );
+        unacknowledged_warning(domain, 20);
     })
 }
 
@@ -403,25 +303,14 @@ fn warn_seen_meanwhile(domain: u16) -> JoinHandle<()> {
 /// the node keeps ticking and publishing at its rate, and says the subscriber is behind.
 #[test]
 fn a_subscriber_that_never_takes_never_blocks_the_solver() {
-    require_isolated_netns();
-    let domain = 67;
     let rate = 30.0;
-    let _node = RunningNode::start(domain, 100_000, rate);
-    let sub = Background::spawn(
+    let (domain, _node) = grid(100_000, rate).start_isolated();
+    let _sub = subscriber(
         domain,
-        &[
-            "sub",
-            "--keep-all",
-            "--max-samples",
-            "2",
-            "--never-take",
-            "--duration",
-            "40",
-            "--timeout",
-            "50",
-        ],
+        "--keep-all --max-samples 2 --never-take --duration 40 --timeout 50",
+        "ready",
+        30,
     );
-    sub.wait_for("ready", Duration::from_secs(30));
     let warn = warn_seen_meanwhile(domain);
     assert_the_solver_keeps_ticking(domain, rate);
     warn.join().expect("diag thread");
@@ -480,39 +369,18 @@ fn finished(sub: Background, limit: Duration) -> Value {
 #[test]
 fn max_points_on_the_command_line_publishes_every_kth_mp() {
     require_isolated_netns();
-    let domain = 76;
+    let domain = support::domain();
     let (points, max) = (300_000, 20_000);
-    let _node = RunningNode::start_with(domain, points, 5.0, &["publish.max_points:=20000"]);
-    let sub = Background::spawn(
+    let _node = grid(points, 5.0)
+        .p("publish.max_points:=20000")
+        .start(domain);
+    let sub = subscriber(
         domain,
-        &[
-            "sub",
-            "--check",
-            "grid",
-            "--grid-total",
-            "300000",
-            "--count",
-            "10",
-            "--timeout",
-            "60",
-        ],
+        "--check grid --grid-total 300000 --count 10 --timeout 60",
+        "first",
+        30,
     );
-    sub.wait_for("first", Duration::from_secs(30));
-    let d = peer(
-        domain,
-        &[
-            "diag",
-            "--name",
-            "otm_sim: publisher",
-            "--level",
-            "0",
-            "--contains",
-            "acknowledged by 1 reliable subscriber",
-            "--timeout",
-            "20",
-        ],
-        Duration::from_secs(30),
-    );
+    let d = publisher_status(domain, 0, "acknowledged by 1 reliable subscriber", 20);
     let v = &d["values"];
     assert_eq!(v["points published"], max.to_string(), "{d}");
     assert_eq!(v["points in the simulation"], points.to_string(), "{d}");
@@ -546,29 +414,14 @@ fn max_points_on_the_command_line_publishes_every_kth_mp() {
 #[test]
 #[ignore = "DDS timing under load: run alone (tests/run_all.sh runs ignored tests one at a time)"]
 fn lowering_max_points_at_run_time_gets_a_tiny_buffer_subscriber_its_clouds() {
-    require_isolated_netns();
-    let domain = 77;
-    let _node = RunningNode::start(domain, 300_000, 5.0);
-    let sub = Background::spawn(
+    let (domain, _node) = grid(300_000, 5.0).start_isolated();
+    let sub = subscriber(
         domain,
-        &[
-            "sub",
-            "--rcvbuf",
-            "64kB",
-            "--check",
-            "grid",
-            "--grid-total",
-            "300000",
-            "--count",
-            "40",
-            "--count-width",
-            "2000",
-            "--timeout",
-            "120",
-        ],
+        "--rcvbuf 64kB --check grid --grid-total 300000 --count 40 --count-width 2000 --timeout 120",
+        "ready",
+        20,
     );
-    sub.wait_for("ready", Duration::from_secs(20));
-    let warn = unacknowledged_warning(domain);
+    let warn = unacknowledged_warning(domain, 30);
     let msg = warn["message"].as_str().unwrap();
     for fix in [
         "raise the subscriber's socket receive buffer",

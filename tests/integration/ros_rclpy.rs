@@ -2,7 +2,7 @@
 //! 2.14.5), the PyPI wheels of `tests/ros2/requirements.txt`, with `otm_msgs` (from `msg/`) and
 //! `simulation_interfaces` built by the wheels' rosidl toolchain (`tests/ros2/setup.sh`). The
 //! peer is `tests/python/rclpy_peer.py`; the same checks against Cyclone DDS are in `ros.rs`.
-//! Every DDS test calls `require_isolated_netns()` first and has its own ROS domain (150-159).
+//! Every DDS test calls `require_isolated_netns()` first and has its own ROS domain (`support::domain`).
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
@@ -12,25 +12,12 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::ros::{RunningNode, ros_args, scene_arg};
+use crate::ros::circle;
 use crate::support::{self, require_isolated_netns};
 
 /// Runs `rclpy_peer.py ARGS` on `domain` and parses its JSON output.
 fn rclpy(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let script = support::root().join("tests/python/rclpy_peer.py");
-    let script = script.to_str().expect("UTF-8 path");
-    let all: Vec<&str> = std::iter::once(script)
-        .chain(args.iter().copied())
-        .collect();
-    let out = support::run_bounded(&mut support::rclpy_command(domain, &all), limit);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "rclpy_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let last = stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(last).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+    support::rclpy(domain, args, limit)
 }
 
 fn params(domain: u16, ops: Value) -> Vec<Value> {
@@ -105,9 +92,7 @@ fn assert_circle_at_rest(c: &Value) {
 /// three lines arrived).
 #[test]
 fn readme_rclpy_snippets_run_verbatim() {
-    require_isolated_netns();
-    let domain = 150;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let readme = std::fs::read_to_string(support::root().join("README.md")).unwrap();
     let from = readme
         .find("From rclpy:")
@@ -173,90 +158,36 @@ fn readme_rclpy_snippets_run_verbatim() {
     assert_eq!(r[0], serde_json::json!([0.01]));
 }
 
-/// What `ros2 param list/get/set/describe` do, through rclpy's service clients.
+/// What `ros2 param list/get/set/describe` do, through rclpy's service clients: the checks
+/// shared with Cyclone DDS ([`support::check_parameter_services`]), then the lines
+/// `ros2 param set` prints.
 #[test]
 fn parameters_like_ros2_param_from_rclpy() {
-    require_isolated_netns();
-    let domain = 151;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
-    let r = params(
-        domain,
-        serde_json::json!([
-            ["list"],
-            [
-                "get",
-                ["kappa", "frame_id", "advection.angular_velocity", "nope"]
-            ],
-            [
-                "types",
-                ["kappa", "frame_id", "publish.every_n_ticks", "nope"]
-            ],
-            ["describe", ["kappa", "scene"]],
-            [
-                "set",
-                [
-                    ["kappa", 0.01],
-                    ["kappa", 1],
-                    ["solver.dt_factor", 20.0],
-                    ["scene", "x.yaml"],
-                    ["nope", 1.0]
-                ]
-            ],
-            [
-                "set_atomically",
-                [["kappa", 0.03], ["advection.center", [1.0, 2.0, 3.0]]]
-            ],
-            ["get", ["kappa", "advection.center"]],
-        ]),
+    let (domain, _node) = circle(50.0).start_isolated();
+    let r = support::check_parameter_services(
+        serde_json::json!(["list"]),
+        &["use_sim_time"],
+        vec![serde_json::json!(["set", [["solver.dt_factor", 20.0]]])],
+        |ops| params(domain, ops),
     );
-    let names: Vec<&str> = r[0]["names"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
-    for n in [
-        "kappa",
-        "advection.type",
-        "rate_hz",
-        "scene",
-        "use_sim_time",
-    ] {
-        assert!(names.contains(&n), "{n} missing from {names:?}");
-    }
-    assert_eq!(
-        r[1],
-        serde_json::json!([0.0, "world", [0.0, 0.0, 0.0], null])
-    );
-    assert_eq!(r[2], serde_json::json!([3, 4, 2, 0]));
-    assert!(r[3][0]["description"].as_str().unwrap().contains("m^2/s"));
-    assert_eq!(r[3][0]["floating_point_range"][0][0], 0.0);
-    assert_eq!(r[3][1]["read_only"], true);
-    let set = r[4].as_array().unwrap();
-    assert_eq!(set[0]["cli"], "Set parameter successful");
+    assert_eq!(r.set[0]["cli"], "Set parameter successful");
     // `ros2 param set /otm_sim kappa 1`: the README's line, from rclpy.
     assert_eq!(
-        set[1]["cli"],
+        r.set[1]["cli"],
         "Setting parameter failed: Wrong parameter type, parameter {kappa} is of type {double}, \
          setting it to {integer} is not allowed.",
     );
     assert_eq!(
-        set[2]["cli"],
+        r.extra[0][0]["cli"],
         "Setting parameter failed: parameter 'solver.dt_factor': 20 is outside the range \
          [0.0001, 10]"
     );
-    assert!(set[3]["reason"].as_str().unwrap().contains("read-only"));
-    assert!(set[4]["reason"].as_str().unwrap().contains("not declared"));
-    assert_eq!(r[5]["successful"], true);
-    assert_eq!(r[6], serde_json::json!([0.03, [1.0, 2.0, 3.0]]));
 }
 
 /// `ros2 topic echo` of the cloud and of /diagnostics with rclpy (reliable, volatile, depth 10).
 #[test]
 fn cloud_and_diagnostics_like_ros2_topic_echo_from_rclpy() {
-    require_isolated_netns();
-    let domain = 152;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let clouds = echo(
         domain,
         "/otm_sim/material_points",
@@ -305,22 +236,10 @@ fn cloud_and_diagnostics_like_ros2_topic_echo_from_rclpy() {
 /// rosidl-built types, against the real solver.
 #[test]
 fn simulation_interfaces_and_load_scene_from_rclpy() {
-    require_isolated_netns();
-    let domain = 153;
-    let _node = RunningNode::prepared(
-        &ros_args(&[
-            "-p",
-            &scene_arg("expanding_sphere_coarse.yaml"),
-            "-p",
-            "rate_hz:=20.0",
-            "-p",
-            "real_time_factor:=0.001",
-            "-p",
-            "recording.enabled:=false",
-        ]),
-        domain,
-        false,
-    );
+    let (domain, _node) = support::scene_node("expanding_sphere_coarse.yaml")
+        .p("real_time_factor:=0.001")
+        .p("recording.enabled:=false")
+        .start_isolated();
     let disc = support::root().join("config/scenes/disc_2d.yaml");
     let disc = disc.display().to_string();
     let ops = serde_json::json!([
@@ -381,9 +300,7 @@ fn simulation_interfaces_and_load_scene_from_rclpy() {
 /// /parameter_events with rclpy's parameter-events QoS: a set shows as a change of that value.
 #[test]
 fn parameter_events_from_rclpy() {
-    require_isolated_netns();
-    let domain = 154;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let ev = rclpy(
         domain,
         &["events", "--set", "kappa", "0.25", "--timeout", "40"],
@@ -403,9 +320,7 @@ fn parameter_events_from_rclpy() {
 /// and /diagnostics (Fast DDS readers wait for the writer's first heartbeat and ask from there).
 #[test]
 fn a_late_joining_rclpy_subscriber_gets_the_cloud_and_diagnostics() {
-    require_isolated_netns();
-    let domain = 155;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     // The node has been publishing: a first subscriber saw 20 clouds (50 Hz).
     let early = echo(
         domain,
@@ -440,9 +355,7 @@ fn a_late_joining_rclpy_subscriber_gets_the_cloud_and_diagnostics() {
 /// the raw writer that sends). `ros2 node info` lists the cloud among the node's publishers.
 #[test]
 fn one_publisher_of_each_topic_in_the_rclpy_graph() {
-    require_isolated_netns();
-    let domain = 156;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     for topic in [
         "/otm_sim/material_points",
         "/diagnostics",
@@ -474,7 +387,7 @@ fn one_publisher_of_each_topic_in_the_rclpy_graph() {
 #[test]
 fn default_ports_taken_fast_dds_still_receives() {
     require_isolated_netns();
-    let domain: u16 = 157;
+    let domain = support::domain();
     let base = 7400 + 250 * domain;
     let mut held = Vec::new();
     for port in std::iter::once(base + 1).chain((0..4).map(|i| base + 11 + 2 * i)) {
@@ -483,7 +396,7 @@ fn default_ports_taken_fast_dds_still_receives() {
                 .unwrap_or_else(|e| panic!("hold UDP port {port}: {e}")),
         );
     }
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let _node = circle(50.0).start(domain);
     let diags = echo(
         domain,
         "/diagnostics",
@@ -534,17 +447,8 @@ fn rosidl_type_hashes_equal_the_nodes_and_the_bags() {
     let _ = std::fs::remove_dir_all(&dir);
     let bag = dir.join("bag");
     let out = support::run_bounded(
-        std::process::Command::new(support::otm_sim_bin())
-            .current_dir(support::root())
-            .args([
-                "headless",
-                "--scene",
-                "config/scenes/expanding_sphere_coarse.yaml",
-                "--until",
-                "0.01",
-                "--quiet",
-                "--bag",
-            ])
+        support::headless("expanding_sphere_coarse.yaml")
+            .args(["--until", "0.01", "--quiet", "--bag"])
             .arg(&bag),
         Duration::from_secs(120),
     );
@@ -582,7 +486,7 @@ fn rosidl_type_hashes_equal_the_nodes_and_the_bags() {
     }
 }
 
-/// Issue 14 item 4: replies far above one datagram reach a Fast DDS (rmw_fastrtps_cpp) client
+/// Replies far above one datagram reach a Fast DDS (rmw_fastrtps_cpp) client
 /// complete: `get_parameters` of 1,500 names (~78 KB, sent as DATA_FRAG submessages with the
 /// related-sample-identity inline QoS) and `describe_parameters` of 1,000 names, and the same
 /// client's next call is answered. Before the vendored rustdds wrote a DATA_FRAG's inline QoS
@@ -590,9 +494,7 @@ fn rosidl_type_hashes_equal_the_nodes_and_the_bags() {
 /// response instead (above 60 KB).
 #[test]
 fn large_replies_reach_fast_dds_clients() {
-    require_isolated_netns();
-    let domain = 158;
-    let _node = RunningNode::start("otm_sim", "/", domain, 50.0);
+    let (domain, _node) = circle(50.0).start_isolated();
     let many = vec!["frame_id"; 1500];
     let described = vec!["solver.dt_factor"; 1000];
     let r = params(

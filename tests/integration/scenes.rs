@@ -1,4 +1,4 @@
-//! The paper's scenes (issue 3): scene files, exactness of advection, the splitting identity,
+//! The paper's scenes: scene files, exactness of advection, the splitting identity,
 //! and concave walls. The extremes matrix is in `extremes.rs`.
 
 use otm_sim::config::scene::Scene;
@@ -268,7 +268,7 @@ fn run_with_invariants<const D: usize>(s: &mut Solver<D>, t_end: f64, label: &st
             r.min_det_f
         );
         assert_eq!(r.total_mass, m0, "{at}: total mass changed");
-        // Issue 12: the MP volumes never sum to more than the container (walls.rs, "The volume
+        // The MP volumes never sum to more than the container (walls.rs, "The volume
         // bound"; to the rounding of the sum).
         let capacity = s.container().volume();
         assert!(
@@ -308,7 +308,7 @@ fn run_with_invariants<const D: usize>(s: &mut Solver<D>, t_end: f64, label: &st
     run
 }
 
-/// Issue 3 robustness: the 2-D annulus at the paper's kappa values and beyond runs to its end
+/// Robustness: the 2-D annulus at the paper's kappa values and beyond runs to its end
 /// time (20 s). Before the clustered-node fix (solver/neighbors.rs module doc) kappa = 0.01
 /// stopped at t = 2.2-2.5 s with StepFailed (an MP whose 3 nearest nodes had merged into one
 /// point). About 10 s on 2 cores for all four.
@@ -354,7 +354,7 @@ fn hollow_cylinder_runs_to_its_end_time_at_kappa_0_005_and_0_05() {
     }
 }
 
-/// Item 2 of issue 3: a step cut by the concave wall's dt limit (eq. 48) is reported as such
+/// A step cut by the concave wall's dt limit (eq. 48) is reported as such
 /// (`dt_limited_by == Wall`), not as under-resolved; the paper's mesh at the start is resolved
 /// by the spatial criterion (predicted spill 0.047 h_p < 0.1 h_p). dt_factor and
 /// max_displacement 100 make the wall limit (0.01 R^2 / kappa = 0.625 s at kappa 1e-3) the
@@ -384,7 +384,7 @@ fn a_wall_dt_cut_is_a_dt_limit_not_under_resolution() {
     assert!(!r.under_resolved);
 }
 
-/// Issue 3 item 4: the headless diagnostics CSV carries the wall columns, and on the paper's
+/// The headless diagnostics CSV carries the wall columns, and on the paper's
 /// under-resolved case (hollow cylinder, kappa = 0.01, to t = 1 s) they are not trivial: MPs were
 /// put back on the wall, the spill is a positive distance, under-resolution is reported, and
 /// every step names the dt limit that set it. ~5 s.

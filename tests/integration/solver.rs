@@ -1,4 +1,4 @@
-//! The solver's exact invariants and robustness (issue 2). Accuracy against exact solutions is in
+//! The solver's exact invariants and robustness. Accuracy against exact solutions is in
 //! `accuracy.rs`.
 
 use otm_sim::mesh::{self, BallMesh, PaperSize};
@@ -314,7 +314,7 @@ fn long_run_reaches_the_uniform_state() {
     let mean = rho.iter().sum::<f64>() / rho.len() as f64;
     let std = (rho.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rho.len() as f64).sqrt();
     assert!(std / mean < 0.1, "density std/mean {}", std / mean);
-    // Issue 12: the MP densities reach the uniform limit M / V_container within 3 % (0.997 of
+    // The MP densities reach the uniform limit M / V_container within 3 % (0.997 of
     // it measured). Without the volume bound (walls.rs) sum v_p, a quadrature, exceeded the
     // container's volume by 12 % and the mean was 0.88 of it; with it the sum is the
     // container's volume to round-off once filled.
@@ -331,7 +331,24 @@ fn long_run_reaches_the_uniform_state() {
     );
 }
 
-/// Issue 12 (volumes that add up): a container filled at uniform density is a steady state.
+/// Volumes that add up: a container filled at uniform density is a steady state.
+/// The coarse paper ball in a ball container that it fills exactly (its surface nodes on the
+/// wall), at kappa 1 with `integration`.
+fn filled_ball(integration: Integration) -> Solver<3> {
+    let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
+    let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
+    let settings = Settings {
+        integration,
+        ..Settings::default()
+    };
+    let mut setup = sphere_setup(disc, 1.0, settings);
+    setup.container = Container::Ball {
+        center: Vector::<3>::zeros(),
+        radius,
+    };
+    Solver::new(setup).expect("valid setup")
+}
+
 /// The ball mesh fills a ball container exactly (its surface nodes on the wall). With the
 /// paper's one-point integration the quadrature error of `sum_p v_p grad N_a` acts as a flux,
 /// and the summed MP volume grows although nothing can expand; with the consistent integration
@@ -339,18 +356,7 @@ fn long_run_reaches_the_uniform_state() {
 #[test]
 fn a_filled_container_at_uniform_density_stays_at_rest_with_consistent_integration() {
     let run = |integration: Integration| {
-        let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
-        let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
-        let settings = Settings {
-            integration,
-            ..Settings::default()
-        };
-        let mut setup = sphere_setup(disc, 1.0, settings);
-        setup.container = Container::Ball {
-            center: Vector::<3>::zeros(),
-            radius,
-        };
-        let mut s = Solver::new(setup).expect("valid setup");
+        let mut s = filled_ball(integration);
         let v0 = s.report().occupied_volume;
         s.advance(0.05).unwrap();
         assert!(s.report().step >= 5, "{} steps", s.report().step);
@@ -409,18 +415,7 @@ fn walls_integration_is_point_in_free_space_and_consistent_at_a_wall() {
     );
     assert_eq!(walls, free(Integration::Walls, 2), "thread-independent");
     let filled = |integration: Integration| {
-        let disc = ball3(BallMesh::Paper(PaperSize::Coarse));
-        let radius = disc.nodes.iter().map(|x| x.norm()).fold(0.0, f64::max);
-        let settings = Settings {
-            integration,
-            ..Settings::default()
-        };
-        let mut setup = sphere_setup(disc, 1.0, settings);
-        setup.container = Container::Ball {
-            center: Vector::<3>::zeros(),
-            radius,
-        };
-        let mut s = Solver::new(setup).expect("valid setup");
+        let mut s = filled_ball(integration);
         s.advance(0.05).unwrap();
         state(&s)
     };
@@ -437,7 +432,7 @@ fn walls_integration_is_point_in_free_space_and_consistent_at_a_wall() {
     );
 }
 
-/// Issue 12 item 1 (walls.rs, "The volume bound"): in a container that the material fills
+/// The volume bound (walls.rs): in a container that the material fills
 /// (the ball mesh in a ball through its outermost node), the paper's integration grows
 /// sum v_p past the container's volume; the bound keeps it at or below |C| after every step (to
 /// the rounding of one sum, 1e-12 relative leaves three orders of margin), and once it binds
@@ -486,7 +481,7 @@ fn summed_volume_never_exceeds_a_filled_container() {
     assert_eq!(r.total_mass, m0);
 }
 
-/// Issue 12 item 3: in free space diffusion does not move the centre of mass, and the incremental
+/// In free space diffusion does not move the centre of mass, and the incremental
 /// update moves the MPs' by exactly the nodal momentum `dt sum_a M_a v_a`. The paper's lumped
 /// scheme keeps it zero by the partition of unity; the consistent integration keeps it zero by
 /// removing the mean velocity off the walls (`stepper::remove_mean_velocity`), with the mass
@@ -533,7 +528,7 @@ fn the_centre_of_mass_stays_put_in_free_space() {
     }
 }
 
-/// Issue 12 item 3: the width schedule starts sharp and short, returns to the paper's step once
+/// The width schedule starts sharp and short, returns to the paper's step once
 /// the diffusion length has passed the node spacing, and stays bitwise thread-independent.
 #[test]
 fn the_diffusion_width_schedule_starts_sharp_and_settles() {

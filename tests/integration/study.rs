@@ -1,4 +1,4 @@
-//! The study command (issue 6): a tiny sweep writes its CSVs with the documented columns and
+//! The study command: a tiny sweep writes its CSVs with the documented columns and
 //! finite values, and the random-walk baseline's density estimate is right. Nothing here
 //! asserts wall time.
 
@@ -176,7 +176,7 @@ fn pareto_front_and_interpolation() {
     assert!(study::loglog_interp(&curve, 20.0).is_none());
 }
 
-/// The high-Peclet study's pieces (issue 12 item 5): the exact solution on the probes carries
+/// The high-Peclet study's pieces: the exact solution on the probes carries
 /// the disc's mass, OTM's kappa = 0 revolution is exact (its error is the error of representing
 /// the initial disc, to round-off), the random walk's mass is exact, and the quick sweep (run
 /// by the test above) is scored on the same probes.

@@ -21,7 +21,6 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
 
 
 def set_rcvbuf(size):
@@ -62,61 +61,9 @@ def fast_octet_sequences():
 
 def types():
     fast_octet_sequences()
-    from cyclonedds.idl import IdlStruct
-    from cyclonedds.idl.types import float64, int32, sequence, uint8, uint32
-
-    @dataclass
-    class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-        sec: int32
-        nanosec: uint32
-
-    @dataclass
-    class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-        stamp: Time
-        frame_id: str
-
-    @dataclass
-    class PointField(IdlStruct, typename="sensor_msgs::msg::dds_::PointField_"):
-        name: str
-        offset: uint32
-        datatype: uint8
-        count: uint32
-
     # sequence<octet> decodes into one bytes object rather than a Python list of ints (which
     # takes seconds for 24 MB): see fast_octet_sequences().
-    @dataclass
-    class PointCloud2(IdlStruct, typename="sensor_msgs::msg::dds_::PointCloud2_"):
-        header: Header
-        height: uint32
-        width: uint32
-        fields: sequence[PointField]
-        is_bigendian: bool
-        point_step: uint32
-        row_step: uint32
-        data: sequence[uint8]
-        is_dense: bool
-
-    @dataclass
-    class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
-        key: str
-        value: str
-
-    @dataclass
-    class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
-        level: uint8
-        name: str
-        message: str
-        hardware_id: str
-        values: sequence[KeyValue]
-
-    @dataclass
-    class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
-        header: Header
-        status: sequence[DiagnosticStatus]
-
-    @dataclass
-    class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
-        clock: Time
+    from ros_idl import Clock, DiagnosticArray, PointCloud2
 
     return PointCloud2, DiagnosticArray, Clock
 

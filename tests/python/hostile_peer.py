@@ -1,4 +1,4 @@
-"""A hostile and careless ROS 2 peer (issue 14) on Eclipse Cyclone DDS's Python binding, with the
+"""A hostile and careless ROS 2 peer on Eclipse Cyclone DDS's Python binding, with the
 rmw_cyclonedds_cpp wire conventions of ros_peer.py (whose types and clients it reuses).
 
 Every command prints one JSON document on stdout and exits non-zero on a missing reply. Run only
@@ -18,25 +18,13 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import ros_peer as rp  # noqa: E402
+from ros_idl import Log  # noqa: E402
 from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
-from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import int32, uint8, uint32  # noqa: E402
+from cyclonedds.idl.types import uint8  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-
-
-@dataclass
-class Log(IdlStruct, typename="rcl_interfaces::msg::dds_::Log_"):
-    stamp: rp.Time
-    level: uint8
-    name: str
-    msg: str
-    file: str
-    function: str
-    line: uint32
 
 
 def domain():

@@ -31,6 +31,8 @@ from rcl_interfaces.msg import Parameter, ParameterValue, ParameterType, Paramet
 from rcl_interfaces.srv import DescribeParameters, GetParameters, GetParameterTypes, ListParameters
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 
+from peer_common import descriptor_json
+
 
 def fail(message):
     print(message, file=sys.stderr, flush=True)
@@ -238,20 +240,7 @@ def cmd_params(args):
             out.append(list(r.types))
         elif kind == "describe":
             r = c.call(DescribeParameters, "describe_parameters", DescribeParameters.Request(names=op[1]))
-            out.append(
-                [
-                    {
-                        "name": d.name,
-                        "type": d.type,
-                        "description": d.description,
-                        "read_only": d.read_only,
-                        "additional_constraints": d.additional_constraints,
-                        "floating_point_range": [[x.from_value, x.to_value, x.step] for x in d.floating_point_range],
-                        "integer_range": [[x.from_value, x.to_value, x.step] for x in d.integer_range],
-                    }
-                    for d in r.descriptors
-                ]
-            )
+            out.append([descriptor_json(d) for d in r.descriptors])
         elif kind in ("set", "set_atomically"):
             params = [Parameter(name=n, value=value_from_json(v)) for n, v in op[1]]
             if kind == "set":
@@ -564,15 +553,8 @@ def main():
     p = sub.add_parser("hashes")
     p.add_argument("types", nargs="+")
     args = ap.parse_args()
-    {
-        "echo": cmd_echo,
-        "params": cmd_params,
-        "control": cmd_control,
-        "events": cmd_events,
-        "graph": cmd_graph,
-        "hashes": cmd_hashes,
-        "sub": cmd_sub,
-    }[args.cmd](args)
+    # Each command NAME is the function cmd_NAME.
+    globals()[f"cmd_{args.cmd}"](args)
 
 
 if __name__ == "__main__":

@@ -15,22 +15,15 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
 
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
-from cyclonedds.idl import IdlStruct
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
 from bag_common import summarize
-from ros_peer import DiagnosticArray, PointCloud2, SolverStatus, Time
-
-
-@dataclass
-class Clock(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
-    clock: Time
+from ros_idl import Clock, DiagnosticArray, PointCloud2, SolverStatus
 
 
 # The ROS type each topic of the live node carries.

@@ -22,211 +22,46 @@ import struct
 import sys
 import time
 import types
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from cyclonedds.core import Qos, Policy
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, int64, sequence, uint8, uint32, uint64
+from cyclonedds.idl.types import array, int64, sequence, uint8, uint64
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-
-# ---------------------------------------------------------------- messages (ROS 2 Jazzy layouts)
-@dataclass
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
+from peer_common import descriptor_json
 
 
-@dataclass
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
-
-
-@dataclass
-class PointField(IdlStruct, typename="sensor_msgs::msg::dds_::PointField_"):
-    name: str
-    offset: uint32
-    datatype: uint8
-    count: uint32
-
-
-@dataclass
-class PointCloud2(IdlStruct, typename="sensor_msgs::msg::dds_::PointCloud2_"):
-    header: Header
-    height: uint32
-    width: uint32
-    fields: sequence[PointField]
-    is_bigendian: bool
-    point_step: uint32
-    row_step: uint32
-    data: sequence[uint8]
-    is_dense: bool
-
-
-@dataclass
-class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
-    key: str
-    value: str
-
-
-@dataclass
-class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
-    level: uint8
-    name: str
-    message: str
-    hardware_id: str
-    values: sequence[KeyValue]
-
-
-@dataclass
-class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
-    header: Header
-    status: sequence[DiagnosticStatus]
-
-
-@dataclass
-class ParameterValue(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterValue_"):
-    type: uint8 = 0
-    bool_value: bool = False
-    integer_value: int64 = 0
-    double_value: float64 = 0.0
-    string_value: str = ""
-    byte_array_value: sequence[uint8] = field(default_factory=list)
-    bool_array_value: sequence[bool] = field(default_factory=list)
-    integer_array_value: sequence[int64] = field(default_factory=list)
-    double_array_value: sequence[float64] = field(default_factory=list)
-    string_array_value: sequence[str] = field(default_factory=list)
-
-
-@dataclass
-class Parameter(IdlStruct, typename="rcl_interfaces::msg::dds_::Parameter_"):
-    name: str
-    value: ParameterValue
-
-
-@dataclass
-class ParameterEvent(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterEvent_"):
-    stamp: Time
-    node: str
-    new_parameters: sequence[Parameter]
-    changed_parameters: sequence[Parameter]
-    deleted_parameters: sequence[Parameter]
-
-
-@dataclass
-class FloatingPointRange(IdlStruct, typename="rcl_interfaces::msg::dds_::FloatingPointRange_"):
-    from_value: float64
-    to_value: float64
-    step: float64
-
-
-@dataclass
-class IntegerRange(IdlStruct, typename="rcl_interfaces::msg::dds_::IntegerRange_"):
-    from_value: int64
-    to_value: int64
-    step: uint64
-
-
-@dataclass
-class ParameterDescriptor(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterDescriptor_"):
-    name: str
-    type: uint8
-    description: str
-    additional_constraints: str
-    read_only: bool
-    dynamic_typing: bool
-    floating_point_range: sequence[FloatingPointRange, 1]
-    integer_range: sequence[IntegerRange, 1]
-
-
-@dataclass
-class SetParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::SetParametersResult_"):
-    successful: bool
-    reason: str
-
-
-@dataclass
-class ListParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::ListParametersResult_"):
-    names: sequence[str]
-    prefixes: sequence[str]
-
-
-@dataclass
-class SimResult(IdlStruct, typename="simulation_interfaces::msg::dds_::Result_"):
-    result: uint8
-    error_message: str
-
-
-@dataclass
-class SimulationState(IdlStruct, typename="simulation_interfaces::msg::dds_::SimulationState_"):
-    state: uint8
-
-
-@dataclass
-class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
-    header: Header
-    sim_time: float64
-    step: uint64
-    dt: float64
-    dt_limit_diffusive: float64
-    dt_limit_advective: float64
-    dt_limit_displacement: float64
-    dt_limit_wall: float64
-    dt_limited_by: str
-    substeps: uint32
-    kappa: float64
-    node_count: uint64
-    point_count: uint64
-    total_mass: float64
-    mass_drift: float64
-    mean_density: float64
-    occupied_volume: float64
-    max_node_radius: float64
-    second_moment: float64
-    min_det_f: float64
-    newton_iterations_max: uint32
-    newton_fallbacks: uint64
-    neighbourhood_growths: uint64
-    failed_solves: uint32
-    rebuilds: uint64
-    rejected_steps: uint64
-    under_resolved: bool
-    spill_ratio: float64
-    spill_measured: float64
-    nodes_projected: uint64
-    points_projected: uint64
-    step_wall_time: float64
-    real_time_factor: float64
-    tick_rate: float64
-    short_ticks: uint64
-    late_ticks: uint64
-    paused: bool
-    accuracy: str
-
-
-# rmw_dds_common (Iron and later: 16-byte GIDs), as on the ros_discovery_info topic.
-@dataclass
-class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: array[uint8, 16]
-
-
-@dataclass
-class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
-    node_namespace: str
-    node_name: str
-    reader_gid_seq: sequence[Gid]
-    writer_gid_seq: sequence[Gid]
-
-
-@dataclass
-class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
-    gid: Gid
-    node_entities_info_seq: sequence[NodeEntitiesInfo]
+# The messages (ROS 2 Jazzy layouts): tests/python/ros_idl.py.
+from ros_idl import (  # noqa: F401 (the other peers import them from here too)
+    Time,
+    Header,
+    PointField,
+    PointCloud2,
+    KeyValue,
+    DiagnosticStatus,
+    DiagnosticArray,
+    ParameterValue,
+    Parameter,
+    ParameterEvent,
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+    ListParametersResult,
+    SimResult,
+    SimulationState,
+    SolverStatus,
+    Gid,
+    NodeEntitiesInfo,
+    ParticipantEntitiesInfo,
+    Clock,
+    Log,
+)
 
 
 # Service requests and replies as rmw_cyclonedds puts them on the wire: the header first.
@@ -389,20 +224,7 @@ def cmd_params(args):
             out.append(list(r.types))
         elif kind == "describe":
             r = client("describe_parameters").call(names=op[1])
-            out.append(
-                [
-                    {
-                        "name": d.name,
-                        "type": d.type,
-                        "description": d.description,
-                        "additional_constraints": d.additional_constraints,
-                        "read_only": d.read_only,
-                        "floating_point_range": [[x.from_value, x.to_value, x.step] for x in d.floating_point_range],
-                        "integer_range": [[x.from_value, x.to_value, x.step] for x in d.integer_range],
-                    }
-                    for d in r.descriptors
-                ]
-            )
+            out.append([descriptor_json(d) for d in r.descriptors])
         elif kind in ("set", "set_atomically"):
             params = [Parameter(name=n, value=value_to_wire(v)) for n, v in op[1]]
             if kind == "set":
@@ -755,16 +577,8 @@ def main():
     p.add_argument("--node", default="/otm_sim")
     p.add_argument("--timeout", type=float, default=60)
     args = ap.parse_args()
-    {
-        "params": cmd_params,
-        "diagnostics": cmd_diagnostics,
-        "cloud": cmd_cloud,
-        "events": cmd_events,
-        "malformed": cmd_malformed,
-        "status": cmd_status,
-        "graph": cmd_graph,
-        "topics": cmd_topics,
-    }[args.cmd](args)
+    # Each command NAME is the function cmd_NAME.
+    globals()[f"cmd_{args.cmd}"](args)
 
 
 if __name__ == "__main__":

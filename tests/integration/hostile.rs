@@ -28,15 +28,7 @@ impl Simulation for Slow {
         Ok(1)
     }
     fn summary(&self) -> StepReport {
-        StepReport {
-            time: self.t,
-            step: self.steps,
-            kappa: self.kappa,
-            point_count: 4,
-            node_count: 4,
-            dimension: 2,
-            ..StepReport::default()
-        }
+        support::step_report(self.t, self.steps, self.kappa, 4, 2)
     }
     fn snapshot(&self) -> Snapshot {
         Snapshot {
@@ -101,7 +93,7 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Items 1, 2 and 6: `~/load_scene` of a FIFO, a device, a file over the size limit, a protected
+/// `~/load_scene` of a FIFO, a device, a file over the size limit, a protected
 /// file, a non-scene file, and a 70,000-character path: each is answered at once with an error
 /// that names the problem and quotes nothing of the file; the node keeps ticking; a real scene
 /// in an allowed directory still loads. (On main: the FIFO froze the node, /dev/zero ate
@@ -178,7 +170,7 @@ fn load_scene_refuses_what_is_not_a_scene_file() {
     assert!(r[10][0].as_str().unwrap().ends_with("annulus_2d.yaml"));
 }
 
-/// Item 3 and 10: a StepSimulation of 2^64 - 1 steps is refused; one of 60 slow ticks (3 s)
+/// A StepSimulation of 2^64 - 1 steps is refused; one of 60 slow ticks (3 s)
 /// does not hold up a parameter set, and SetSimulationState(PAUSED) stops it (the step
 /// answers OPERATION_FAILED with how far it got); pausing a STOPPED simulation is an
 /// INCORRECT_TRANSITION; reset scopes other than ALL are FEATURE_UNSUPPORTED.
@@ -234,7 +226,7 @@ fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
     assert_eq!(r[14]["state"], 0);
 }
 
-/// Item 4: a reply of ~78 KB (get_parameters of 1,500 names) arrives, and the same client's
+/// A reply of ~78 KB (get_parameters of 1,500 names) arrives, and the same client's
 /// next call too (on main neither did: Cyclone dropped the fragmented reply as malformed).
 #[test]
 fn large_replies_arrive() {
@@ -254,7 +246,7 @@ fn large_replies_arrive() {
     assert_eq!(r[2], json!(["world"]));
 }
 
-/// Item 7: five late subscribers of /rosout (transient local), one after the other, each get
+/// Five late subscribers of /rosout (transient local), one after the other, each get
 /// every line the node logged (on main the 4th and 5th got only the last one: ros2-client's
 /// writer kept one line).
 #[test]
@@ -288,7 +280,7 @@ fn late_rosout_subscribers_get_the_history() {
     }
 }
 
-/// Item 12: a node whose recording directory cannot be created says so at once on /rosout
+/// A node whose recording directory cannot be created says so at once on /rosout
 /// (ERROR) and on /diagnostics (the recorder status at ERROR), and runs on without a bag.
 #[test]
 fn a_recorder_that_cannot_record_says_so_at_once() {
@@ -339,7 +331,7 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     assert_eq!(rec["level"], 2, "{v}");
 }
 
-/// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ
+/// A headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ
 /// ignored, so writes past it fail with EFBIG as on a full file system) ends as a readable bag:
 /// the MCAP is cut back to its last closed chunk, the messages written since are appended as
 /// far as they fit, and it is ended with a footer; metadata.yaml counts exactly the messages in

@@ -56,17 +56,11 @@ impl Simulation for Circle {
     }
     fn summary(&self) -> StepReport {
         StepReport {
-            time: self.t,
-            step: self.steps,
-            kappa: self.kappa,
-            point_count: 8,
-            node_count: 8,
             total_mass: 18.0,
             dt_limit_diffusive: 0.01,
             dt_limit_advective: f64::INFINITY,
             dt_limit_displacement: 0.02,
-            dimension: 3,
-            ..StepReport::default()
+            ..support::step_report(self.t, self.steps, self.kappa, 8, 3)
         }
     }
     fn snapshot(&self) -> Snapshot {

@@ -31,14 +31,7 @@ impl Simulation for Grid {
         Ok(1)
     }
     fn summary(&self) -> StepReport {
-        StepReport {
-            time: self.t,
-            step: self.steps,
-            point_count: self.n,
-            node_count: self.n,
-            dimension: 3,
-            ..StepReport::default()
-        }
+        support::step_report(self.t, self.steps, 0.0, self.n, 3)
     }
     fn snapshot(&self) -> Snapshot {
         let points: Vec<[f64; 3]> = (0..self.n)

@@ -51,8 +51,8 @@ fn scene_files_build_near_the_papers_counts() {
         let s = solver3(&scene(name));
         let (n, m) = (s.nodes().len(), s.points().len());
         // The paper: 723 / 2,215. The graded mesh of the scene files (625 surface points,
-        // interior spacing 0.03875 m, margin 0.6) gives 724 / 2,218 with seed 1; the issue asks
-        // for "about" the paper's counts: within 5 %.
+        // interior spacing 0.03875 m, margin 0.6) gives 724 / 2,218 with seed 1; "about" the
+        // paper's counts is taken as within 5 %.
         assert!((n as f64 / 723.0 - 1.0).abs() < 0.05, "{name}: {n} nodes");
         assert!((m as f64 / 2215.0 - 1.0).abs() < 0.05, "{name}: {m} MPs");
         eprintln!("{name}: {n} nodes / {m} MPs");
@@ -101,7 +101,7 @@ fn pure_rotation_of_the_hollow_cylinder_is_exact() {
     }
     eprintln!("pure rotation, 10 revolutions in {ticks} steps: max |x - R x0| / R_o = {worst:e}");
     // 471 compositions of a rotation, each exact to a few ulps: ~1e-13 expected; 1e-10 is the
-    // issue's bound.
+    // bound.
     assert!(worst < 1e-10, "{worst:e}");
     assert_eq!(s.volumes(), &v0[..]);
     assert_eq!(s.densities(), d0);

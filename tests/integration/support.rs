@@ -15,7 +15,7 @@ use otm_sim::config::params_file::parse_override;
 use otm_sim::config::ros_args::RosArgs;
 use otm_sim::ros::node::{self, NodeSetup};
 use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::tick_loop::Simulation;
+use otm_sim::ros::tick_loop::{Simulation, StepReport};
 use serde_json::{Value, json};
 
 /// The repository root.
@@ -208,6 +208,20 @@ pub fn domain() -> u16 {
     assert!(n < span, "more DDS tests than domains {first}..={last}");
     let start = std::process::id() % span;
     first + ((start + n) % span) as u16
+}
+
+/// A test double's step report: time `t` after `steps` steps at `kappa`, `points` material
+/// points on as many nodes, in `dimension` dimensions; the rest at the defaults.
+pub fn step_report(t: f64, steps: u64, kappa: f64, points: usize, dimension: usize) -> StepReport {
+    StepReport {
+        time: t,
+        step: steps,
+        kappa,
+        point_count: points,
+        node_count: points,
+        dimension,
+        ..StepReport::default()
+    }
 }
 
 /// What a [`NodeBuilder`] runs: a test double, or a scene's solver as the binary sets it up.

@@ -323,7 +323,6 @@ impl NodeBuilder {
                     .chain(self.args);
                 let (ros, _) = RosArgs::split(args).expect("ROS args");
                 let mut p = otm_sim::ros::launch::prepare(&ros, None).expect("prepare");
-                p.setup.domain_id = domain;
                 if p.setup.params.boolean("recording.enabled") {
                     p.setup.tap =
                         otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");

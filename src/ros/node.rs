@@ -35,10 +35,10 @@ use super::messages::{
 };
 use super::param_services::{ParamServices, to_wire};
 use super::params::{Change, ParamStore};
-use super::sim::{
+pub use super::tap::Tap;
+use super::tick_loop::{
     Command, LoopParams, Physics, SimError, SimThread, Simulation, Snapshot, TickOutput,
 };
-pub use super::tap::Tap;
 use crate::config::model::SceneContext;
 use crate::msgs::sim_srv::simulation_state;
 use crate::msgs::{
@@ -354,14 +354,16 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
         .map(|t| Box::new(super::remap::RemappedTap::new(t, table)) as Box<dyn Tap>);
     let rosout = super::rosout::Rosout::new(Some(mk(&mut node, &t_rosout)?), &setup.name);
     use crate::msgs::log_level::{ERROR, INFO, WARN};
-    rosout.log(
-        &mut tap,
-        INFO,
-        &format!(
-            "{fqn} started (domain {}): {} Hz, real-time factor {}",
-            setup.domain_id, looping.rate_hz, looping.real_time_factor
-        ),
-    );
+    let recorder = tap.as_ref().map(|t| t.state()).unwrap_or_default();
+    for line in start_lines(
+        &fqn,
+        setup.domain_id,
+        setup.params.string("scene"),
+        &recorder,
+        &looping,
+    ) {
+        rosout.log(&mut tap, INFO, &line);
+    }
 
     let mut last: Option<TickOutput> = None;
     let mut warned = diagnostics::Warnings::default();
@@ -580,6 +582,39 @@ impl CloudTimings {
     }
 }
 
+/// The node's first lines on stderr and `/rosout`, what a user needs to know at start (as
+/// `ros2 bag record` says where it writes): the node's full name and DDS domain, the scene file
+/// (the `scene` parameter), where the bag goes (or that recording is disabled), and the pace.
+/// The first line says "started" (late subscribers of `/rosout` see it first: transient local).
+fn start_lines(
+    fqn: &str,
+    domain: u16,
+    scene: &str,
+    recorder: &super::diagnostics::RecorderState,
+    looping: &LoopParams,
+) -> [String; 4] {
+    use super::diagnostics::RecorderState;
+    let scene = if scene.is_empty() {
+        "none (a simulation built in-process)".to_owned()
+    } else {
+        scene.to_owned()
+    };
+    let bag = match recorder {
+        RecorderState::Recording { path, .. } => format!("recording to bag {path}"),
+        RecorderState::Failed(reason) => format!("recording failed: {reason}"),
+        RecorderState::Disabled => "recording disabled".to_owned(),
+    };
+    [
+        format!("node {fqn} started on DDS domain {domain}"),
+        format!("scene: {scene}"),
+        bag,
+        format!(
+            "ticking at {} Hz, real-time factor {}",
+            looping.rate_hz, looping.real_time_factor
+        ),
+    ]
+}
+
 /// Publishes (and records) one tick's messages. Returns the warnings for `/rosout` and
 /// `/diagnostics`: a cloud that could not be built (`/clock` and `~/status` have gone out; a
 /// material-point cloud that fails skips the tick's `~/nodes` too).
@@ -659,8 +694,8 @@ impl Simulation for Idle {
     fn advance(&mut self, _: f64) -> Result<u32, SimError> {
         Err(SimError::Unavailable("no simulation".into()))
     }
-    fn summary(&self) -> super::sim::Summary {
-        super::sim::Summary::default()
+    fn summary(&self) -> super::tick_loop::StepReport {
+        super::tick_loop::StepReport::default()
     }
     fn snapshot(&self) -> Snapshot {
         Snapshot::default()

@@ -1,18 +1,12 @@
-//! Issue 14: the node against hostile and careless peers (Cyclone DDS Python, the rmw_cyclonedds
+//! The node against hostile and careless peers (Cyclone DDS Python, the rmw_cyclonedds
 //! wire layout: tests/python/hostile_peer.py). Every test opens DDS, so each first calls
-//! `require_isolated_netns()` and uses its own ROS domain (90-99).
+//! `require_isolated_netns()` and uses its own ROS domain (`support::domain`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::thread::JoinHandle;
 use std::time::Duration;
 
-use otm_sim::config::params_file::ParamValue;
-use otm_sim::ros::node::{self, NodeSetup};
-use otm_sim::ros::params::{ParamStore, otm_sim_specs};
-use otm_sim::ros::sim::{Physics, SimError, Simulation, Snapshot, Summary};
+use otm_sim::ros::tick_loop::{Physics, SimError, Simulation, Snapshot, StepReport};
 use serde_json::{Value, json};
 
 use crate::support::{self, require_isolated_netns};
@@ -33,16 +27,8 @@ impl Simulation for Slow {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
-            time: self.t,
-            step: self.steps,
-            kappa: self.kappa,
-            point_count: 4,
-            node_count: 4,
-            dimension: 2,
-            ..Summary::default()
-        }
+    fn summary(&self) -> StepReport {
+        support::step_report(self.t, self.steps, self.kappa, 4, 2)
     }
     fn snapshot(&self) -> Snapshot {
         Snapshot {
@@ -64,93 +50,24 @@ impl Simulation for Slow {
     }
 }
 
-/// An in-process node, stopped (the SIGINT path) when dropped.
-struct Node {
-    stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<anyhow::Result<()>>>,
+/// The node driving [`Slow`] at 20 Hz, each tick costing `cost`.
+fn slow(cost: Duration) -> support::NodeBuilder {
+    support::node(Slow {
+        t: 0.0,
+        kappa: 0.0,
+        steps: 0,
+        cost,
+    })
+    .p("rate_hz:=20.0")
 }
 
-impl Node {
-    fn slow(domain: u16, cost: Duration) -> Self {
-        let mut params = ParamStore::new(otm_sim_specs());
-        params
-            .set_initial("rate_hz", ParamValue::Double(20.0))
-            .unwrap();
-        let setup = NodeSetup {
-            name: "otm_sim".into(),
-            namespace: "/".into(),
-            domain_id: domain,
-            params,
-            sim: Box::new(Slow {
-                t: 0.0,
-                kappa: 0.0,
-                steps: 0,
-                cost,
-            }),
-            loader: None,
-            tap: None,
-            threads: 1,
-            remaps: vec![],
-        };
-        Self::run(setup)
-    }
-
-    /// The node as the binary prepares it (scene loader included), on `scene`.
-    fn prepared(domain: u16, scene: &Path, extra: &[&str]) -> Self {
-        let mut args = vec![
-            "--ros-args".to_string(),
-            "-p".into(),
-            format!("scene:={}", scene.display()),
-            "-p".into(),
-            "rate_hz:=20.0".into(),
-            "-p".into(),
-            "real_time_factor:=0.001".into(),
-        ];
-        args.extend(extra.iter().map(|s| s.to_string()));
-        let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
-        let mut p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
-        p.setup.domain_id = domain;
-        if p.setup.params.boolean("recording.enabled") {
-            p.setup.tap = otm_sim::app::node_recording::tap_for(&p.setup).expect("recorder");
-        }
-        Self::run(p.setup)
-    }
-
-    fn run(setup: NodeSetup) -> Self {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        Self {
-            stop,
-            handle: Some(std::thread::spawn(move || node::run(setup, s))),
-        }
-    }
-}
-
-impl Drop for Node {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::SeqCst);
-        if let Some(h) = self.handle.take() {
-            let r = h.join().expect("node thread panicked");
-            if !std::thread::panicking() {
-                r.expect("node returned an error");
-            }
-        }
-    }
+/// The node as the binary prepares it (scene loader included) on `scene`, paced slowly.
+fn prepared(scene: &Path) -> support::NodeBuilder {
+    support::scene_node(&scene.display().to_string()).p("real_time_factor:=0.001")
 }
 
 fn peer(domain: u16, args: &[&str], limit: Duration) -> Value {
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/hostile_peer.py"))
-        .args(args)
-        .env("ROS_DOMAIN_ID", domain.to_string());
-    let out = support::run_bounded(&mut cmd, limit);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "hostile_peer.py {args:?} failed\nstdout:\n{stdout}\nstderr:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bad JSON ({e}): {stdout}"))
+    support::peer("hostile_peer.py", domain, args, limit)
 }
 
 /// The replies of a sequence of calls (each must be answered within `timeout` seconds overall).
@@ -176,7 +93,7 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
-/// Items 1, 2 and 6: `~/load_scene` of a FIFO, a device, a file over the size limit, a protected
+/// `~/load_scene` of a FIFO, a device, a file over the size limit, a protected
 /// file, a non-scene file, and a 70,000-character path: each is answered at once with an error
 /// that names the problem and quotes nothing of the file; the node keeps ticking; a real scene
 /// in an allowed directory still loads. (On main: the FIFO froze the node, /dev/zero ate
@@ -186,7 +103,7 @@ fn temp_dir(name: &str) -> PathBuf {
 #[allow(unsafe_code)] // test FFI: mkfifo
 fn load_scene_refuses_what_is_not_a_scene_file() {
     require_isolated_netns();
-    let domain = 90;
+    let domain = support::domain();
     let dir = temp_dir("load");
     let scenes = support::root().join("config/scenes");
     let start = dir.join("start.yaml");
@@ -207,7 +124,7 @@ fn load_scene_refuses_what_is_not_a_scene_file() {
     std::fs::copy(scenes.join("disc_2d.yaml"), &outside).unwrap();
     let s = |p: &Path| p.display().to_string();
 
-    let _node = Node::prepared(domain, &start, &["-p", "recording.enabled:=false"]);
+    let _node = prepared(&start).p("recording.enabled:=false").start(domain);
     let r = calls(
         domain,
         json!([
@@ -254,15 +171,13 @@ fn load_scene_refuses_what_is_not_a_scene_file() {
     assert!(r[10][0].as_str().unwrap().ends_with("annulus_2d.yaml"));
 }
 
-/// Item 3 and 10: a StepSimulation of 2^64 - 1 steps is refused; one of 60 slow ticks (3 s)
+/// A StepSimulation of 2^64 - 1 steps is refused; one of 60 slow ticks (3 s)
 /// does not hold up a parameter set, and SetSimulationState(PAUSED) stops it (the step
 /// answers OPERATION_FAILED with how far it got); pausing a STOPPED simulation is an
 /// INCORRECT_TRANSITION; reset scopes other than ALL are FEATURE_UNSUPPORTED.
 #[test]
 fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
-    require_isolated_netns();
-    let domain = 91;
-    let _node = Node::slow(domain, Duration::from_millis(50));
+    let (domain, _node) = slow(Duration::from_millis(50)).start_isolated();
     let r = calls(
         domain,
         json!([
@@ -312,13 +227,11 @@ fn long_steps_do_not_block_and_transitions_follow_simulation_interfaces() {
     assert_eq!(r[14]["state"], 0);
 }
 
-/// Item 4: a reply of ~78 KB (get_parameters of 1,500 names) arrives, and the same client's
+/// A reply of ~78 KB (get_parameters of 1,500 names) arrives, and the same client's
 /// next call too (on main neither did: Cyclone dropped the fragmented reply as malformed).
 #[test]
 fn large_replies_arrive() {
-    require_isolated_netns();
-    let domain = 92;
-    let _node = Node::slow(domain, Duration::ZERO);
+    let (domain, _node) = slow(Duration::ZERO).start_isolated();
     let r = calls(
         domain,
         json!([
@@ -334,14 +247,12 @@ fn large_replies_arrive() {
     assert_eq!(r[2], json!(["world"]));
 }
 
-/// Item 7: five late subscribers of /rosout (transient local), one after the other, each get
+/// Five late subscribers of /rosout (transient local), one after the other, each get
 /// every line the node logged (on main the 4th and 5th got only the last one: ros2-client's
 /// writer kept one line).
 #[test]
 fn late_rosout_subscribers_get_the_history() {
-    require_isolated_netns();
-    let domain = 93;
-    let _node = Node::slow(domain, Duration::ZERO);
+    let (domain, _node) = slow(Duration::ZERO).start_isolated();
     // 8 rejected sets: 8 WARN lines (within the rate limit's burst), after the start line.
     let sets: Vec<Value> = (0..8)
         .map(|i| json!(["set", "kappa", -1.0 - i as f64]))
@@ -370,12 +281,12 @@ fn late_rosout_subscribers_get_the_history() {
     }
 }
 
-/// Item 12: a node whose recording directory cannot be created says so at once on /rosout
+/// A node whose recording directory cannot be created says so at once on /rosout
 /// (ERROR) and on /diagnostics (the recorder status at ERROR), and runs on without a bag.
 #[test]
 fn a_recorder_that_cannot_record_says_so_at_once() {
     require_isolated_netns();
-    let domain = 94;
+    let domain = support::domain();
     let dir = temp_dir("readonly");
     // A regular file where the directory should be: no user (not even root) can create a
     // directory under it.
@@ -383,11 +294,10 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     std::fs::write(&blocker, "x").unwrap();
     let scene = support::root().join("config/scenes/disc_2d.yaml");
     let recdir = format!("recording.directory:={}", blocker.join("bags").display());
-    let _node = Node::prepared(
-        domain,
-        &scene,
-        &["-p", "recording.enabled:=true", "-p", &recdir],
-    );
+    let _node = prepared(&scene)
+        .p("recording.enabled:=true")
+        .p(&recdir)
+        .start(domain);
     let subs = peer(
         domain,
         &[
@@ -422,7 +332,7 @@ fn a_recorder_that_cannot_record_says_so_at_once() {
     assert_eq!(rec["level"], 2, "{v}");
 }
 
-/// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ
+/// A headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ
 /// ignored, so writes past it fail with EFBIG as on a full file system) ends as a readable bag:
 /// the MCAP is cut back to its last closed chunk, the messages written since are appended as
 /// far as they fit, and it is ended with a footer; metadata.yaml counts exactly the messages in

@@ -18,14 +18,14 @@ impl Simulation for Circle {
         self.steps += 1;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             kappa: self.kappa,
             point_count: 8,
             dimension: 2,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -221,12 +221,12 @@ impl Simulation for Costly {
             Ok::<_, SimError>(self.step(target))
         })
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
             step: self.steps,
             dimension: 2,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -324,7 +324,7 @@ fn a_pacer_cuts_long_steps_at_the_clock_and_drops_a_shortfall() {
     assert_eq!(pacer.clock(), before);
 }
 
-/// Issue 4 (the node at 1e5 MPs): when every step is longer than the period, every tick is
+/// The node at 1e5 MPs: when every step is longer than the period, every tick is
 /// late and the next one is due at once; commands must still be taken between ticks (they
 /// were not: parameters, pause and shutdown waited forever). Steps of 60 ms at 30 Hz.
 #[test]
@@ -369,10 +369,10 @@ impl Simulation for Endless {
         self.t += duration;
         Ok(1)
     }
-    fn summary(&self) -> Summary {
-        Summary {
+    fn summary(&self) -> StepReport {
+        StepReport {
             time: self.t,
-            ..Summary::default()
+            ..StepReport::default()
         }
     }
     fn snapshot(&self) -> Snapshot {
@@ -389,7 +389,7 @@ impl Simulation for Endless {
     }
 }
 
-/// Issue 4: SIGINT while a long solver step runs must not wait for it. Shutdown sets the
+/// SIGINT while a long solver step runs must not wait for it. Shutdown sets the
 /// interrupt flag; the step is abandoned uncommitted and the thread ends at once, publishing
 /// no error for it (without the flag: 60 s).
 #[test]
@@ -431,7 +431,7 @@ fn collect(t: &SimThread, span: Duration) -> Vec<(Instant, TickOutput)> {
     v
 }
 
-/// Issue 4: a solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
+/// A solver that needs 20 steps of 5 ms per tick at 30 Hz (100 ms of work in a
 /// 33 ms period) keeps the tick rate; each tick advances less simulated time than it asks
 /// for, and the achieved real-time factor reported matches simulated time over wall time.
 #[test]
@@ -558,7 +558,7 @@ fn ticks_that_keep_up_are_exact_and_step_simulation_has_no_budget() {
     t.shutdown();
 }
 
-/// Issue 14 item 3: a StepSimulation of 100 ticks of 20 ms takes the commands sent while it
+/// A StepSimulation of 100 ticks of 20 ms takes the commands sent while it
 /// runs: a kappa set shows in the ticks before the step answers (it waited for all 100
 /// before), a second step is refused while the first runs, a pause stops it with how far it
 /// got, and 2^64 - 1 steps are refused at once.
@@ -570,7 +570,7 @@ fn a_long_step_takes_commands_between_its_ticks_and_can_be_stopped() {
             std::thread::sleep(self.1);
             self.0.advance(d)
         }
-        fn summary(&self) -> Summary {
+        fn summary(&self) -> StepReport {
             self.0.summary()
         }
         fn snapshot(&self) -> Snapshot {

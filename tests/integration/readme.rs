@@ -153,7 +153,7 @@ fn bash(line: &str, dir: &Path) -> Command {
     cmd.arg("-c")
         .arg(format!("{}{line}", prelude()))
         .current_dir(dir)
-        .env("ROS_DOMAIN_ID", "228")
+        .env("ROS_DOMAIN_ID", support::domain().to_string())
         .stdin(Stdio::null());
     cmd
 }

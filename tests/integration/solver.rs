@@ -484,7 +484,7 @@ fn summed_volume_never_exceeds_a_filled_container() {
 /// In free space diffusion does not move the centre of mass, and the incremental
 /// update moves the MPs' by exactly the nodal momentum `dt sum_a M_a v_a`. The paper's lumped
 /// scheme keeps it zero by the partition of unity; the consistent integration keeps it zero by
-/// removing the mean velocity off the walls (`stepper::remove_mean_velocity`), with the mass
+/// removing the mean velocity off the walls (`solver/step/correction.rs:remove_mean_velocity`), with the mass
 /// floor as well; the width schedule changes the shape functions, not the identity. Tolerance:
 /// 1e-12 R over kappa t = 0.2 (~30 steps of round-off ~1e-16 each; the consistent correction
 /// without the removal drifts by 1e-6 R and more, docs/accuracy.md).

@@ -324,7 +324,18 @@ pub struct ParamsFile {
 }
 
 impl ParamsFile {
-    /// Reads and parses a parameter file.
+    /// Reads and parses a parameter file named on the command line (`--params-file`): also a
+    /// pipe or `/dev/stdin` ([`super::scene_file::read_named`]).
+    pub fn load_named(path: &Path) -> Result<Self, ParamsFileError> {
+        let text = super::scene_file::read_named(path, super::scene_file::MAX_SCENE_BYTES)
+            .map_err(|source| ParamsFileError::Io {
+                path: path.to_owned(),
+                source,
+            })?;
+        Self::parse(&text, path)
+    }
+
+    /// Reads and parses a parameter file: a regular file only.
     pub fn load(path: &Path) -> Result<Self, ParamsFileError> {
         // Bounded and non-blocking, as scene files (super::scene_file).
         let text = super::scene_file::read_limited(path, super::scene_file::MAX_SCENE_BYTES)
@@ -341,7 +352,7 @@ impl ParamsFile {
             serde_saphyr::from_str_with_options(text, super::scene_file::yaml_options()).map_err(
                 |e| ParamsFileError::Yaml {
                     path: path.to_owned(),
-                    message: super::scene_file::explain_parse(&e.to_string()),
+                    message: super::scene_file::explain_parse_in(&e.to_string(), &path),
                 },
             )?;
         let mut nodes = Vec::new();

@@ -265,7 +265,7 @@ impl RosArgs {
     ) -> Result<Vec<ParamOverride>, RosArgsError> {
         let mut out = Vec::new();
         for path in &self.params_files {
-            out.extend(ParamsFile::load(path)?.params_for(node_fqn));
+            out.extend(ParamsFile::load_named(path)?.params_for(node_fqn));
         }
         let base = node_fqn.rsplit('/').next().unwrap_or(node_fqn);
         for (node, o) in &self.overrides {

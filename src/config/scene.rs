@@ -312,7 +312,7 @@ impl Scene {
             serde_saphyr::from_str_with_options(text, super::scene_file::yaml_options()).map_err(
                 |e| SceneError::Parse {
                     path: path.clone(),
-                    message: super::scene_file::explain_parse(&e.to_string()),
+                    message: super::scene_file::explain_parse_in(&e.to_string(), &path),
                 },
             )?;
         let scene = Self { path, file };

@@ -74,6 +74,28 @@ pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<String> {
     read_capped(file, limit)
 }
 
+/// Reads a file that the person starting the process named on the command line
+/// (`--params-file`): a regular file as [`read_limited`], or a pipe or character device read to
+/// its end (`--params-file <(...)`, `--params-file /dev/stdin`, as rcl reads them), at most
+/// `limit` bytes either way. Only files that strangers name ([`SceneDirs`], `~/load_scene`) keep
+/// the regular-file rule. A directory or a socket is refused.
+pub fn read_named(path: &Path, limit: u64) -> std::io::Result<String> {
+    let t = std::fs::metadata(path)?.file_type();
+    if t.is_fifo() || t.is_char_device() {
+        return read_capped(File::open(path)?, limit);
+    }
+    if !t.is_file() {
+        return Err(io(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "{} (a parameter file is a regular file, a pipe or /dev/stdin)",
+                kind_name(&t)
+            ),
+        ));
+    }
+    read_limited(path, limit)
+}
+
 fn read_capped(file: File, limit: u64) -> std::io::Result<String> {
     let mut bytes = Vec::new();
     file.take(limit + 1).read_to_end(&mut bytes)?;
@@ -289,7 +311,44 @@ pub fn explain_parse(message: &str) -> String {
             from = at + text.len();
         }
     }
+    translate_yaml_policies(&out)
+}
+
+/// The YAML library's words for its policies, in ours: `duplicate mapping key: K, set
+/// DuplicateKeyPolicy in Options if acceptable` becomes `duplicate key 'K'` and ``non-finite
+/// float `.nan` rejected by the configured policy`` becomes `'.nan' is not a finite number`
+/// (everywhere in the message, the source snippet's copy too).
+fn translate_yaml_policies(message: &str) -> String {
+    const DUP: &str = "duplicate mapping key: ";
+    const DUP_END: &str = ", set DuplicateKeyPolicy in Options if acceptable";
+    const NONFINITE: &str = "non-finite float `";
+    const NONFINITE_END: &str = "` rejected by the configured policy";
+    let mut out = message.to_owned();
+    while let Some(at) = out.find(DUP) {
+        let key_from = at + DUP.len();
+        let Some(len) = out[key_from..].find(DUP_END) else {
+            break;
+        };
+        let text = format!("duplicate key '{}'", &out[key_from..key_from + len]);
+        out.replace_range(at..key_from + len + DUP_END.len(), &text);
+    }
+    while let Some(at) = out.find(NONFINITE) {
+        let value_from = at + NONFINITE.len();
+        let Some(len) = out[value_from..].find(NONFINITE_END) else {
+            break;
+        };
+        let text = format!(
+            "'{}' is not a finite number",
+            &out[value_from..value_from + len]
+        );
+        out.replace_range(at..value_from + len + NONFINITE_END.len(), &text);
+    }
     out
+}
+
+/// [`explain_parse`] for the file `path`: its snippet's `<input>` becomes the file's name.
+pub fn explain_parse_in(message: &str, path: &Path) -> String {
+    explain_parse(message).replace("<input>", &path.display().to_string())
 }
 
 /// The message a remote caller (`~/load_scene`) gets for a scene error: the path (shortened),
@@ -482,5 +541,36 @@ mod tests {
         );
         assert!(e.contains("line 2"), "{e}");
         assert_eq!(explain_parse("invalid u8x"), "invalid u8x");
+    }
+
+    /// The YAML library's policy words are translated, line and column kept.
+    #[test]
+    fn yaml_policy_errors_are_in_our_words() {
+        let dup = "\
+kappa: 1
+kappa: 2
+";
+        let e = super::super::scene::Scene::from_str(dup, PathBuf::from("/s/dup.yaml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("/s/dup.yaml: "), "{e}");
+        assert!(e.contains("line 2 column 1: duplicate key 'kappa'"), "{e}");
+        assert!(e.contains("--> /s/dup.yaml:2:1"), "{e}");
+        assert!(
+            !e.contains("DuplicateKeyPolicy") && !e.contains("<input>"),
+            "{e}"
+        );
+        let nan = "otm_sim:\n  ros__parameters:\n    kappa: .nan\n";
+        let e = super::super::params_file::ParamsFile::parse(nan, Path::new("/p/n.yaml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("line 3 column 12: '.nan' is not a finite number"),
+            "{e}"
+        );
+        assert!(
+            !e.contains("configured policy") && !e.contains("non-finite float"),
+            "{e}"
+        );
     }
 }

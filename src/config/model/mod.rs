@@ -50,6 +50,24 @@ pub struct Resolved {
     pub unknown: Vec<String>,
 }
 
+/// A check's `parameter 'advection.center': ...` text as an error of the scene file: `FILE:
+/// advection.center: ...` (the scene file holds the key; no parameter was given).
+fn scene_error(scene: &Scene, text: &str) -> SimError {
+    let (key, problem) = text
+        .strip_prefix("parameter '")
+        .and_then(|rest| rest.split_once("': "))
+        .unwrap_or(("", text));
+    SimError::Scene(SceneError::Invalid {
+        path: scene.path.clone(),
+        key: if key.is_empty() {
+            "scene".to_owned()
+        } else {
+            key.to_owned()
+        },
+        problem: problem.to_owned(),
+    })
+}
+
 /// The start-up parameters of both runners, in order (later wins): declared defaults, the
 /// scene's physics (`kappa`, `advection.*`, `accuracy`, its preset's `solver.*` and its
 /// `solver:` overrides), then `overrides` (parameter files, then `-p`) in order; an explicit
@@ -60,7 +78,18 @@ pub fn resolve(scene: &Scene, overrides: &[ParamOverride]) -> Result<Resolved, S
     let physics = scene.physics()?;
     physics
         .write_initial(&mut params)
-        .map_err(|e| SimError::Parameter(format!("{}: {e}", scene.path.display())))?;
+        .map_err(|e| scene_error(scene, &e))?;
+    // The scene's own values first, under the scene file's name and key (a `-p` override is
+    // checked below, as a parameter).
+    physics
+        .check(&SceneContext {
+            dimension: scene.file.dimension as usize,
+            node_count: None,
+        })
+        .map_err(|e| match e {
+            SimError::Parameter(text) => scene_error(scene, &text),
+            other => other,
+        })?;
     let unknown = params
         .apply_overrides(overrides)
         .map_err(SimError::Parameter)?;

@@ -362,6 +362,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
             setup.domain_id, looping.rate_hz, looping.real_time_factor
         ),
     );
+    for w in super::remap::unmatched_rule_warnings(&setup.remaps, &setup.namespace, &setup.name) {
+        rosout.log(&mut tap, WARN, &w);
+    }
 
     let mut last: Option<TickOutput> = None;
     let mut warned = diagnostics::Warnings::default();

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use super::diagnostics::RecorderState;
 use super::tap::Tap;
-use crate::config::ros_args::{Remap, remap_name};
+use crate::config::ros_args::{Remap, expand_name, remap_name};
 
 /// The node's base name before `__node` remapping (`NODE:` rules may name it).
 pub const ORIGINAL_NAME: &str = "otm_sim";
@@ -40,6 +40,49 @@ pub fn topic_table(
                 resolve(&[], namespace, node, t)?,
                 resolve(rules, namespace, node, t)?,
             ))
+        })
+        .collect()
+}
+
+/// Warnings for the `-r FROM:=TO` rules (of this node: no `NODE:` prefix, or this node's) whose
+/// `FROM` is none of the node's names ([`TOPICS`] and `/rosout`): such a rule remaps nothing.
+/// That catches an unquoted `-r ~/material_points:=/cloud`, which bash expands to
+/// `/root/material_points:=/cloud` before the node sees it (quote it: `-r '~/material_points:=/cloud'`).
+pub fn unmatched_rule_warnings(rules: &[Remap], namespace: &str, node: &str) -> Vec<String> {
+    let names: Vec<String> = TOPICS
+        .iter()
+        .chain(std::iter::once(&super::rosout::ROSOUT))
+        .filter_map(|t| expand_name(t, namespace, node).ok())
+        .collect();
+    rules
+        .iter()
+        .filter(|r| {
+            r.node
+                .as_deref()
+                .is_none_or(|n| n == node || n == ORIGINAL_NAME)
+        })
+        .filter_map(|r| {
+            let from = expand_name(&r.from, namespace, node).ok()?;
+            (!names.contains(&from)).then(|| {
+                let home = std::env::var("HOME").ok().filter(|h| h.len() > 1);
+                let hint = match home {
+                    Some(h) if r.from.starts_with(&h) => format!(
+                        " ('{}' looks like a shell's expansion of '~': quote the rule, \
+                         -r '~{}:={}')",
+                        r.from,
+                        &r.from[h.len()..],
+                        r.to
+                    ),
+                    _ => String::new(),
+                };
+                format!(
+                    "remap rule {}:={} matches none of this node's names ({}); it has no \
+                     effect{hint}",
+                    r.from,
+                    r.to,
+                    names.join(", ")
+                )
+            })
         })
         .collect()
 }
@@ -85,6 +128,34 @@ mod tests {
         fn state(&self) -> RecorderState {
             RecorderState::Disabled
         }
+    }
+
+    /// A rule that names none of the node's topics is reported; the ones that do are not.
+    #[test]
+    fn a_rule_that_matches_nothing_is_reported() {
+        let (ros, _) = RosArgs::split([
+            "--ros-args",
+            "-r",
+            "/root/material_points:=/cloud",
+            "-r",
+            "~/status:=/st",
+            "-r",
+            "other_node:/x:=/y",
+            "-r",
+            "diagnostics:=/diag",
+        ])
+        .unwrap();
+        let w = unmatched_rule_warnings(&ros.remaps, "/", "otm_sim");
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].starts_with(
+                "remap rule /root/material_points:=/cloud matches none of this node's names \
+                 (/otm_sim/material_points, "
+            ),
+            "{}",
+            w[0]
+        );
+        assert!(w[0].contains("it has no effect"), "{}", w[0]);
     }
 
     #[test]

@@ -25,6 +25,13 @@
 //! Late joiners: the topics are volatile (as the live node's), so a subscriber that matches after
 //! a message went out does not get it, exactly as with the live node. `--loop` serves a subscriber
 //! that joins at any time.
+//!
+//! Subscribers already waiting: before the first message, replay waits (at most
+//! `--wait-for-readers`, default 2 s) until every topic of the bag has a discovered reader and the
+//! reader counts have been steady for [`SETTLE`] (the writers match them meanwhile), then
+//! `--delay` seconds more (as `ros2 bag play --delay`); so a reader that was up before replay
+//! started gets every message. Messages published on a topic with no discovered reader at that
+//! moment are counted and reported as `unconfirmed` (no one could have received them).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -56,6 +63,13 @@ pub const POLL: Duration = Duration::from_millis(50);
 /// reliable reader asks for) leave before the writers are deleted.
 pub const LINGER: Duration = Duration::from_millis(500);
 
+/// How long the discovered reader counts must stay unchanged before the first message: the time
+/// SEDP takes to match the writers to readers already discovered.
+pub const SETTLE: Duration = Duration::from_millis(300);
+
+/// How often the discovered readers are counted while publishing.
+const READER_POLL: Duration = Duration::from_millis(100);
+
 /// How long a reliable `publish` may wait for room in the send window (as the live node).
 const WHEN_FULL: Duration = Duration::from_millis(50);
 
@@ -64,9 +78,16 @@ const WHEN_FULL: Duration = Duration::from_millis(50);
 pub struct ReplayArgs {
     /// The bag: a rosbag2 directory (`metadata.yaml` + `<name>_N.mcap`) or one `.mcap` file.
     pub bag: PathBuf,
-    /// Playback speed factor \[1\]: 2 plays twice as fast as recorded, 0.5 half as fast.
+    /// Playback speed factor: 2 plays twice as fast as recorded, 0.5 half as fast.
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
+    /// Seconds to wait after discovery before the first message (as `ros2 bag play --delay`).
+    #[arg(long, default_value_t = 0.0)]
+    pub delay: f64,
+    /// At most this many seconds to wait, before the first message, for a reader on every topic
+    /// of the bag (0: no wait).
+    #[arg(long, default_value_t = 2.0)]
+    pub wait_for_readers: f64,
     /// Start again from the first message after the last one, until stopped.
     #[arg(long = "loop")]
     pub looping: bool,
@@ -462,10 +483,63 @@ pub struct Played {
     pub failed: u64,
     /// Passes over the bag started \[1\].
     pub passes: u64,
+    /// Messages published while their topic had no discovered reader \[1\].
+    pub unconfirmed: u64,
+}
+
+/// Discovered remote readers per topic name of the bag (`/otm_sim/status`; DDS names
+/// `rt/otm_sim/status`).
+fn reader_counts(context: &Context, plan: &Plan) -> BTreeMap<String, usize> {
+    let mut counts: BTreeMap<String, usize> =
+        plan.topics.iter().map(|t| (t.name.clone(), 0)).collect();
+    for r in context.domain_participant().discovered_readers() {
+        let dds = r.subscription_topic_data.topic_name();
+        if let Some(ros) = dds.strip_prefix("rt")
+            && let Some(n) = counts.get_mut(ros)
+        {
+            *n += 1;
+        }
+    }
+    counts
+}
+
+/// Waits at most `limit` until every topic has a reader and the counts were steady for
+/// [`SETTLE`]; returns the counts then. `false` in the second place if `stop` was set.
+fn wait_for_readers(
+    context: &Context,
+    plan: &Plan,
+    limit: Duration,
+    stop: &AtomicBool,
+) -> (BTreeMap<String, usize>, bool) {
+    let start = Instant::now();
+    let mut counts = reader_counts(context, plan);
+    let mut steady_since = Instant::now();
+    while start.elapsed() < limit {
+        if stop.load(Ordering::SeqCst) {
+            return (counts, false);
+        }
+        std::thread::sleep(POLL.min(limit.saturating_sub(start.elapsed())));
+        let now = reader_counts(context, plan);
+        if now != counts {
+            counts = now;
+            steady_since = Instant::now();
+        } else if counts.values().all(|&n| n > 0) && steady_since.elapsed() >= SETTLE {
+            break;
+        }
+    }
+    (counts, true)
 }
 
 /// Runs `otm_sim replay` until the bag ends (or, with `--loop`, until SIGINT/SIGTERM).
 pub fn run(args: &ReplayArgs, ros: &RosArgs) -> anyhow::Result<()> {
+    for (flag, v) in [
+        ("--delay", args.delay),
+        ("--wait-for-readers", args.wait_for_readers),
+    ] {
+        if !(v.is_finite() && (0.0..=86_400.0).contains(&v)) {
+            bail!("{flag} must be >= 0 and <= 86400 (seconds), got {v}");
+        }
+    }
     let (lo, hi) = RATE_RANGE;
     if !(args.rate.is_finite() && args.rate >= lo && args.rate <= hi) {
         bail!(
@@ -525,13 +599,35 @@ pub fn run(args: &ReplayArgs, ros: &RosArgs) -> anyhow::Result<()> {
         if args.looping { ", looping" } else { "" }
     );
 
-    let played = play(&reader, &plan, &pubs, args, &stop);
+    let waited = Instant::now();
+    let (counts, go) = wait_for_readers(
+        &context,
+        &plan,
+        Duration::from_secs_f64(args.wait_for_readers),
+        &stop,
+    );
+    eprintln!(
+        "otm_sim replay: readers after {:.2} s of discovery: {}",
+        waited.elapsed().as_secs_f64(),
+        counts
+            .iter()
+            .map(|(t, n)| format!("{t} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let go = go && sleep_until(Instant::now() + Duration::from_secs_f64(args.delay), &stop);
+    let played = if go {
+        play(&reader, &plan, &pubs, args, &stop, &context)
+    } else {
+        Played::default()
+    };
     if !args.looping && !stop.load(Ordering::SeqCst) {
         sleep_until(Instant::now() + LINGER, &stop);
     }
     eprintln!(
-        "otm_sim replay: published {} messages in {} pass(es), {} failed",
-        played.published, played.passes, played.failed
+        "otm_sim replay: published {} messages in {} pass(es), {} failed, {} unconfirmed \
+         (published while their topic had no discovered reader)",
+        played.published, played.passes, played.failed, played.unconfirmed
     );
     Ok(())
 }
@@ -543,10 +639,13 @@ fn play(
     pubs: &BTreeMap<&str, AnyPublisher>,
     args: &ReplayArgs,
     stop: &AtomicBool,
+    context: &Context,
 ) -> Played {
     let mut played = Played::default();
     let mut start = Instant::now();
     let mut warned = false;
+    let mut readers = reader_counts(context, plan);
+    let mut counted = Instant::now();
     'passes: loop {
         played.passes += 1;
         for m in reader.messages() {
@@ -566,6 +665,13 @@ fn play(
                 Ok(None) => Err(format!("type {} unknown", m.type_name)),
                 Err(e) => Err(e.to_string()),
             };
+            if counted.elapsed() >= READER_POLL {
+                readers = reader_counts(context, plan);
+                counted = Instant::now();
+            }
+            if readers.get(m.topic.as_str()).is_none_or(|&n| n == 0) {
+                played.unconfirmed += 1;
+            }
             match result {
                 Ok(()) => played.published += 1,
                 Err(e) => {

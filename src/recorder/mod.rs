@@ -3,7 +3,9 @@
 //!
 //! # Layout
 //! ```text
-//! DIR/DIR_0.mcap      (DIR_1.mcap, DIR_2.mcap ... when split at `max_file_size`)
+//! DIR/DIR_0.mcap      (DIR_1.mcap, DIR_2.mcap ... when split at `max_file_size` or
+//!                      `max_file_duration`; every file a complete MCAP, all listed in
+//!                      metadata.yaml's `relative_file_paths` and `files`)
 //! DIR/metadata.yaml   rosbag2 metadata version 9, ros_distro jazzy
 //! ```
 //! Each MCAP file: profile `ros2`; one schema per type (encoding `ros2msg`, the root `.msg` then
@@ -161,6 +163,7 @@ impl Preset {
             chunk_size: 768 * 1024,
             chunk_crc: false,
             max_file_size: None,
+            max_file_duration: None,
         };
         match self {
             Self::None | Self::Fastwrite => base,
@@ -198,6 +201,9 @@ pub struct StorageSettings {
     /// Split into a new file once the current one has reached this size \[bytes\]
     /// (`ros2 bag record --max-bag-size`); `None` = never.
     pub max_file_size: Option<u64>,
+    /// Split into a new file once the current one spans this much log time \[ns\]
+    /// (`ros2 bag record --max-bag-duration`); `None` = never.
+    pub max_file_duration: Option<u64>,
 }
 
 /// Everything needed to start a recorder.
@@ -234,11 +240,19 @@ impl BagConfig {
         }
     }
 
-    /// The same with the settings of `preset` (keeping `max_file_size`).
+    /// The same with the settings of `preset` (keeping the split limits).
     pub fn preset(mut self, preset: Preset) -> Self {
-        let max = self.storage.max_file_size;
+        let (size, duration) = (self.storage.max_file_size, self.storage.max_file_duration);
         self.storage = preset.settings();
-        self.storage.max_file_size = max;
+        self.storage.max_file_size = size;
+        self.storage.max_file_duration = duration;
+        self
+    }
+
+    /// The same with a split duration (log time spanned by one file).
+    pub fn max_file_duration(mut self, duration: Option<Duration>) -> Self {
+        self.storage.max_file_duration =
+            duration.map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
         self
     }
 

@@ -419,9 +419,27 @@ impl BagWriter {
     ) -> Result<(), RecorderError> {
         // The file's size counts the open chunk at its uncompressed size, so that a file ends
         // near the limit even when its chunks are large.
-        if let (Some(max), Some(open)) = (self.settings.max_file_size, self.current.as_ref())
-            && open.len.load(Ordering::Relaxed) + open.pending_bytes >= max
+        let full = |open: &OpenFile| {
+            self.settings
+                .max_file_size
+                .is_some_and(|max| open.len.load(Ordering::Relaxed) + open.pending_bytes >= max)
+        };
+        // The span of log time in the file, this message included (the earliest message of
+        // the file may be in the open chunk or in a closed one).
+        let long = |open: &OpenFile| {
+            let first = match (open.durable.count, open.pending_total.count) {
+                (0, 0) => return false,
+                (0, _) => open.pending_total.start,
+                (_, 0) => open.durable.start,
+                _ => open.durable.start.min(open.pending_total.start),
+            };
+            self.settings
+                .max_file_duration
+                .is_some_and(|max| log_time.saturating_sub(first) >= max)
+        };
+        if let Some(open) = self.current.as_ref()
             && open.pending_total.count + open.durable.count > 0
+            && (full(open) || long(open))
             && let Err(e) = self.split()
         {
             // The full file is still open when closing it failed: hold the message there, for

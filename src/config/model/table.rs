@@ -312,6 +312,24 @@ pub fn declarations() -> Vec<ParamSpec> {
         )
         .choices(&["none", "lz4", "zstd"])
         .read_only(),
+        ParamSpec::integer(
+            "recording.max_bag_size",
+            0,
+            "Split the bag into a new file (<name>_1.mcap, ...) once the current one holds this \
+             many bytes, as ros2 bag record --max-bag-size; 0 = never [bytes].",
+        )
+        .int_range(0, i64::MAX)
+        .read_only()
+        .unit("bytes"),
+        ParamSpec::integer(
+            "recording.max_bag_duration",
+            0,
+            "Split the bag into a new file once the current one spans this many seconds, as \
+             ros2 bag record --max-bag-duration; 0 = never [s].",
+        )
+        .int_range(0, i64::MAX)
+        .read_only()
+        .unit("s"),
         ParamSpec::string(
             "scene",
             "",

@@ -78,6 +78,28 @@ pub fn solver_diagnostic(r: &StepReport, hardware_id: &str) -> DiagnosticStatus 
     }
 }
 
+/// When a bag is split into its next file (`<name>_1.mcap`, ...), as `ros2 bag record`'s
+/// `--max-bag-size` and `--max-bag-duration`; 0 = never.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BagLimits {
+    /// Bytes of a file \[bytes\].
+    pub max_bag_size: u64,
+    /// Seconds of log time in a file \[s\].
+    pub max_bag_duration: u64,
+}
+
+impl BagLimits {
+    /// The recorder's configuration for `dir` with these limits.
+    pub fn apply(self, config: BagConfig) -> BagConfig {
+        config
+            .max_file_size((self.max_bag_size > 0).then_some(self.max_bag_size))
+            .max_file_duration(
+                (self.max_bag_duration > 0)
+                    .then(|| std::time::Duration::from_secs(self.max_bag_duration)),
+            )
+    }
+}
+
 /// A bag written by the headless runner.
 pub struct HeadlessBag {
     recorder: Recorder,
@@ -94,13 +116,15 @@ pub struct HeadlessBag {
 impl HeadlessBag {
     /// Opens the bag directory (as `ros2 bag record -o DIR`). `density_smoothed`: the
     /// neighbours of the cloud's `density_smoothed` field, `None` for none
-    /// ([`crate::ros::messages::density_smoothed`] of the run's parameters).
+    /// ([`crate::ros::messages::density_smoothed`] of the run's parameters); `limits`: when to
+    /// split.
     pub fn open(
         dir: &std::path::Path,
         accuracy: &str,
         density_smoothed: Option<usize>,
+        limits: BagLimits,
     ) -> anyhow::Result<Self> {
-        let recorder = Recorder::start(BagConfig::new(dir));
+        let recorder = Recorder::start(limits.apply(BagConfig::new(dir)));
         if let crate::recorder::RecorderState::Failed(reason) = recorder.status().state {
             anyhow::bail!("cannot record to {}: {reason}", dir.display());
         }
@@ -148,6 +172,14 @@ impl HeadlessBag {
         .map_err(|e| anyhow::anyhow!("{POINTS_TOPIC} at t = {} s: {e}", r.time))?;
         self.recorder.record(&self.points, &cloud, stamps);
         Ok(())
+    }
+
+    /// Why the recorder failed (a full disk, an I/O error), if it did.
+    pub fn failure(&self) -> Option<String> {
+        match self.recorder.status().state {
+            crate::recorder::RecorderState::Failed(reason) => Some(reason),
+            _ => None,
+        }
     }
 
     /// Completes the MCAP and writes metadata.yaml.

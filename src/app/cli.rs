@@ -14,12 +14,24 @@ use clap::{Parser, Subcommand};
 
 /// otm_sim: advection-diffusion by the Optimal Transportation Meshfree method, as a ROS 2 node.
 #[derive(Parser, Debug)]
-#[command(name = "otm_sim", version, about)]
+#[command(
+    name = "otm_sim",
+    version,
+    about,
+    override_usage = "otm_sim [--ros-args ...]          (no command: the ROS 2 node)\n       \
+                      otm_sim <COMMAND> [OPTIONS]",
+    after_help = NODE_HELP
+)]
 pub struct Cli {
     /// What to run.
     #[command(subcommand)]
     pub command: Command,
 }
+
+/// What `--help` says of the node, which no subcommand runs.
+pub const NODE_HELP: &str = "Without a command, otm_sim runs the ROS 2 node on the default scene: \
+    `otm_sim --ros-args -p scene:=FILE -r __node:=NAME --params-file F` (parameters, topics and \
+    services in the README). Ctrl-C (SIGINT) or SIGTERM stops it and finishes its bag.";
 
 /// Subcommands.
 #[derive(Subcommand, Debug)]
@@ -59,12 +71,36 @@ pub struct StudyArgs {
     pub replot: bool,
 }
 
+/// An error and its causes on one line, each text once: an error whose message already holds
+/// its source's text (thiserror's `{source}`) is not followed by that source again (that printed
+/// `No such file or directory (os error 2): No such file or directory (os error 2)`).
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
 /// Entry point.
 pub fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     // The node is the default command: `otm_sim [--ros-args ...]`.
     if args.len() == 1 || args[1] == "--ros-args" {
-        return crate::ros::app::run(&args[1..], Some(super::node_recording::tap_for));
+        crate::ros::app::run(&args[1..], Some(super::node_recording::tap_for))?;
+        // The recorder's failure (a full disk, an I/O error) was reported on /diagnostics and
+        // stderr as it happened; the exit status says it too.
+        if let Some(reason) = super::node_recording::failure() {
+            anyhow::bail!("the recording failed: {reason}");
+        }
+        return Ok(());
     }
     let (ros, rest) = crate::config::ros_args::RosArgs::split(args.iter().skip(1).cloned())?;
     let cli = Cli::parse_from(std::iter::once(args[0].clone()).chain(rest));

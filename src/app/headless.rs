@@ -17,8 +17,8 @@ pub struct HeadlessArgs {
     /// Scene file (YAML, see config/scenes/).
     #[arg(long)]
     pub scene: PathBuf,
-    /// End time \[s\] (default: the scene's `end_time`).
-    #[arg(long)]
+    /// End time in seconds of simulated time (default: the scene's `end_time`).
+    #[arg(long, allow_negative_numbers = true)]
     pub until: Option<f64>,
     /// Write the step reports as a CSV time series to this file.
     #[arg(long)]
@@ -32,9 +32,22 @@ pub struct HeadlessArgs {
     /// Record a rosbag2 MCAP bag into this directory (as `ros2 bag record -o DIR`).
     #[arg(long)]
     pub bag: Option<PathBuf>,
-    /// Simulated time between two recorded snapshots \[s\] (default: end time / 100).
-    #[arg(long)]
+    /// Simulated time between two recorded snapshots, in seconds (default: end time / 100).
+    #[arg(long, allow_negative_numbers = true)]
     pub snapshot_every: Option<f64>,
+    /// Split the bag into a new file once the current one holds this many bytes (as
+    /// `ros2 bag record --max-bag-size`; default: the `recording.max_bag_size` parameter, 0 = never).
+    #[arg(long)]
+    pub max_bag_size: Option<u64>,
+    /// Split the bag into a new file once the current one spans this many seconds of log time
+    /// (as `ros2 bag record --max-bag-duration`; default: the `recording.max_bag_duration`
+    /// parameter, 0 = never).
+    #[arg(long)]
+    pub max_bag_duration: Option<u64>,
+    /// When the recording fails (a full disk), go on to the end time without the bag instead of
+    /// stopping at once (the exit status still says the recording failed).
+    #[arg(long)]
+    pub continue_without_bag: bool,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -222,20 +235,94 @@ impl SnapshotClock {
     }
 }
 
-/// Runs `otm_sim headless`.
-pub fn run(args: &HeadlessArgs) -> Result<()> {
-    let (scene, params) = prepare(args)?;
-    let physics = Physics::from_store(&params);
-    let until = match args.until.or(scene.file.end_time) {
-        Some(t) if t.is_finite() && (0.0..=MAX_UNTIL).contains(&t) => t,
-        Some(t) => bail!(
-            "--until must be in [0, {MAX_UNTIL:e}] s (beyond, a double no longer resolves a \
-             step's time), got {t:e}"
+/// Refuses an output file that cannot be written, before the first step: its directory must exist
+/// and the file must be creatable (an existing file is left as it is; one created by the check is
+/// removed again). `flag` names the option in the message.
+pub fn check_output_file(flag: &str, path: &std::path::Path) -> Result<()> {
+    if path.is_dir() {
+        bail!("{flag} {}: is a directory, not a file", path.display());
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    if !parent.is_dir() {
+        bail!(
+            "{flag} {}: the directory {} does not exist",
+            path.display(),
+            parent.display()
+        );
+    }
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| anyhow::anyhow!("{flag} {}: cannot write: {e}", path.display()))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
+/// The end time of a run from `--until` or the scene: finite, in `[0, MAX_UNTIL]` s.
+fn end_time(args: &HeadlessArgs, scene: &Scene) -> Result<f64> {
+    match args.until.or(scene.file.end_time) {
+        Some(t) if t.is_nan() || t.is_infinite() => {
+            bail!("--until must be a finite number of seconds, got {t}")
+        }
+        Some(t) if t < 0.0 => bail!("--until must be >= 0 (seconds of simulated time), got {t}"),
+        Some(t) if t > MAX_UNTIL => bail!(
+            "--until must be <= 1e12 s (beyond, a double no longer resolves a step's time), \
+             got {t}"
         ),
+        Some(t) => Ok(t),
         None => bail!(
             "{}: no end time: give --until T or the scene's end_time",
             args.scene.display()
         ),
+    }
+}
+
+/// Why a run ended before its end time.
+enum Stop {
+    /// SIGINT / SIGTERM.
+    Signal(i32),
+    /// The recorder failed (the reason).
+    Recording(String),
+}
+
+/// Runs `otm_sim headless`.
+///
+/// SIGINT / SIGTERM (see [`super::signals`]) stop it after the step in progress: the bag gets a
+/// last snapshot of that step and is finished, the diagnostics CSV holds every completed step,
+/// the final CSV is that step's state; a line on stderr says so and the exit status is
+/// `128 + signal`. A failed recording (a full disk) stops it at once in the same way (unless
+/// `--continue-without-bag`), and the run fails.
+pub fn run(args: &HeadlessArgs) -> Result<()> {
+    let (scene, params) = prepare(args)?;
+    let physics = Physics::from_store(&params);
+    let until = end_time(args, &scene)?;
+    let every = match args.snapshot_every {
+        Some(e) if e.is_finite() && e > 0.0 => e,
+        Some(e) => bail!("--snapshot-every must be finite and > 0 (seconds), got {e}"),
+        None => (until / 100.0).max(f64::MIN_POSITIVE),
+    };
+    // Every output is checked before the solver is built and before the first step.
+    if let Some(p) = &args.diagnostics_csv {
+        check_output_file("--diagnostics-csv", p)?;
+    }
+    if let Some(p) = &args.final_csv {
+        check_output_file("--final-csv", p)?;
+    }
+    let limits = super::bag_output::BagLimits {
+        max_bag_size: args
+            .max_bag_size
+            .unwrap_or(params.integer("recording.max_bag_size").max(0) as u64),
+        max_bag_duration: args
+            .max_bag_duration
+            .unwrap_or(params.integer("recording.max_bag_duration").max(0) as u64),
     };
     let mut solver = scene.build_with(&physics)?;
     // The CSV's h_min column: the per-node search only this run asks for.
@@ -264,24 +351,29 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
     };
     let start = std::time::Instant::now();
     let mut out = std::io::stdout().lock();
-    let every = match args.snapshot_every {
-        Some(e) if e.is_finite() && e > 0.0 => e,
-        Some(e) => bail!("--snapshot-every must be finite and > 0 [s], got {e}"),
-        None => (until / 100.0).max(f64::MIN_POSITIVE),
-    };
-    let bag = match &args.bag {
+    let mut bag = match &args.bag {
         Some(dir) => Some(super::bag_output::HeadlessBag::open(
             dir,
             &physics.accuracy,
             crate::ros::messages::density_smoothed(&params),
+            limits,
         )?),
         None => None,
     };
     if let Some(b) = &bag {
         b.snapshot(&solver, 0.0)?;
     }
+    let mut snapshots = u64::from(bag.is_some());
+    // The step of the last snapshot (0: the initial state).
+    let mut snapshot_step = 0;
+    let mut stop = None;
+    let mut recording_failure = None;
     let mut next_snapshot = SnapshotClock::new(every);
     while solver.time() < until {
+        if let Some(signal) = super::signals::received() {
+            stop = Some(Stop::Signal(signal));
+            break;
+        }
         // Every step is the solver's own (only the last one ends on `until`): a snapshot is the
         // state at the first step end at or after each multiple of `every`. Ending steps on
         // the snapshot times instead made the results depend on the sampling (issue 14 item 8:
@@ -291,6 +383,8 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
             && let Some(b) = &bag
         {
             b.snapshot(&solver, start.elapsed().as_secs_f64())?;
+            snapshots += 1;
+            snapshot_step = r.step;
         }
         let wall = start.elapsed().as_secs_f64();
         if let Some(w) = csv.as_mut() {
@@ -301,17 +395,72 @@ pub fn run(args: &HeadlessArgs) -> Result<()> {
         }
         bar.set_position(((r.time / until.max(f64::MIN_POSITIVE)) * 1000.0) as u64);
         bar.set_message(format!("{:.4e}", r.time));
+        if let Some(reason) = bag.as_ref().and_then(|b| b.failure()) {
+            if !args.continue_without_bag {
+                stop = Some(Stop::Recording(reason));
+                break;
+            }
+            bar.suspend(|| {
+                eprintln!(
+                    "otm_sim: error: the recording failed at t = {} s (step {}): {reason}; \
+                     going on without the bag (--continue-without-bag)",
+                    r.time, r.step
+                );
+            });
+            recording_failure = Some(reason);
+            if let Some(b) = bag.take() {
+                let _ = b.finish();
+            }
+        }
     }
     bar.finish_and_clear();
-    writeln!(out, "{}", report_line(solver.report()))?;
+    let last = solver.report().clone();
+    writeln!(out, "{}", report_line(&last))?;
+    // On a signal, the bag ends at the last completed step (as the final CSV).
+    if let (Some(Stop::Signal(_)), Some(b)) = (&stop, &bag)
+        && last.step != snapshot_step
+    {
+        b.snapshot(&solver, start.elapsed().as_secs_f64())?;
+        snapshots += 1;
+    }
     if let Some(mut w) = csv {
-        w.flush()?;
+        w.flush()
+            .with_context(|| "writing the diagnostics CSV".to_owned())?;
     }
     if let Some(p) = &args.final_csv {
         write_state_csv(p, &solver)?;
     }
-    if let Some(b) = bag {
-        b.finish()?;
+    let finished = bag.map(|b| b.finish());
+    match stop {
+        Some(Stop::Signal(signal)) => {
+            let bag_text = match &finished {
+                Some(Ok(())) => format!("the bag is finished with {snapshots} snapshots"),
+                Some(Err(e)) => format!("the bag could not be finished: {e:#}"),
+                None => "no bag".to_owned(),
+            };
+            eprintln!(
+                "otm_sim: {} at t = {} s (step {}): stopped after that step; {bag_text}; \
+                 the CSVs hold every completed step",
+                super::signals::Interrupted(signal),
+                last.time,
+                last.step
+            );
+            Err(super::signals::Interrupted(signal).into())
+        }
+        Some(Stop::Recording(reason)) => bail!(
+            "the recording failed at t = {} s (step {}): {reason}; the run stopped there (the \
+             bag keeps what was written before the failure; --continue-without-bag goes on)",
+            last.time,
+            last.step
+        ),
+        None => {
+            if let Some(Err(e)) = finished {
+                return Err(e);
+            }
+            if let Some(reason) = recording_failure {
+                bail!("the recording failed: {reason}");
+            }
+            Ok(())
+        }
     }
-    Ok(())
 }

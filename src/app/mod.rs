@@ -8,3 +8,4 @@ pub mod headless;
 pub mod histories;
 pub mod node_recording;
 pub mod replay;
+pub mod signals;

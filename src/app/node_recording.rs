@@ -2,9 +2,15 @@
 //! [`crate::recorder::Recorder`] (its own writer thread; `record_named` never blocks the node):
 //! the clouds, `/diagnostics`, `/clock`, `~/status`, `/parameter_events` and the node's `/rosout`
 //! (`rcl_interfaces/msg/Log`), each under its name after remapping.
-//! The bag goes to `<recording.directory>/<node>_<UTC time>/`, as `ros2 bag record` names bags.
+//! The bag goes to `<recording.directory>/<node>_<UTC time>/`, as `ros2 bag record` names bags;
+//! a name already taken (a node restarted within the same second, two nodes started at once)
+//! gets the first free suffix `_1`, `_2`, ... (the directory is made with `mkdir`, which only one
+//! process can win). A bag that cannot be made stops the node before it starts; a recording that
+//! fails later (a full disk) is reported at once and makes the node's exit status non-zero
+//! ([`failure`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use crate::recorder::{BagConfig, Preset, QosProfile, Recorder, RecorderState, Stamps};
 use crate::ros::diagnostics::RecorderState as NodeRecorderState;
@@ -25,6 +31,7 @@ impl RecorderTap {
         node: &str,
         compression: &str,
         topics: &[(String, String)],
+        limits: crate::app::bag_output::BagLimits,
     ) -> anyhow::Result<Self> {
         let preset = match compression {
             "none" => Preset::None,
@@ -36,8 +43,8 @@ impl RecorderTap {
         };
         let base = node.trim_start_matches('/').replace('/', "_");
         let now = chrono_like_utc();
-        let dir = PathBuf::from(directory).join(format!("{base}_{now}"));
-        let mut config = BagConfig::new(&dir).preset(preset);
+        let dir = unique_bag_dir(Path::new(directory), &format!("{base}_{now}"))?;
+        let mut config = limits.apply(BagConfig::new(&dir).preset(preset));
         // The node's offered QoS (src/ros/node.rs), so that replay and `ros2 bag play` offer
         // the same.
         let qos = [
@@ -61,6 +68,9 @@ impl RecorderTap {
             config.topic_qos.insert(name, q);
         }
         let recorder = Recorder::start(config);
+        if let RecorderState::Failed(reason) = recorder.status().state {
+            anyhow::bail!("cannot record: {reason}");
+        }
         Ok(Self { recorder })
     }
 
@@ -99,9 +109,49 @@ impl Drop for RecorderTap {
     fn drop(&mut self) {
         // Finish on every way out (SIGINT/SIGTERM end the node loop, then the tap is dropped).
         if let Err(e) = self.recorder.finish() {
-            eprintln!("otm_sim: recorder: {e}");
+            let reason = e.to_string();
+            eprintln!("otm_sim: recorder: {reason}");
+            *FAILURE
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(reason);
         }
     }
+}
+
+/// The reason the node's recording failed, set when its tap is dropped.
+static FAILURE: Mutex<Option<String>> = Mutex::new(None);
+
+/// Why the node's recording failed (a full disk, an I/O error), once the node has ended; `None`
+/// if it did not fail (or did not record).
+pub fn failure() -> Option<String> {
+    FAILURE
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .clone()
+}
+
+/// Makes `<parent>/<name>` or, if that exists, the first free `<parent>/<name>_<k>` (k = 1, 2,
+/// ...) with `mkdir` (atomic: two processes never get the same one), and returns it, empty.
+pub fn unique_bag_dir(parent: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(parent).map_err(|e| {
+        anyhow::anyhow!("cannot create the bag directory {}: {e}", parent.display())
+    })?;
+    for k in 0..10_000u32 {
+        let dir = if k == 0 {
+            parent.join(name)
+        } else {
+            parent.join(format!("{name}_{k}"))
+        };
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => anyhow::bail!("cannot create the bag directory {}: {e}", dir.display()),
+        }
+    }
+    anyhow::bail!(
+        "cannot create the bag directory {}: {name} and its suffixes _1 to _9999 are all taken",
+        parent.display()
+    )
 }
 
 /// `YYYY_MM_DD-HH_MM_SS` in UTC from the system clock (rosbag2's default bag name format).
@@ -138,11 +188,62 @@ pub fn tap_for(setup: &crate::ros::node::NodeSetup) -> anyhow::Result<Option<Box
     };
     let topics = crate::ros::remap::topic_table(&setup.remaps, &setup.namespace, &setup.name)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let limits = crate::app::bag_output::BagLimits {
+        max_bag_size: p.integer("recording.max_bag_size").max(0) as u64,
+        max_bag_duration: p.integer("recording.max_bag_duration").max(0) as u64,
+    };
     let tap = RecorderTap::start(
         p.string("recording.directory"),
         &fqn,
         p.string("recording.compression"),
         &topics,
+        limits,
     )?;
     Ok(Some(Box::new(tap)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A restart within the same second, or two nodes at once: each gets its own directory.
+    #[test]
+    fn a_taken_bag_name_gets_the_next_suffix() {
+        let parent = std::env::temp_dir().join(format!("otm_unique_bag_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&parent);
+        let dirs: Vec<PathBuf> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..4)
+                .map(|_| s.spawn(|| unique_bag_dir(&parent, "otm_sim_2026_01_01-00_00_00")))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap().unwrap())
+                .collect()
+        });
+        let mut names: Vec<String> = dirs
+            .iter()
+            .map(|d| d.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            [
+                "otm_sim_2026_01_01-00_00_00",
+                "otm_sim_2026_01_01-00_00_00_1",
+                "otm_sim_2026_01_01-00_00_00_2",
+                "otm_sim_2026_01_01-00_00_00_3",
+            ]
+        );
+        // A parent that cannot be made: an error naming it, never a run without a bag.
+        let blocker = parent.join("file");
+        std::fs::write(&blocker, b"x").unwrap();
+        let e = unique_bag_dir(&blocker.join("sub"), "b")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cannot create the bag directory") && e.contains("file/sub"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&parent).unwrap();
+    }
 }

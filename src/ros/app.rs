@@ -186,6 +186,12 @@ pub fn run(args: &[String], make_tap: Option<TapFactory>) -> anyhow::Result<()> 
     let flag = shutdown.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
         .context("installing the SIGINT/SIGTERM handler")?;
+    // A SIGINT/SIGTERM during start-up, noted by crate::app::signals (installed first thing in
+    // main): the node stops at once and finishes its bag (a signal there killed the process
+    // between the creation of the MCAP file and its first bytes).
+    if crate::app::signals::received().is_some() {
+        shutdown.store(true, Ordering::SeqCst);
+    }
     node::run(prepared.setup, shutdown)
 }
 

@@ -379,8 +379,9 @@ fn sampling_does_not_change_the_results() {
 /// a user + mount namespace) ends readable by rosbags and mcap with every message that fits:
 /// the MCAP holds what was written up to the failure, not only the chunks before the last
 /// flush, the tmpfs has no room left for another cloud, metadata.yaml counts exactly what the
-/// MCAP holds, no temporary file is left, the error names the file and the errno, and the
-/// simulation went on to its end (its final state equals a run without a bag).
+/// MCAP holds, no temporary file is left, the error names the file and the errno, and with
+/// `--continue-without-bag` the simulation went on to its end (its final state equals a run
+/// without a bag; without the flag it stops at once: robust.rs).
 #[test]
 fn a_headless_bag_on_a_full_tmpfs_keeps_everything_that_fits() {
     let dir = scratch("tmpfs");
@@ -404,7 +405,8 @@ fn a_headless_bag_on_a_full_tmpfs_keeps_everything_that_fits() {
     // bag out of the tmpfs (which vanishes with the namespace).
     let script = format!(
         "mount -t tmpfs -o size=2m tmpfs '{full}'; \
-         '{bin}' headless --scene {scene} --quiet {run} --final-csv '{csv}' --bag '{bag}'; \
+         '{bin}' headless --scene {scene} --quiet {run} --final-csv '{csv}' --bag '{bag}' \
+         --continue-without-bag; \
          echo RC=$?; echo FREE=$(stat -f -c '%a*%S' '{full}' | bc); ls -a '{bag}'; \
          cp -r '{bag}' '{copy}'",
         full = dir.join("full").display(),

@@ -369,56 +369,40 @@ fn late_rosout_subscribers_get_the_history() {
     }
 }
 
-/// Item 12: a node whose recording directory cannot be created says so at once on /rosout
-/// (ERROR) and on /diagnostics (the recorder status at ERROR), and runs on without a bag.
+/// Item 12, made stricter since: a node whose recording directory cannot be created refuses to
+/// start, naming the directory (it ran on without a bag, which a restart loop never noticed);
+/// tests/integration/robust.rs runs the binary for its exit status. A recorder that fails later
+/// (a full disk) is still reported at once on /rosout (robust.rs, the node on a full tmpfs).
 #[test]
 fn a_recorder_that_cannot_record_says_so_at_once() {
-    require_isolated_netns();
-    let domain = 94;
     let dir = temp_dir("readonly");
     // A regular file where the directory should be: no user (not even root) can create a
     // directory under it.
     let blocker = dir.join("not_a_dir");
     std::fs::write(&blocker, "x").unwrap();
     let scene = support::root().join("config/scenes/disc_2d.yaml");
-    let recdir = format!("recording.directory:={}", blocker.join("bags").display());
-    let _node = Node::prepared(
-        domain,
-        &scene,
-        &["-p", "recording.enabled:=true", "-p", &recdir],
-    );
-    let subs = peer(
-        domain,
-        &[
-            "rosout",
-            "--subscribers",
-            "1",
-            "--min",
-            "2",
-            "--timeout",
-            "30",
-        ],
-        Duration::from_secs(60),
-    );
+    let args = [
+        "--ros-args".to_string(),
+        "-p".into(),
+        format!("scene:={}", scene.display()),
+        "-p".into(),
+        "recording.enabled:=true".into(),
+        "-p".into(),
+        format!("recording.directory:={}", blocker.join("bags").display()),
+    ];
+    let (ros, _) = otm_sim::config::ros_args::RosArgs::split(args).expect("ROS args");
+    let p = otm_sim::ros::app::prepare(&ros, None).expect("prepare");
+    let e = otm_sim::app::node_recording::tap_for(&p.setup)
+        .err()
+        .expect("the recorder is refused");
     let _ = std::fs::remove_dir_all(&dir);
-    let lines = subs[0]["count"].as_u64().unwrap();
-    assert!(lines >= 2, "{subs}");
-    let mut cmd = Command::new(support::python());
-    cmd.arg(support::root().join("tests/python/ros_peer.py"))
-        .args([
-            "diagnostics",
-            "--require",
-            "otm_sim: recorder",
-            "--timeout",
-            "20",
-        ])
-        .env("ROS_DOMAIN_ID", domain.to_string());
-    let out = support::run_bounded(&mut cmd, Duration::from_secs(40));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}");
-    let v: Value = serde_json::from_str(stdout.trim()).unwrap();
-    let rec = &v["otm_sim: recorder"];
-    assert_eq!(rec["level"], 2, "{v}");
+    assert!(
+        e.to_string().starts_with(&format!(
+            "cannot create the bag directory {}: ",
+            blocker.join("bags").display()
+        )),
+        "{e}"
+    );
 }
 
 /// Item 12: a headless bag written into a "full disk" (RLIMIT_FSIZE of 2 MB with SIGXFSZ

@@ -8,6 +8,7 @@ mod node_bag;
 mod params;
 mod recorder;
 mod replay;
+mod robust;
 mod ros;
 mod ros_delivery;
 mod ros_rclpy;

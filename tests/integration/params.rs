@@ -89,6 +89,9 @@ fn headless_args(scene_file: &str, overrides: Vec<ParamOverride>) -> HeadlessArg
         report_every: 0,
         bag: None,
         snapshot_every: None,
+        max_bag_size: None,
+        max_bag_duration: None,
+        continue_without_bag: false,
         quiet: true,
         overrides,
     }
@@ -402,7 +405,8 @@ fn a_scenes_solver_keys_are_the_declared_parameters() {
                     let non_finite = matches!(value, ParamValue::Double(d) if !d.is_finite());
                     assert!(
                         s.contains(path.to_str().unwrap())
-                            && (s.contains(p.as_str()) || non_finite && s.contains("non-finite")),
+                            && (s.contains(p.as_str())
+                                || non_finite && s.contains("is not a finite number")),
                         "{key}: {value}: scene says {s:?}, -p says {p:?}"
                     );
                     compared.1 += 1;

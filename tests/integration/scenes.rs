@@ -406,6 +406,9 @@ fn headless_csv_has_the_wall_columns_with_values() {
         report_every: 0,
         bag: None,
         snapshot_every: None,
+        max_bag_size: None,
+        max_bag_duration: None,
+        continue_without_bag: false,
         quiet: true,
         overrides: vec![otm_sim::config::params_file::parse_override("kappa:=0.01").unwrap()],
     };

@@ -352,7 +352,7 @@ impl ParamsFile {
             serde_saphyr::from_str_with_options(text, super::scene_file::yaml_options()).map_err(
                 |e| ParamsFileError::Yaml {
                     path: path.to_owned(),
-                    message: super::scene_file::explain_parse_in(&e.to_string(), &path),
+                    message: super::scene_file::explain_parse_in(&e.to_string(), path),
                 },
             )?;
         let mut nodes = Vec::new();

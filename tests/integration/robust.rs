@@ -210,7 +210,7 @@ fn headless_interrupted_keeps_the_bag_and_the_csvs() {
             .iter()
             .filter(|m| m["topic"] == "/otm_sim/status")
             .filter_map(|m| m["value"]["step"].as_u64())
-            .last();
+            .next_back();
         assert_eq!(
             last_step,
             Some(step),

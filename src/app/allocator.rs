@@ -8,7 +8,7 @@
 //! (`do_user_addr_fault`, `post_alloc_hook`, `_int_malloc`, `realloc`). Keeping blocks up to
 //! 32 MiB (the largest threshold glibc accepts on 64-bit) in the heap and not trimming it lets
 //! the next step reuse the same pages: the 1e5-MP ball (`benches/ros_1e5.yaml`) steps 1.15-1.2x
-//! faster (docs/performance.md, "Issue 11, session 10"). The cost is that the process keeps its
+//! faster (measured with `cargo run --release --example scene_profile -- benches/ros_1e5.yaml`). The cost is that the process keeps its
 //! peak heap instead of giving it back between steps, which a long-running node does anyway.
 #![allow(unsafe_code)] // mallopt
 

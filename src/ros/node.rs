@@ -364,6 +364,9 @@ pub fn run(mut setup: NodeSetup, shutdown: Arc<AtomicBool>) -> anyhow::Result<()
     ) {
         rosout.log(&mut tap, INFO, &line);
     }
+    for w in super::remap::unmatched_rule_warnings(&setup.remaps, &setup.namespace, &setup.name) {
+        rosout.log(&mut tap, WARN, &w);
+    }
 
     let mut last: Option<TickOutput> = None;
     let mut warned = diagnostics::Warnings::default();

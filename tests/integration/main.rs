@@ -9,6 +9,7 @@ mod params;
 mod readme;
 mod recorder;
 mod replay;
+mod robust;
 mod ros;
 mod ros_delivery;
 mod ros_rclpy;

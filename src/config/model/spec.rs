@@ -115,7 +115,7 @@ pub struct ParamSpec {
     pub length: Option<usize>,
     /// For strings: whether the empty string is allowed.
     pub allow_empty: bool,
-    /// For strings: the longest value accepted \[bytes\] (issue 14: every string is bounded,
+    /// For strings: the longest value accepted \[bytes\] (every string is bounded,
     /// since a value is carried by every message that names it, e.g. `frame_id`).
     pub max_len: usize,
     /// Parameters that setting this one also sets (e.g. `accuracy` sets `solver.*` to the

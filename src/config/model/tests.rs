@@ -305,7 +305,7 @@ fn readme_lists_the_declared_parameters() {
     }
 }
 
-/// Issue 13, defect 4: a set the solver would refuse for the scene is refused before it is
+/// A set the solver would refuse for the scene is refused before it is
 /// answered (main answered it successful and only printed the solver's refusal), and nothing
 /// changes; the same value is taken on a 3-D scene.
 #[test]

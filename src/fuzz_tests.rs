@@ -258,6 +258,9 @@ mod text {
             .unwrap_or_default();
         v.sort();
         assert!(!v.is_empty(), "no scenes in {}", dir.display());
+        // The scene keys no shipped scene uses: a seed with each, to be mutated too.
+        let with_decay = format!("{}\ndecay_rate: 0.5\n", v[0].trim_end());
+        v.push(with_decay);
         v
     }
 

@@ -16,7 +16,10 @@ float64 kappa                   # diffusivity [m^2/s]
 uint64 node_count               # number of nodes [1]
 uint64 point_count              # number of material points [1]
 float64 total_mass              # M = sum m_p [kg]
-float64 mass_drift              # (M - M0) / M0 [1]
+float64 mass_injected           # mass injected since the start or the last reset [kg] (0: no sources exist yet)
+float64 mass_removed            # mass removed since the start or the last reset [kg] (0: no outlets exist yet)
+float64 mass_decayed            # mass decayed since the start or the last reset [kg] (decay_rate)
+float64 mass_drift              # |M0 + injected - removed - decayed - M| / (M0 + injected) [1]
 float64 mean_density            # M / sum v_p [kg/m^D]
 float64 occupied_volume         # sum v_p [m^D]
 float64 max_node_radius         # largest node distance from the container centre [m]

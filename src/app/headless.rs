@@ -65,7 +65,7 @@ pub fn prepare(args: &HeadlessArgs) -> Result<(Scene, ParamStore), SimError> {
 }
 
 /// Column names of the diagnostics CSV, in order (units in brackets).
-pub const DIAGNOSTICS_COLUMNS: [&str; 32] = [
+pub const DIAGNOSTICS_COLUMNS: [&str; 35] = [
     "time [s]",
     "step",
     "dt [s]",
@@ -77,6 +77,11 @@ pub const DIAGNOSTICS_COLUMNS: [&str; 32] = [
     "h_min [m]",
     "kappa [m^2/s]",
     "total_mass [kg]",
+    // The mass ledger [kg] (headers without a unit suffix: docs/numerics.md, "Decay and the
+    // mass ledger").
+    "mass_injected",
+    "mass_removed",
+    "mass_decayed",
     "mass_drift",
     "mean_density [kg/m^D]",
     "occupied_volume [m^D]",
@@ -113,6 +118,9 @@ fn diagnostics_row(r: &StepReport, wall: f64) -> Vec<String> {
         format!("{:e}", r.h_min),
         format!("{:e}", r.kappa),
         format!("{:e}", r.total_mass),
+        format!("{:e}", r.mass_injected),
+        format!("{:e}", r.mass_removed),
+        format!("{:e}", r.mass_decayed),
         format!("{:e}", r.mass_drift),
         format!("{:e}", r.mean_density),
         format!("{:e}", r.occupied_volume),

@@ -12,6 +12,7 @@
 //!   mesh: medium                # coarse | medium | fine (the paper's Table I) | {spacing: 0.1}
 //!   seed: 1
 //! kappa: 1.0                    # [m^2/s]
+//! decay_rate: 0.0               # [1/s], optional: masses decay as exp(-decay_rate t)
 //! advection: {type: none}       # none | rigid | swirl
 //! accuracy: balanced            # draft | balanced | precise
 //! solver: {gamma: 1.8}          # optional overrides of the preset, same names as the node's
@@ -94,6 +95,9 @@ pub struct SceneFile {
     pub initial: InitialSpec,
     /// Diffusivity [m^2/s].
     pub kappa: f64,
+    /// Decay rate lambda [1/s] (>= 0; absent: 0, no decay).
+    #[serde(default)]
+    pub decay_rate: f64,
     /// Advection field (the parameter model's: `advection.*`).
     #[serde(default)]
     pub advection: Field,
@@ -340,6 +344,12 @@ impl Scene {
                 format!("must be finite and >= 0 [m^2/s], got {}", f.kappa),
             ));
         }
+        if !(f.decay_rate.is_finite() && f.decay_rate >= 0.0) {
+            return Err(self.invalid(
+                "decay_rate",
+                format!("must be finite and >= 0 [1/s], got {}", f.decay_rate),
+            ));
+        }
         let i = &f.initial;
         if !(i.radius.is_finite() && i.radius > 0.0) {
             return Err(self.invalid(
@@ -497,6 +507,7 @@ impl Scene {
         let advection = self.file.advection.clone();
         Ok(Physics {
             kappa: self.file.kappa,
+            decay_rate: self.file.decay_rate,
             advection,
             accuracy: self
                 .file
@@ -566,11 +577,16 @@ impl Scene {
             advection: physics.advection.to_solver::<D>()?,
             settings: physics.solver.clone(),
         };
-        Solver::new(setup).map_err(|source| {
+        let solver_error = |source| {
             SimError::Scene(SceneError::Solver {
                 path: self.path.clone(),
                 source,
             })
-        })
+        };
+        let mut solver = Solver::new(setup).map_err(solver_error)?;
+        solver
+            .set_decay_rate(physics.decay_rate)
+            .map_err(solver_error)?;
+        Ok(solver)
     }
 }

@@ -428,7 +428,13 @@ pub struct SolverStatus {
     pub point_count: u64,
     /// \[kg\]
     pub total_mass: f64,
-    /// (M - M0) / M0 \[1\]
+    /// \[kg\]
+    pub mass_injected: f64,
+    /// \[kg\]
+    pub mass_removed: f64,
+    /// \[kg\]
+    pub mass_decayed: f64,
+    /// |M0 + injected - removed - decayed - M| / (M0 + injected) \[1\]
     pub mass_drift: f64,
     /// [kg/m^D]
     pub mean_density: f64,

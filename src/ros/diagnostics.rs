@@ -10,6 +10,10 @@ use super::delivery::{self, DeliveryReport};
 use super::service::ServerStats;
 use super::tick_loop::TickOutput;
 
+/// The `/diagnostics` bound on the mass ledger's residual `mass drift [1]`: ERROR above it
+/// (docs/numerics.md, "Decay and the mass ledger").
+pub const MASS_DRIFT_BOUND: f64 = 1e-12;
+
 /// The recorder's state as the node reports it (filled by whoever runs the recorder).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub enum RecorderState {
@@ -167,12 +171,16 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     ),
                 );
             }
-            if s.mass_drift.abs() > 1e-9 {
-                // Mass is conserved to round-off; 1e-9 relative is far above round-off for any
-                // size the node can run, so more is a bug worth an ERROR.
+            if !(s.mass_drift_max <= MASS_DRIFT_BOUND) {
+                // The ledger balances to round-off after every step (compensated sums:
+                // solver::ledger, about 1e-16); a residual above the bound once is a bug worth
+                // an ERROR, and it stays one until a reset (the largest since then).
                 warn(
                     diagnostic_level::ERROR,
-                    format!("mass drift {:.3e} exceeds 1e-9", s.mass_drift),
+                    format!(
+                        "mass drift {:.3e} exceeds {MASS_DRIFT_BOUND:e} (largest since the start or reset)",
+                        s.mass_drift_max
+                    ),
                 );
             }
             // The solver says which bound set dt; a simulation that does not (None) gets the
@@ -226,6 +234,9 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     kv("nodes", s.node_count),
                     kv("material points", s.point_count),
                     kv("total mass [kg]", g(s.total_mass)),
+                    kv("mass injected [kg]", g(s.mass_injected)),
+                    kv("mass removed [kg]", g(s.mass_removed)),
+                    kv("mass decayed [kg]", g(s.mass_decayed)),
                     kv("mass drift [1]", g(s.mass_drift)),
                     kv(&format!("mean density [kg/m^{d}]"), g(s.mean_density)),
                     kv(&format!("occupied volume [m^{d}]"), g(s.occupied_volume)),
@@ -577,6 +588,56 @@ mod tests {
         assert_eq!(value("tick rate achieved [Hz]"), "3.000000e1");
         let ok = timing(1.0 / 30.0);
         assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
+    }
+
+    /// The mass ledger is on the solver status (`mass injected [kg]`, `mass removed [kg]`,
+    /// `mass decayed [kg]`), and a residual above 1e-12 once turns it ERROR until a reset: the
+    /// largest residual since the start (`mass_drift_max`), not the last step's, decides.
+    #[test]
+    fn the_mass_ledger_is_reported_and_its_residual_is_an_error_above_1e_12() {
+        let solver_status = |drift: f64, drift_max: f64| {
+            let tick = TickOutput {
+                tick: 1,
+                summary: StepReport {
+                    dt_limit_diffusive: 1e-3,
+                    dt_limit_advective: f64::INFINITY,
+                    dt_limit_displacement: 5e-3,
+                    total_mass: 0.75,
+                    mass_injected: 0.5,
+                    mass_removed: 0.125,
+                    mass_decayed: 0.625,
+                    mass_drift: drift,
+                    mass_drift_max: drift_max,
+                    dimension: 3,
+                    ..StepReport::default()
+                },
+                state: simulation_state::PLAYING,
+                ..TickOutput::default()
+            };
+            build_for(&tick, &RecorderState::Disabled).status[0].clone()
+        };
+        let ok = solver_status(1e-16, 1e-16);
+        assert_eq!(ok.level, diagnostic_level::OK, "{}", ok.message);
+        let value = |k: &str| {
+            ok.values
+                .iter()
+                .find(|v| v.key == k)
+                .map(|v| v.value.clone())
+        };
+        assert_eq!(value("mass injected [kg]"), Some(g(0.5)));
+        assert_eq!(value("mass removed [kg]"), Some(g(0.125)));
+        assert_eq!(value("mass decayed [kg]"), Some(g(0.625)));
+        assert_eq!(value("mass drift [1]"), Some(g(1e-16)));
+        assert_eq!(
+            solver_status(1e-12, 1e-12).level,
+            diagnostic_level::OK,
+            "the bound itself is OK"
+        );
+        for (drift, max) in [(2e-12, 2e-12), (1e-16, 2e-12), (f64::NAN, f64::NAN)] {
+            let e = solver_status(drift, max);
+            assert_eq!(e.level, diagnostic_level::ERROR, "{drift:e} {max:e}");
+            assert!(e.message.contains("exceeds 1e-12"), "{}", e.message);
+        }
     }
 
     /// An under-resolved concave wall turns the solver status WARN and says so.

@@ -41,6 +41,9 @@ fn solver_status_carries_the_step_report_and_the_tick() {
         node_count: 9,
         point_count: 10,
         total_mass: 11.0,
+        mass_injected: 34.0,
+        mass_removed: 35.0,
+        mass_decayed: 36.0,
         mass_drift: 12.0,
         mean_density: 13.0,
         occupied_volume: 14.0,
@@ -83,6 +86,9 @@ fn solver_status_carries_the_step_report_and_the_tick() {
         s.dt_limit_wall,
         s.kappa,
         s.total_mass,
+        s.mass_injected,
+        s.mass_removed,
+        s.mass_decayed,
         s.mass_drift,
         s.mean_density,
         s.occupied_volume,
@@ -98,8 +104,8 @@ fn solver_status_carries_the_step_report_and_the_tick() {
     assert_eq!(
         floats,
         [
-            1.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 25.0,
-            26.0, 28.0, 29.0, 30.0
+            1.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 11.0, 34.0, 35.0, 36.0, 12.0, 13.0, 14.0, 15.0,
+            16.0, 17.0, 25.0, 26.0, 28.0, 29.0, 30.0
         ]
     );
     let ints = [

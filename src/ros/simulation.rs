@@ -124,8 +124,15 @@ impl Simulation for SolverSim {
         } else {
             None
         };
+        if p.decay_rate != self.solver.decay_rate() {
+            // Checked before anything changes: a refused rate changes nothing.
+            crate::solver::check_decay_rate(p.decay_rate)?;
+        }
         if p.kappa != self.solver.kappa() {
             self.solver.set_kappa(p.kappa)?;
+        }
+        if p.decay_rate != self.solver.decay_rate() {
+            self.solver.set_decay_rate(p.decay_rate)?;
         }
         match (&mut self.solver, field2, field3) {
             (AnySolver::D2(s), Some(f), _) => s.set_advection(f)?,
@@ -197,5 +204,57 @@ mod tests {
             }
             assert!(ticks >= 5, "{ticks} ticks");
         }
+    }
+
+    /// A run-time `decay_rate` through the node's [`Simulation::apply`]: -1, NaN and inf are
+    /// refused with the parameter's name and limit and change nothing (the rate in force and
+    /// the next step's masses stay); a valid one is in force at the next step, exactly one
+    /// factor exp(-lambda dt) on every mass.
+    #[test]
+    fn a_run_time_decay_rate_is_checked_and_in_force_at_the_next_step() {
+        let (mut sim, physics) = {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenes/bucket.yaml");
+            SolverSim::from_scene(&path).expect("bucket scene")
+        };
+        assert_eq!(physics.decay_rate, 0.0);
+        sim.solver.step().expect("step");
+        let before = sim.snapshot().masses;
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = sim
+                .apply(&Physics {
+                    decay_rate: bad,
+                    kappa: physics.kappa * 2.0,
+                    ..physics.clone()
+                })
+                .expect_err("refused")
+                .to_string();
+            assert!(e.contains("decay_rate") && e.contains(">= 0"), "{bad}: {e}");
+            assert_eq!(sim.solver.decay_rate(), 0.0);
+            assert_eq!(sim.solver.kappa(), physics.kappa, "{bad}: kappa changed");
+        }
+        sim.solver.step().expect("step");
+        assert_eq!(
+            sim.snapshot().masses,
+            before,
+            "no decay after a refused set"
+        );
+        sim.apply(&Physics {
+            decay_rate: 3.0,
+            ..physics.clone()
+        })
+        .expect("valid");
+        assert_eq!(sim.solver.decay_rate(), 3.0);
+        let t0 = sim.solver.time();
+        sim.solver.step().expect("step");
+        let dt = sim.solver.time() - t0;
+        let factor = (-3.0 * dt).exp();
+        let after = sim.snapshot().masses;
+        assert!(dt > 0.0);
+        for (m1, m0) in after.iter().zip(&before) {
+            assert_eq!(*m1, m0 * factor);
+        }
+        let r = sim.summary();
+        assert!(r.mass_decayed > 0.0 && r.mass_drift <= 1e-12, "{r:?}");
+        assert_eq!(r.decay_rate, 3.0);
     }
 }

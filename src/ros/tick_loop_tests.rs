@@ -64,6 +64,7 @@ impl Simulation for Circle {
 pub fn physics() -> Physics {
     Physics {
         kappa: 0.0,
+        decay_rate: 0.0,
         advection: Field::None,
         accuracy: "balanced".into(),
         solver: crate::solver::Settings::default(),

@@ -83,6 +83,18 @@ impl AnySolver {
     pub fn set_kappa(&mut self, kappa: f64) -> Result<(), SolverError> {
         both!(self, s => s.set_kappa(kappa))
     }
+    /// See [`Solver::decay_rate`].
+    pub fn decay_rate(&self) -> f64 {
+        both!(self, s => s.decay_rate())
+    }
+    /// See [`Solver::set_decay_rate`].
+    pub fn set_decay_rate(&mut self, lambda: f64) -> Result<(), SolverError> {
+        both!(self, s => s.set_decay_rate(lambda))
+    }
+    /// See [`Solver::ledger`].
+    pub fn ledger(&self) -> &super::ledger::Ledger {
+        both!(self, s => s.ledger())
+    }
     /// See [`Solver::settings`].
     pub fn settings(&self) -> &Settings {
         both!(self, s => s.settings())

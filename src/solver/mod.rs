@@ -10,7 +10,8 @@
 //! ```text
 //!   nodes:   [x_0, x_1, ..., x_{N-1}]        positions (m)
 //!   points:  [x_0, x_1, ..., x_{M-1}]        MP positions (m)
-//!   masses:  [m_0, ..., m_{M-1}]             constant (eq. 27)
+//!   masses:  [m_0, ..., m_{M-1}]             constant (eq. 27); times exp(-lambda dt) per step
+//!                                            with a decay rate (`ledger.rs`)
 //!   volumes: [v_0, ..., v_{M-1}]             v_p *= det F_p every step; density = m_p / v_p
 //!   mu:      [mu_0, ..., mu_{M-1}]           LME multipliers (scaled), the Newton warm start
 //!   mu_prev: [mu_0, ..., mu_{M-1}]           the step before's, in the same frame and scale
@@ -22,6 +23,7 @@ pub mod any;
 pub mod container;
 mod error;
 pub mod exact;
+pub mod ledger;
 pub mod max_ent;
 pub mod metrics;
 pub mod neighbors;
@@ -103,7 +105,10 @@ pub struct Solver<const D: usize> {
     isa: simd::Isa,
     initial: Discretisation<D>,
     density0: f64,
-    initial_mass: f64,
+    /// The decay rate lambda [1/s] (0: no decay stage runs).
+    decay_rate: f64,
+    /// What entered, left and decayed since the initial state (`ledger.rs`).
+    ledger: ledger::Ledger,
     report: StepReport,
     pool: std::sync::Arc<rayon::ThreadPool>,
     interrupt: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -176,7 +181,7 @@ impl<const D: usize> Solver<D> {
         }
         let pool = build_pool(setup.settings.threads)?;
         let masses: Vec<f64> = d.volumes.iter().map(|v| setup.density * v).collect();
-        let initial_mass = masses.iter().sum();
+        let ledger = ledger::Ledger::new(&masses);
         let m = d.points.len();
         let mut s = Self {
             nodes: d.nodes.clone(),
@@ -195,7 +200,8 @@ impl<const D: usize> Solver<D> {
             isa: simd::Isa::detect(),
             initial: setup.discretisation,
             density0: setup.density,
-            initial_mass,
+            decay_rate: 0.0,
+            ledger,
             report: StepReport::default(),
             pool,
             interrupt: Default::default(),
@@ -216,7 +222,8 @@ impl<const D: usize> Solver<D> {
     pub fn points(&self) -> &[Vector<D>] {
         &self.points
     }
-    /// MP masses \[kg\] (constant).
+    /// MP masses \[kg\] (constant without decay; each times `exp(-lambda dt)` per step with
+    /// a decay rate lambda, [`Self::set_decay_rate`]).
     pub fn masses(&self) -> &[f64] {
         &self.masses
     }
@@ -289,6 +296,24 @@ impl<const D: usize> Solver<D> {
         self.report.kappa = kappa;
         Ok(())
     }
+    /// The decay rate lambda [1/s] (0: none).
+    pub fn decay_rate(&self) -> f64 {
+        self.decay_rate
+    }
+    /// The mass ledger since the initial state or the last reset.
+    pub fn ledger(&self) -> &ledger::Ledger {
+        &self.ledger
+    }
+    /// Sets the decay rate lambda [1/s] (finite, >= 0); applies at the next step: after each
+    /// step of length dt every MP mass is multiplied by `exp(-lambda dt)` (a mass that falls
+    /// below `f64::MIN_POSITIVE` is retired: 0, all of it counted as decayed). 0 runs no decay
+    /// stage at all.
+    pub fn set_decay_rate(&mut self, lambda: f64) -> Result<(), SolverError> {
+        check_decay_rate(lambda)?;
+        self.decay_rate = lambda;
+        self.report.decay_rate = lambda;
+        Ok(())
+    }
     /// Sets the advection field; applies at the next step.
     pub fn set_advection(&mut self, advection: Advection<D>) -> Result<(), SolverError> {
         advection.validate()?;
@@ -313,6 +338,7 @@ impl<const D: usize> Solver<D> {
         self.points = d.points.clone();
         self.volumes = d.volumes.clone();
         self.masses = d.volumes.iter().map(|v| self.density0 * v).collect();
+        self.ledger = ledger::Ledger::new(&self.masses);
         self.mu = vec![Vector::<D>::zeros(); self.points.len()];
         self.mu_prev = vec![Vector::<D>::zeros(); self.points.len()];
         self.stretch = vec![Matrix::<D>::identity(); self.points.len()];
@@ -369,7 +395,17 @@ impl<const D: usize> Solver<D> {
     /// One step, not past `t_max`.
     pub fn step_until(&mut self, t_max: f64) -> Result<&StepReport, SolverError> {
         let pool = std::sync::Arc::clone(&self.pool);
+        let t0 = self.time;
         pool.install(|| step::step(self, t_max))?;
+        let dt = self.time - t0;
+        if self.decay_rate > 0.0 && dt > 0.0 {
+            // The decay stage (`ledger.rs`): one factor per committed step, the same for every
+            // MP. The scheme is linear in the masses (velocities f_a / M_a, volumes by det F),
+            // so this commutes with the step: docs/numerics.md, "Decay and the mass ledger".
+            let (lost, retired) = ledger::decay(&mut self.masses, (-self.decay_rate * dt).exp());
+            self.ledger.decayed.add_sum(&lost);
+            self.report.points_retired += retired;
+        }
         self.refresh_report();
         Ok(&self.report)
     }
@@ -385,7 +421,15 @@ impl<const D: usize> Solver<D> {
         r.point_count = self.points.len();
         // Sequential sums in index order: bitwise reproducible.
         r.total_mass = self.masses.iter().sum();
-        r.mass_drift = (r.total_mass - self.initial_mass) / self.initial_mass;
+        r.mass_injected = self.ledger.injected.total();
+        r.mass_removed = self.ledger.removed.total();
+        r.mass_decayed = self.ledger.decayed.total();
+        r.mass_drift = self.ledger.residual(&self.masses);
+        // A NaN residual sticks (it is not below anything).
+        if !(r.mass_drift <= r.mass_drift_max) {
+            r.mass_drift_max = r.mass_drift;
+        }
+        r.decay_rate = self.decay_rate;
         r.occupied_volume = self.volumes.iter().sum();
         r.enclosed_volume =
             enclosed_volume(&self.nodes, &self.initial.boundary).unwrap_or(f64::NAN);
@@ -429,6 +473,19 @@ fn check_kappa(kappa: f64) -> Result<(), SolverError> {
             name: "kappa",
             value: kappa,
             limit: "must be finite and >= 0 [m^2/s]",
+        })
+    }
+}
+
+/// The check of [`Solver::set_decay_rate`]: finite and >= 0.
+pub fn check_decay_rate(lambda: f64) -> Result<(), SolverError> {
+    if lambda.is_finite() && lambda >= 0.0 {
+        Ok(())
+    } else {
+        Err(SolverError::InvalidSetting {
+            name: "decay_rate",
+            value: lambda,
+            limit: "must be finite and >= 0 [1/s]",
         })
     }
 }

@@ -84,8 +84,22 @@ pub struct StepReport {
     pub point_count: usize,
     /// Total mass `sum m_p` \[kg\].
     pub total_mass: f64,
-    /// `(M - M0) / M0` (exactly 0: masses are constant; kept as a check).
+    /// Mass injected since the initial state \[kg\] (cumulative; 0: no sources exist yet).
+    pub mass_injected: f64,
+    /// Mass removed since the initial state \[kg\] (cumulative; 0: no outlets or absorbing
+    /// boundaries exist yet).
+    pub mass_removed: f64,
+    /// Mass decayed since the initial state \[kg\] (cumulative, summed from each MP's loss).
+    pub mass_decayed: f64,
+    /// The ledger's residual `|M0 + injected - removed - decayed - M| / (M0 + injected)`
+    /// (compensated sums; 0 without decay, round-off with it: `solver::ledger`).
     pub mass_drift: f64,
+    /// The largest `mass_drift` since the initial state or the last reset.
+    pub mass_drift_max: f64,
+    /// The decay rate lambda in force [1/s].
+    pub decay_rate: f64,
+    /// MPs retired by decay (mass underflowed to 0; cumulative; they stay with mass 0).
+    pub points_retired: u64,
     /// Average density `M / sum v_p` [kg/m^D].
     pub mean_density: f64,
     /// Volume occupied by the MPs, `sum v_p` [m^D] (a quadrature, not a tiling: docs/numerics.md#volumes).

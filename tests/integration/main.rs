@@ -1,6 +1,7 @@
 //! One integration-test binary (each binary relinks rustdds): one module per area.
 
 mod accuracy;
+mod decay;
 mod extremes;
 mod headless;
 mod hostile;

@@ -133,6 +133,8 @@ pub struct SceneContext {
 pub struct Physics {
     /// Diffusivity \[m^2/s\].
     pub kappa: f64,
+    /// Decay rate lambda \[1/s\] (0: none).
+    pub decay_rate: f64,
     /// The advection field.
     pub advection: Field,
     /// Accuracy preset name.
@@ -161,6 +163,7 @@ impl Physics {
         };
         Self {
             kappa: p.double("kappa"),
+            decay_rate: p.double("decay_rate"),
             advection,
             accuracy: p.string("accuracy").to_owned(),
             solver: solver_settings(p),
@@ -187,6 +190,7 @@ impl Physics {
             p.set_initial(name, default)?;
         }
         p.set_initial("kappa", V::Double(self.kappa))?;
+        p.set_initial("decay_rate", V::Double(self.decay_rate))?;
         p.set_initial("advection.type", V::String(self.advection.kind().into()))?;
         match &self.advection {
             Field::None => {}
@@ -219,13 +223,19 @@ impl Physics {
     }
 
     /// The checks the solver applies when it is given this physics (`Solver::set_kappa`,
-    /// `set_advection`, `set_settings`), for the scene `c`: finite values, the field's kind and
+    /// `set_decay_rate`, `set_advection`, `set_settings`), for the scene `c`: finite values, the field's kind and
     /// its values, components beyond the scene's dimension, the settings' limits.
     pub fn check(&self, c: &SceneContext) -> Result<(), SimError> {
         if !(self.kappa.is_finite() && self.kappa >= 0.0) {
             return Err(SimError::Parameter(format!(
                 "parameter 'kappa': must be finite and >= 0 [m^2/s], got {}",
                 self.kappa
+            )));
+        }
+        if !(self.decay_rate.is_finite() && self.decay_rate >= 0.0) {
+            return Err(SimError::Parameter(format!(
+                "parameter 'decay_rate': must be finite and >= 0 [1/s], got {}",
+                self.decay_rate
             )));
         }
         if let Some(n) = c.node_count

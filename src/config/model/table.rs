@@ -39,6 +39,14 @@ pub fn declarations() -> Vec<ParamSpec> {
         .float_range(0.0, 1.0e3)
         .unit("m^2/s")
         .physics(),
+        ParamSpec::double(
+            "decay_rate",
+            0.0,
+            "Decay rate lambda [1/s]: every material point's mass is multiplied by exp(-lambda dt) after each step (0: no decay); the default comes from the scene. Applies at the next step.",
+        )
+        .float_range(0.0, 1.0e6)
+        .unit("1/s")
+        .physics(),
         ParamSpec::string(
             "advection.type",
             "none",

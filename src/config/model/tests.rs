@@ -29,6 +29,10 @@ fn rejected_sets_name_the_limit_and_change_nothing() {
         ("kappa", d(-1.0), "[0, 1000]"),
         ("kappa", d(f64::NAN), "finite"),
         ("kappa", Some(ParamValue::Integer(1)), "{double}"),
+        ("decay_rate", d(-1.0), "[0, 1000000]"),
+        ("decay_rate", d(f64::NAN), "finite"),
+        ("decay_rate", d(f64::INFINITY), "finite"),
+        ("decay_rate", d(2.0e6), "[0, 1000000]"),
         (
             "advection.angular_velocity",
             Some(ParamValue::DoubleArray(vec![1.0, 2.0])),
@@ -64,6 +68,19 @@ fn rejected_sets_name_the_limit_and_change_nothing() {
         assert!(reason.contains(needle), "{name} {value:?}: {reason}");
     }
     assert!(s.changes_since(&before).is_empty());
+}
+
+/// `decay_rate`: a valid run-time value is taken (and reaches the physics both runners apply).
+#[test]
+fn a_valid_decay_rate_is_set_and_reaches_the_physics() {
+    let mut s = store();
+    assert_eq!(s.double("decay_rate"), 0.0);
+    let r = s.set(&[("decay_rate".into(), d(2.5))]);
+    assert!(r[0].is_ok(), "{r:?}");
+    assert_eq!(s.double("decay_rate"), 2.5);
+    assert_eq!(Physics::from_store(&s).decay_rate, 2.5);
+    let r = s.set(&[("decay_rate".into(), d(1.0e6))]);
+    assert!(r[0].is_ok(), "the upper limit itself: {r:?}");
 }
 
 #[test]
@@ -231,6 +248,7 @@ fn declarations_are_complete() {
             assert!(s.constraints().contains("bytes"), "{}", s.name);
         }
         let physics = s.name == "kappa"
+            || s.name == "decay_rate"
             || s.name == "accuracy"
             || s.name.starts_with("advection.")
             || s.name.starts_with("solver.");
@@ -391,6 +409,7 @@ fn physics_round_trips_through_the_store() {
     ] {
         let p = Physics {
             kappa: 0.25,
+            decay_rate: 0.5,
             advection,
             accuracy: "precise".into(),
             solver: Settings::preset("precise").unwrap(),

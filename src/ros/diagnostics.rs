@@ -171,7 +171,7 @@ pub fn build(input: &DiagnosticsInput) -> DiagnosticArray {
                     ),
                 );
             }
-            if !(s.mass_drift_max <= MASS_DRIFT_BOUND) {
+            if s.mass_drift_max.is_nan() || s.mass_drift_max > MASS_DRIFT_BOUND {
                 // The ledger balances to round-off after every step (compensated sums:
                 // solver::ledger, about 1e-16); a residual above the bound once is a bug worth
                 // an ERROR, and it stays one until a reset (the largest since then).

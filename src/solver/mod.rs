@@ -426,7 +426,7 @@ impl<const D: usize> Solver<D> {
         r.mass_decayed = self.ledger.decayed.total();
         r.mass_drift = self.ledger.residual(&self.masses);
         // A NaN residual sticks (it is not below anything).
-        if !(r.mass_drift <= r.mass_drift_max) {
+        if r.mass_drift.is_nan() || r.mass_drift > r.mass_drift_max {
             r.mass_drift_max = r.mass_drift;
         }
         r.decay_rate = self.decay_rate;

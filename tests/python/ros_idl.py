@@ -158,6 +158,9 @@ class SolverStatus(IdlStruct, typename="otm_msgs::msg::dds_::SolverStatus_"):
     node_count: uint64
     point_count: uint64
     total_mass: float64
+    mass_injected: float64
+    mass_removed: float64
+    mass_decayed: float64
     mass_drift: float64
     mean_density: float64
     occupied_volume: float64

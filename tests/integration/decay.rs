@@ -298,3 +298,68 @@ fn headless_csv_has_the_ledger_columns() {
     assert!(relative(decayed + num(last, "total_mass [kg]"), m0) <= 1e-12);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The node over DDS (a Cyclone DDS client): a run-time `decay_rate` of -1 is refused with the
+/// parameter's name and changes nothing (no decay on `~/status`); 5.0 is taken, and the next
+/// statuses carry the ledger: `mass_decayed` grows, `mass_injected` and `mass_removed` stay 0,
+/// present + decayed = the initial mass to 1e-12 and `mass_drift` <= 1e-12.
+#[test]
+fn the_nodes_status_carries_the_ledger_after_a_run_time_decay_rate() {
+    use std::time::Duration;
+    let (domain, _node) = crate::support::scene_node("disc_2d.yaml")
+        .p("recording.enabled:=false")
+        .start_isolated();
+    let peer = |args: &[&str]| {
+        crate::support::peer("ros_peer.py", domain, args, Duration::from_secs(60))
+            .as_array()
+            .expect("a list")
+            .clone()
+    };
+    let status = |count: &str| {
+        peer(&[
+            "status",
+            "--topic",
+            "/otm_sim/status",
+            "--count",
+            count,
+            "--timeout",
+            "30",
+        ])
+    };
+    let set = |value: f64| {
+        let ops = serde_json::json!([["set", [["decay_rate", value]]]]).to_string();
+        peer(&[
+            "params",
+            "--node",
+            "/otm_sim",
+            "--ops",
+            &ops,
+            "--timeout",
+            "40",
+        ])
+    };
+    let num = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{k}: {s}"));
+    let m0 = num(&status("1")[0], "total_mass");
+    let r = set(-1.0);
+    assert_eq!(r[0][0]["successful"], false, "{r:?}");
+    let reason = r[0][0]["reason"].as_str().unwrap();
+    assert!(reason.contains("decay_rate"), "{reason}");
+    for s in status("2") {
+        assert_eq!(num(&s, "mass_decayed"), 0.0, "{s}");
+        assert_eq!(num(&s, "total_mass"), m0);
+    }
+    let r = set(5.0);
+    assert_eq!(r[0][0]["successful"], true, "{r:?}");
+    let after = status("3");
+    let last = after.last().unwrap();
+    assert!(num(last, "mass_decayed") > 0.0, "{last}");
+    for s in &after {
+        assert_eq!(num(s, "mass_injected"), 0.0);
+        assert_eq!(num(s, "mass_removed"), 0.0);
+        assert!(num(s, "mass_drift") <= 1e-12, "{s}");
+        assert!(
+            relative(num(s, "total_mass") + num(s, "mass_decayed"), m0) <= 1e-12,
+            "{s}"
+        );
+    }
+}

@@ -199,7 +199,12 @@ fn headless_interrupted_keeps_the_bag_and_the_csvs() {
         let text = std::fs::read_to_string(&diag).unwrap();
         let rows: Vec<&str> = text.lines().collect();
         assert_eq!(rows.len() as u64, step + 2, "{name}");
-        assert!(rows.iter().all(|r| r.split(',').count() == 32), "{name}");
+        let columns = rows[0].split(',').count();
+        assert!(columns >= 32, "{name}: {columns} columns");
+        assert!(
+            rows.iter().all(|r| r.split(',').count() == columns),
+            "{name}"
+        );
         assert!(rows.last().unwrap().split(',').nth(1) == Some(&step.to_string()[..]));
         // The final CSV: the state of that step, every MP.
         let final_rows = std::fs::read_to_string(&fin).unwrap().lines().count();

@@ -393,9 +393,7 @@ fn a_headless_bag_on_a_full_tmpfs_keeps_everything_that_fits() {
         copy = copy.display(),
     );
     let out = support::run_bounded(
-        Command::new("unshare")
-            .args(["-rm", "bash", "-c", &script])
-            .current_dir(support::root()),
+        &mut support::in_private_mounts(&script),
         Duration::from_secs(300),
     );
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();

@@ -202,20 +202,6 @@ fn assert_cloud(value: &Value, cols: &[(&str, Vec<f64>)]) {
     }
 }
 
-fn metadata_counts(meta: &Value) -> BTreeMap<String, u64> {
-    meta["rosbag2_bagfile_information"]["topics_with_message_count"]
-        .as_array()
-        .expect("topics_with_message_count")
-        .iter()
-        .map(|t| {
-            (
-                t["topic_metadata"]["name"].as_str().unwrap().to_owned(),
-                t["message_count"].as_u64().unwrap(),
-            )
-        })
-        .collect()
-}
-
 #[test]
 fn every_type_reads_back_with_both_readers() {
     let root = scratch("every_type");
@@ -279,7 +265,10 @@ fn every_type_reads_back_with_both_readers() {
     assert_eq!(meta["starting_time"]["nanoseconds_since_epoch"], 0);
     // Latest log time: diagnostics at 1.2 s.
     assert_eq!(meta["duration"]["nanoseconds"], 1_200_000_000u64);
-    assert_eq!(metadata_counts(&rb["metadata_yaml"]), expected.counts);
+    assert_eq!(
+        support::metadata_counts(&rb["metadata_yaml"]),
+        expected.counts
+    );
     let rb_clouds: Vec<&Value> = rb["messages"]
         .as_array()
         .unwrap()

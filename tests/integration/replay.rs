@@ -9,12 +9,12 @@
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use super::support::{self, Guarded};
+use super::support::{self, Guarded, wait_bounded};
 
 const POINTS: &str = "/otm_sim/material_points";
 const STATUS: &str = "/otm_sim/status";
@@ -59,21 +59,6 @@ fn read_bag(bag: &Path, dir: &Path) -> Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&std::fs::read(&out_file).unwrap()).expect("rosbags JSON")
-}
-
-/// Waits (bounded) for a child to exit.
-fn wait_bounded(child: &mut Guarded, limit: Duration, what: &str) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.0.try_wait().expect("try_wait") {
-            return status;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "{what} did not finish within {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// `otm_sim replay` on DDS domain `domain`: each test has its own, since the tests run in

@@ -9,13 +9,13 @@
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use super::support::{self, Guarded, require_isolated_netns};
+use super::support::{self, Guarded, require_isolated_netns, wait_bounded};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("otm_robust_{name}_{}", std::process::id()));
@@ -76,20 +76,6 @@ fn signal(child: &Guarded, sig: i32) {
     assert!(status.success(), "kill -s {sig} {pid}");
 }
 
-fn wait_bounded(child: &mut Guarded, limit: Duration, what: &str) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.0.try_wait().expect("try_wait") {
-            return status;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "{what} did not end within {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// The bag as rosbags reads it (a directory, split or not).
 fn rosbags(bag: &Path, dir: &Path) -> Value {
     let out_file = dir.join(format!(
@@ -118,21 +104,6 @@ fn decoded_counts(v: &Value) -> BTreeMap<String, u64> {
             .or_default() += 1;
     }
     out
-}
-
-/// Messages per topic that metadata.yaml states.
-fn metadata_counts(v: &Value) -> BTreeMap<String, u64> {
-    v["metadata_yaml"]["rosbag2_bagfile_information"]["topics_with_message_count"]
-        .as_array()
-        .expect("topics_with_message_count")
-        .iter()
-        .map(|t| {
-            (
-                t["topic_metadata"]["name"].as_str().unwrap().to_owned(),
-                t["message_count"].as_u64().unwrap(),
-            )
-        })
-        .collect()
 }
 
 fn headless_cmd(args: &[&str]) -> Command {
@@ -212,7 +183,11 @@ fn headless_interrupted_keeps_the_bag_and_the_csvs() {
         // The bag: finished, metadata.yaml present and true; its last status is that step.
         assert!(bag.join("metadata.yaml").exists());
         let v = rosbags(&bag, &dir);
-        assert_eq!(decoded_counts(&v), metadata_counts(&v), "{name}");
+        assert_eq!(
+            decoded_counts(&v),
+            support::metadata_counts(&v["metadata_yaml"]),
+            "{name}"
+        );
         let last_step = v["messages"]
             .as_array()
             .unwrap()
@@ -483,9 +458,7 @@ fn headless_on_a_full_disk_stops_at_once_and_the_bag_tells_the_truth() {
         copy = copy.display(),
     );
     let out = support::run_bounded(
-        Command::new("unshare")
-            .args(["-rm", "bash", "-c", &script])
-            .current_dir(support::root()),
+        &mut support::in_private_mounts(&script),
         Duration::from_secs(300),
     );
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -506,7 +479,7 @@ fn headless_on_a_full_disk_stops_at_once_and_the_bag_tells_the_truth() {
     let held = decoded_counts(&v);
     assert_eq!(
         held,
-        metadata_counts(&v),
+        support::metadata_counts(&v["metadata_yaml"]),
         "metadata.yaml counts what the MCAP holds"
     );
     assert!(held.values().all(|&n| n >= 1), "{held:?}");
@@ -572,7 +545,10 @@ fn node_bags_are_unique_and_a_missing_bag_is_loud() {
         .collect();
     assert_eq!(suffixed.len(), 1, "{log}");
     let v = rosbags(&suffixed[0], &dir);
-    assert_eq!(decoded_counts(&v), metadata_counts(&v));
+    assert_eq!(
+        decoded_counts(&v),
+        support::metadata_counts(&v["metadata_yaml"])
+    );
     assert!(decoded_counts(&v)["/rosout"] >= 1);
 
     // A directory that cannot be made (under a regular file): refused before the node runs.
@@ -614,10 +590,7 @@ fn node_on_a_full_disk_exits_failed_with_a_true_bag() {
         dir = dir.display(),
     );
     let out = support::run_bounded(
-        Command::new("unshare")
-            .args(["-rm", "bash", "-c", &script])
-            .env("ROS_DOMAIN_ID", support::domain().to_string())
-            .current_dir(support::root()),
+        support::in_private_mounts(&script).env("ROS_DOMAIN_ID", support::domain().to_string()),
         Duration::from_secs(120),
     );
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -644,7 +617,7 @@ fn node_on_a_full_disk_exits_failed_with_a_true_bag() {
     let v = rosbags(&bag, &dir);
     assert_eq!(
         decoded_counts(&v),
-        metadata_counts(&v),
+        support::metadata_counts(&v["metadata_yaml"]),
         "metadata.yaml counts what the MCAP holds"
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -738,7 +711,10 @@ fn bags_split_by_size_and_duration_read_back_whole() {
         }
         assert_eq!(Some(total), info["message_count"].as_u64());
         assert_eq!(total, v["messages"].as_array().unwrap().len() as u64);
-        assert_eq!(decoded_counts(&v), metadata_counts(&v));
+        assert_eq!(
+            decoded_counts(&v),
+            support::metadata_counts(&v["metadata_yaml"])
+        );
         if name == "by_size" {
             for p in &paths {
                 let len = std::fs::metadata(bag.join(p)).unwrap().len();

@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU16, Ordering};
 use std::thread::JoinHandle;
@@ -75,6 +75,46 @@ impl Drop for Guarded {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// Waits, bounded in time, for a child to exit; panics naming `what` at the bound (the
+/// `Guarded` then kills it by its PID).
+pub fn wait_bounded(child: &mut Guarded, limit: Duration, what: &str) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.0.try_wait().expect("try_wait") {
+            return status;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "{what} did not end within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `bash -c SCRIPT` in a private user and mount namespace (`unshare -rm`), run from the
+/// repository root: the script may mount a small tmpfs (a "full disk") that nothing outside
+/// sees and that vanishes with it.
+pub fn in_private_mounts(script: &str) -> Command {
+    let mut cmd = Command::new("unshare");
+    cmd.args(["-rm", "bash", "-c", script]).current_dir(root());
+    cmd
+}
+
+/// Messages per topic that a bag's metadata.yaml (as the bag readers print it) states.
+pub fn metadata_counts(meta: &serde_json::Value) -> std::collections::BTreeMap<String, u64> {
+    meta["rosbag2_bagfile_information"]["topics_with_message_count"]
+        .as_array()
+        .expect("topics_with_message_count")
+        .iter()
+        .map(|t| {
+            (
+                t["topic_metadata"]["name"].as_str().unwrap().to_owned(),
+                t["message_count"].as_u64().unwrap(),
+            )
+        })
+        .collect()
 }
 
 /// Runs a command to completion with a time bound; panics with its output on timeout.

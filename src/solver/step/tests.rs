@@ -281,23 +281,27 @@ fn node_spacing_is_the_same_with_any_hint() {
     }
 }
 
+/// The paper's bucket (Sec. 3.3: the ball at radius 0.25 in the cylinder, kappa 0.0075)
+/// without its rotation.
+fn bucket_without_rotation() -> Solver<3> {
+    paper_scene(
+        Container::Cylinder {
+            radius: 0.5,
+            z_min: -0.125,
+            z_max: 0.125,
+        },
+        Vector::<3>::new(0.25, 0.0, 0.0),
+        0.0075,
+    )
+}
+
 /// The node spacings are computed only where read: asking for the report's `h_min` changes
 /// nothing in the state, step for step (the bucket without its rotation, 30 steps with
 /// rebuilds), and `h_min` is NaN unless asked for, the smallest nearest-node distance of the
 /// mass-carrying nodes when asked for.
 #[test]
 fn the_node_spacing_diagnostic_changes_nothing_else() {
-    let build = || {
-        paper_scene(
-            Container::Cylinder {
-                radius: 0.5,
-                z_min: -0.125,
-                z_max: 0.125,
-            },
-            Vector::<3>::new(0.25, 0.0, 0.0),
-            0.0075,
-        )
-    };
+    let build = bucket_without_rotation;
     let (mut off, mut on) = (build(), build());
     on.set_report_node_spacing(true);
     for _ in 0..30 {
@@ -335,21 +339,11 @@ fn the_node_spacing_diagnostic_changes_nothing_else() {
 }
 
 /// The kernels the solver picks (`Isa::detect`: AVX2 and FMA where the CPU has them) and the
-/// scalar ones (`Isa::portable`) give the same run, bit for bit, step for step: the cylinder
-/// scene of `the_node_spacing_diagnostic_changes_nothing_else`, 20 steps with rebuilds.
+/// scalar ones (`Isa::portable`) give the same run, bit for bit, step for step:
+/// `bucket_without_rotation`, 20 steps with rebuilds.
 #[test]
 fn the_simd_kernels_change_no_bit_of_a_run() {
-    let build = || {
-        paper_scene(
-            Container::Cylinder {
-                radius: 0.5,
-                z_min: -0.125,
-                z_max: 0.125,
-            },
-            Vector::<3>::new(0.25, 0.0, 0.0),
-            0.0075,
-        )
-    };
+    let build = bucket_without_rotation;
     let (mut detected, mut portable) = (build(), build());
     portable.isa = Isa::portable();
     assert_eq!(detected.isa, Isa::detect());
